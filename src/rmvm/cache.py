@@ -2,7 +2,11 @@
 
 An entry's key is the SHA-256 of the mesh content (vertices and faces after validation),
 the full spectrum settings (operator, its parameters, ``p``, normalisation), the sample
-length and the package version, so a change of any of them is a miss, never a stale hit.
+length, the package version, the implementation version of the operator
+(:data:`rmvm.laplacian.IMPLEMENTATION_VERSION`) and the version of the spectrum pipeline
+(:data:`SPECTRUM_VERSION`: eigensolve, normalisation, sign rule, sample order), so a change
+of any of them is a miss, never a stale hit. Bump those versions when a code change alters
+the numbers an operator or the pipeline produces for the same input.
 Entries are written atomically (:mod:`rmvm._npzio`): an interrupted run leaves either a
 complete entry or none. A corrupt entry is logged, ignored and overwritten.
 """
@@ -21,12 +25,18 @@ import platformdirs
 from rmvm import __version__
 from rmvm._json import jsonable
 from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm.laplacian import implementation_version
 from rmvm.mesh import Mesh
 from rmvm.spectrum import Spectrum
 
 logger = logging.getLogger(__name__)
 
 _ARRAYS = ("eigenvalues", "eigenvectors", "mass", "sample")
+
+#: Version of what :func:`rmvm.spectrum.compute_spectrum` does around the operator
+#: (normalisation, eigensolver and its acceptance checks, mass-orthonormalisation, sign
+#: rule, farthest-point order). Part of every key: bump it when any of them changes output.
+SPECTRUM_VERSION = 2  # 2: symmetric-mode SuperLU shift-invert, validated results
 
 
 def default_cache_dir() -> Path:
@@ -36,9 +46,32 @@ def default_cache_dir() -> Path:
 
 
 def spectrum_key(mesh: Mesh, settings: dict, sample_size: int) -> str:
-    """Cache key of the spectrum of ``mesh`` computed with ``settings``."""
+    """Cache key of the spectrum of ``mesh`` computed with ``settings``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The mesh whose content is hashed.
+    settings : dict
+        As :func:`rmvm.spectrum.spectrum_settings` returns; ``settings["laplacian"]`` must
+        name an operator of :data:`rmvm.laplacian.OPERATORS`.
+    sample_size : int
+        Length of the stored farthest-point order.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+
+    Raises
+    ------
+    ValueError
+        For an unknown operator name.
+    """
     record = {"mesh": mesh.digest(), "settings": settings, "sample_size": int(sample_size),
-              "version": __version__}
+              "version": __version__,
+              "operator_version": implementation_version(settings["laplacian"]),
+              "spectrum_version": SPECTRUM_VERSION}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 

@@ -18,6 +18,22 @@ Conventions
 - **Sampling order.** ``Spectrum.sample`` is a farthest-point ordering of the vertices
   (Euclidean, on the normalised mesh, starting at the vertex farthest from the centroid):
   every prefix is a well-spread sample, used by the sampled matching strategy.
+- **Solver fallbacks.** Shift-invert Lanczos at a small negative shift, then at a larger
+  one, then a dense solve (at most :data:`DENSE_LIMIT` vertices), then LOBPCG;
+  ``Spectrum.info["solver"]`` names the one used. An attempt that raises (a singular
+  factorisation, ARPACK non-convergence, ...) or whose result is unusable leads to the
+  next. Unusable: not ``p + 1`` eigenpairs of ``n_vertices`` entries, NaN or inf, a
+  negative eigenvalue, a relative residual of ``1e-6`` or more, a smallest eigenvalue that
+  is not ~0 (the constant null vector missed), zero or not mass-orthogonal eigenvectors
+  (an eigenpair repeated). When no attempt is left, :class:`rmvm.SpectrumError` names the
+  mesh and each attempt's reason; a second ~0 eigenvalue (a disconnected mesh) is refused
+  the same way.
+- **Repeated eigenvalues** (symmetric shapes: multiplicity 3, 5, ... on a sphere). Inside
+  a degenerate block the basis is whatever the solver returned (it spans the eigenspace;
+  any orthonormal basis of it is as valid), and the sign rule fixes only the signs of
+  those columns, not their rotation: different solvers or vertex orders may give different
+  bases. The model does not depend on it, since its distance optimises over a rotation of
+  the eigenvectors; cutting ``p`` inside a block keeps a solver-chosen part of the space.
 """
 
 from __future__ import annotations
@@ -29,6 +45,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
 
 from rmvm._errors import SpectrumError
 from rmvm.laplacian import compute_laplacian
@@ -44,6 +61,18 @@ DEFAULT_LAPLACIAN = "cotangent"
 DEFAULT_SAMPLE_SIZE = 1000
 #: Meshes up to this size are solved densely when the sparse solver fails or is pointless.
 DENSE_LIMIT = 3000
+#: Fill-reducing ordering of the symmetric-mode SuperLU factorisation of ``S - sigma A``
+#: (:func:`_shift_invert`). Measured in benchmarks/SPEED.md against eigsh's default
+#: (COLAMD, partial pivoting).
+SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
+#: Shift-invert is tried first above this many vertices, dense ``eigh`` first below. The
+#: crossover measured at k = 21 on resampled FAUST (cotangent, one BLAS thread, median of 5):
+#: 206 vertices dense 3.6 ms / shift-invert 6.4 ms; 403 vertices 14 ms / 7.5 ms; 706
+#: vertices 48 ms / 10 ms; dense is 6-30x slower at 1k-2k (benchmarks/SPEED.md). LOBPCG
+#: (Jacobi: 0.03-0.05x; pyamg AMG: 0.01-0.07x) is never faster, so it stays the last
+#: fallback. CHOLMOD (via cholespy; scikit-sparse does not build here) was 1.3-1.85x on
+#: cotangent but 2x slower on belkin at 10k than the symmetric SuperLU, so it is not used.
+SHIFT_INVERT_MIN_VERTICES = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,10 +218,12 @@ def compute_spectrum(
         logger.warning("%s: first eigenvalue %.3g is not ~0 (lambda_1 = %.3g)", where,
                        lam0, evals[1])
     evals, evecs = evals[1:], evecs[:, 1:]
-    if np.any(evals <= 0) or not np.all(np.isfinite(evals)):
+    # A second ~0 eigenvalue (a disconnected mesh) is rounding-level, of either sign: a
+    # positive 1e-13 next to lambda_p ~ 1e2 must be refused too, not only values <= 0.
+    if np.any(evals <= 1e-8 * abs(float(evals[-1]))) or not np.all(np.isfinite(evals)):
         raise SpectrumError(
-            f"{where}: non-positive or non-finite eigenvalues {evals[:3]}...; the mesh may be "
-            "disconnected or degenerate (run `rmvm check`)"
+            f"{where}: zero (to rounding), negative or non-finite eigenvalues {evals[:3]}...; "
+            "the mesh may be disconnected or degenerate (run `rmvm check`)"
         )
     evecs = apply_sign_rule(evecs, op.mass)
     return Spectrum(
@@ -284,8 +315,11 @@ def _solve(
     Order of attempts: shift-invert Lanczos (ARPACK, SuperLU) at a small negative shift; the
     same at a larger shift (a factorisation that failed near 0 may succeed further away);
     a dense solve for meshes of at most :data:`DENSE_LIMIT` vertices; LOBPCG with a seeded
-    start and a Jacobi preconditioner. Each result is checked (finite, residual small)
-    before it is accepted.
+    start and a Jacobi preconditioner. Each result is validated (:func:`_validated`: count
+    and shape, finite, no negative eigenvalue, residual small, null vector found,
+    mass-orthogonal) before it is accepted; a rejected result, like a solver exception,
+    leads to the next attempt, and when none is left a :class:`SpectrumError` names the
+    mesh and every attempt's reason.
     """
     n = stiffness.shape[0]
     S = sp.csc_matrix(stiffness, dtype=np.float64)
@@ -295,11 +329,10 @@ def _solve(
     # A seeded start vector: ARPACK's own random start differs between processes, and
     # results must not depend on which worker computed them.
     v0 = np.random.default_rng(0).standard_normal(n)
-    if n > k + 1 and n > 200:
+    if n > k + 1 and n > SHIFT_INVERT_MIN_VERTICES:
         for shift in (-1e-6 * scale, -1e-2 * scale):
             attempts.append((f"shift-invert(sigma={shift:.3g})",
-                             lambda s=shift: spla.eigsh(S, k=k, M=M, sigma=s, which="LM",
-                                                        v0=v0)))
+                             lambda s=shift: _shift_invert(S, M, k, s, v0)))
     if n <= DENSE_LIMIT:
         attempts.append(("dense", lambda: scipy.linalg.eigh(
             S.toarray(), np.diag(mass), subset_by_index=(0, k - 1))))
@@ -313,16 +346,104 @@ def _solve(
             logger.warning("%s: eigensolver %s failed (%s); trying the next", where, name, exc)
             errors.append(f"{name}: {exc}")
             continue
-        order = np.argsort(evals)
-        evals, evecs = np.asarray(evals)[order], np.asarray(evecs)[:, order]
-        residual = _residual(S, mass, evals, evecs)
-        if np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs)) and residual < 1e-6:
+        evals, evecs, residual, problem = _validated(S, mass, scale, k, evals, evecs)
+        if problem is None:
             evecs = _mass_orthonormalize(evecs, mass)
             return evals, evecs, {"solver": name, "residual": residual}
-        logger.warning("%s: eigensolver %s gave an inaccurate result (residual %.2g)",
-                       where, name, residual)
-        errors.append(f"{name}: residual {residual:.2g}")
+        logger.warning("%s: eigensolver %s gave an unusable result (%s); trying the next",
+                       where, name, problem)
+        errors.append(f"{name}: {problem}")
     raise SpectrumError(f"{where}: no eigensolver succeeded ({'; '.join(errors)})")
+
+
+def _validated(
+    S: sp.spmatrix, mass: np.ndarray, scale: float, k: int, evals: object, evecs: object
+) -> tuple[np.ndarray, np.ndarray, float, str | None]:
+    """A solver's result sorted ascending, its residual, and why it is unusable (or None).
+
+    Rejected, in this order: a count or shape other than ``k`` eigenpairs of ``n`` entries;
+    non-finite values; a negative eigenvalue (below ``-1e-8 * scale``, where ``scale`` is
+    ``max S_jj / max a_j``, about the largest eigenvalue: ``S`` is positive semi-definite);
+    a relative residual of ``1e-6`` or more; a smallest eigenvalue above ``1e-8 * scale``
+    (the constant null vector of ``S`` was missed, so every index would be shifted by one);
+    eigenvectors that are zero or not mass-orthogonal (``|cos| > 1e-6``: an eigenpair
+    returned twice, another lost).
+    """
+    n = S.shape[0]
+    evals = np.asarray(evals, dtype=np.float64)
+    evecs = np.asarray(evecs, dtype=np.float64)
+    if evals.ndim != 1 or evals.shape[0] != k:
+        return evals, evecs, np.inf, f"{evals.size} eigenpairs, expected {k}"
+    if evecs.shape != (n, k):
+        return evals, evecs, np.inf, f"eigenvectors of shape {evecs.shape}, expected {(n, k)}"
+    if not (np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs))):
+        return evals, evecs, np.inf, "non-finite values (NaN or inf) in the result"
+    order = np.argsort(evals)
+    evals, evecs = evals[order], evecs[:, order]
+    tol = 1e-8 * scale
+    if evals[0] < -tol:
+        return evals, evecs, np.inf, (f"negative eigenvalue {evals[0]:.3g} of a positive "
+                                      "semi-definite operator")
+    residual = _residual(S, mass, evals, evecs)
+    if not residual < 1e-6:
+        return evals, evecs, residual, f"residual {residual:.2g}"
+    if evals[0] > tol:
+        return evals, evecs, residual, (f"smallest eigenvalue {evals[0]:.3g} is not ~0: the "
+                                        "constant eigenvector was missed")
+    gram = evecs.T @ (mass[:, None] * evecs)
+    norms = np.sqrt(np.maximum(np.diag(gram), 0.0))
+    if not np.all(norms > 0):
+        return evals, evecs, residual, "zero eigenvector"
+    cos = np.abs(gram / np.outer(norms, norms) - np.eye(k)).max()
+    if not cos <= 1e-6:
+        return evals, evecs, residual, (f"eigenvectors are not mass-orthogonal (|cos| up to "
+                                        f"{cos:.2g}): an eigenpair repeated or lost")
+    return evals, evecs, residual, None
+
+
+def _shift_invert(
+    S: sp.csc_matrix, M: sp.csc_matrix, k: int, sigma: float, v0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """ARPACK shift-invert Lanczos with ``S - sigma M`` factorised for a symmetric matrix.
+
+    ``eigsh(..., sigma=...)`` left to itself factorises ``S - sigma M`` by SuperLU with the
+    unsymmetric COLAMD ordering and partial pivoting. With ``sigma < 0`` the matrix is
+    symmetric positive definite, so SuperLU runs in symmetric mode instead
+    (:data:`SHIFT_INVERT_ORDERING` on ``A + A^T``, diagonal pivots): less fill and faster
+    solves, the same eigenpairs to the solver's precision (measured in
+    ``benchmarks/SPEED.md``). When that factorisation fails, ``eigsh`` factorises with its
+    defaults as before.
+
+    Parameters
+    ----------
+    S : scipy.sparse.csc_matrix, shape (n, n)
+        Stiffness.
+    M : scipy.sparse.csc_matrix, shape (n, n)
+        Diagonal mass matrix.
+    k : int
+        Number of eigenpairs.
+    sigma : float
+        Shift (negative, so that ``S - sigma M`` is positive definite).
+    v0 : numpy.ndarray, shape (n,)
+        Seeded Lanczos start vector (results must not depend on the process).
+
+    Returns
+    -------
+    evals : numpy.ndarray, shape (k,)
+    evecs : numpy.ndarray, shape (n, k)
+    """
+    opinv = None
+    try:
+        lu = spla.splu(sp.csc_matrix(S - sigma * M), permc_spec=SHIFT_INVERT_ORDERING,
+                       diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        opinv = spla.LinearOperator(S.shape, matvec=lu.solve, dtype=np.float64)
+    except RuntimeError as exc:  # e.g. "Factor is exactly singular": eigsh tries its own
+        logger.debug("symmetric-mode factorisation failed (%s); eigsh factorises", exc)
+    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread measured 2.8x
+    # faster than two on a loaded 2-core machine (TOSCA cat0, 28k vertices, 2.92 s vs
+    # 1.04 s), and the result then does not depend on the thread count.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
 
 
 def _lobpcg(S: sp.spmatrix, M: sp.spmatrix, k: int) -> tuple[np.ndarray, np.ndarray]:

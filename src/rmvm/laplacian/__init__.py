@@ -31,12 +31,14 @@ from rmvm.laplacian.belkin_geodesic import belkin_geodesic_laplacian
 from rmvm.laplacian.cotangent import cotangent_laplacian
 
 __all__ = [
+    "IMPLEMENTATION_VERSION",
     "OPERATORS",
     "LaplacianResult",
     "belkin_geodesic_laplacian",
     "belkin_laplacian",
     "compute_laplacian",
     "cotangent_laplacian",
+    "implementation_version",
     "operator_parameters",
 ]
 
@@ -46,6 +48,28 @@ OPERATORS: dict[str, Callable[..., LaplacianResult]] = {
     "belkin-geodesic": belkin_geodesic_laplacian,
     "cotangent": cotangent_laplacian,
 }
+
+#: Operator name -> version of its implementation. Bump an operator's number whenever a
+#: change to its code changes the matrices it returns (for the same mesh and parameters):
+#: the version is part of every spectra cache key, so old entries become misses instead
+#: of stale hits.
+IMPLEMENTATION_VERSION: dict[str, int] = {
+    "belkin": 2,  # 2: vectorised assembly (rounding-level changes)
+    "belkin-geodesic": 3,  # 3: per-patch Dijkstra, vectorised assembly
+    "cotangent": 1,
+}
+
+
+def implementation_version(name: str) -> int:
+    """Implementation version of the operator ``name`` (see :data:`IMPLEMENTATION_VERSION`).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a key of :data:`OPERATORS`.
+    """
+    _lookup(name)
+    return int(IMPLEMENTATION_VERSION[name])
 
 
 def operator_parameters(name: str) -> tuple[str, ...]:
