@@ -33,9 +33,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from rmvm.geometry import mean_edge_length, vertex_areas
+from rmvm.geometry import edge_lengths, vertex_areas
 from rmvm.laplacian._base import LaplacianResult
-from rmvm.laplacian.cotangent import _laplacian_from_weights
+from rmvm.laplacian.cotangent import _laplacian_from_pairs
 
 logger = logging.getLogger(__name__)
 
@@ -63,7 +63,7 @@ def _resolve_scales(
         length (so no default ``t`` exists).
     """
     if t is None:
-        t = mean_edge_length(vertices, faces) ** 2
+        t = _mean_edge_length(vertices, faces) ** 2
         if not (math.isfinite(t) and t > 0.0):
             raise ValueError(f"cannot derive a default t: mean edge length squared is {t!r}")
     t = float(t)
@@ -76,6 +76,18 @@ def _resolve_scales(
     return t, h, rho * h
 
 
+def _mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """:func:`rmvm.geometry.mean_edge_length`, with the unique edges found on int64 keys.
+
+    The same edges in the same (lexicographic) order, so the same float; ``np.unique`` of
+    one int64 key per edge is several times faster than ``np.unique(..., axis=0)``.
+    """
+    n = np.int64(len(vertices))
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    key = np.unique(np.minimum(e[:, 0], e[:, 1]) * n + np.maximum(e[:, 0], e[:, 1]))
+    return float(edge_lengths(vertices, np.stack([key // n, key % n], axis=1)).mean())
+
+
 def _kernel_stiffness(
     rows: np.ndarray, cols: np.ndarray, sq_dist: np.ndarray, mass: np.ndarray, t: float
 ) -> sp.csr_matrix:
@@ -86,7 +98,8 @@ def _kernel_stiffness(
     rows, cols : numpy.ndarray, shape (n_pairs,), int
         Vertex pairs ``(i, j)`` with ``i < j``, each unordered pair at most once: the
         truncated kernel's support (strict upper triangle). The lower triangle is mirrored
-        from it, so ``S`` is exactly symmetric.
+        from it, so ``S`` is exactly symmetric. Fastest in lexicographic order (as
+        :func:`_sorted_pairs` returns them); other orders are sorted first.
     sq_dist : numpy.ndarray, shape (n_pairs,), float64
         Squared distances ``d_ij^2`` of those pairs.
     mass : numpy.ndarray, shape (n_vertices,), float64
@@ -111,7 +124,60 @@ def _kernel_stiffness(
     cols = np.asarray(cols, dtype=np.int64)
     w = mass[rows] * mass[cols] * np.exp(-np.asarray(sq_dist, dtype=np.float64) / (4.0 * t))
     w /= 4.0 * math.pi * t * t
-    return _laplacian_from_weights(rows, cols, w, len(mass))
+    return _laplacian_from_pairs(rows, cols, w, len(mass))
+
+
+def _sorted_pairs(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unordered vertex pairs as lexicographically sorted ``(rows, cols)``, ``rows < cols``.
+
+    Parameters
+    ----------
+    pairs : numpy.ndarray, shape (n_pairs, 2), int
+        Pairs of distinct vertices in any order and orientation, each unordered pair once
+        (``cKDTree.query_pairs(..., output_type="ndarray")``).
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    rows, cols : numpy.ndarray, shape (n_pairs,), int64
+        Sorted by ``(rows, cols)``: a counting sort by row and a short sort per row (the
+        CSR conversion), about 3x faster than ``np.sort`` of ``rows * n + cols`` keys at
+        4M pairs.
+    """
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    lo, hi = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    pattern = sp.csr_matrix((np.ones(lo.size, dtype=np.int8), (lo, hi)), shape=(n, n))
+    pattern.sort_indices()
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr))
+    return rows, pattern.indices.astype(np.int64)
+
+
+def _pair_sq_dist(vertices: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distances ``|p_i - p_j|^2`` of vertex pairs.
+
+    Gathers one coordinate at a time from contiguous copies (no ``(n_pairs, 3)``
+    temporaries; about 3x faster than ``einsum("ij,ij->i", d, d)`` on the differences at
+    6M pairs). Sums ``(dx^2 + dy^2) + dz^2``, so it may differ from that ``einsum`` (whose
+    summation order is numpy's choice) in the last bit.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray, shape (n_vertices, 3), float64
+    rows, cols : numpy.ndarray, shape (n_pairs,), int64
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_pairs,), float64
+    """
+    sq = np.zeros(rows.shape[0])
+    for k in range(vertices.shape[1]):
+        x = np.ascontiguousarray(vertices[:, k])
+        d = np.take(x, rows)
+        d -= np.take(x, cols)
+        d *= d
+        sq += d
+    return sq
 
 
 def belkin_laplacian(
@@ -159,9 +225,9 @@ def belkin_laplacian(
     t, h, radius = _resolve_scales(vertices, faces, t, rho)
     mass = vertex_areas(vertices, faces)
     pairs = cKDTree(vertices).query_pairs(radius, output_type="ndarray")
-    pairs = pairs.reshape(-1, 2).astype(np.int64)
-    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
-    sq = np.einsum("ij,ij->i", vertices[i] - vertices[j], vertices[i] - vertices[j])
+    i, j = _sorted_pairs(pairs, len(vertices))
+    del pairs
+    sq = _pair_sq_dist(vertices, i, j)
     S = _kernel_stiffness(i, j, sq, mass, t)
     logger.debug("belkin: n=%d t=%.3g radius=%.3g nnz=%d", len(vertices), t, radius, S.nnz)
     return LaplacianResult(

@@ -38,17 +38,25 @@ import math
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from rmvm.geometry import edge_graph, vertex_areas
 from rmvm.laplacian._base import LaplacianResult
-from rmvm.laplacian.belkin import _kernel_stiffness, _resolve_scales
+from rmvm.laplacian.belkin import _kernel_stiffness, _pair_sq_dist, _resolve_scales
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["belkin_geodesic_laplacian"]
 
-#: Upper bound, in bytes, of one chunk's dense ``(chunk, n)`` float64 distance block.
+#: Upper bound, in bytes, of one chunk's dense ``(chunk, n_local)`` float64 distance block.
 _CHUNK_BYTES = 64 * 2**20
+#: Source vertices per Dijkstra chunk (at most; fewer when ``chunk_bytes`` says so). Chunks
+#: are runs of the kd-tree's leaf order, so each covers a compact patch, and Dijkstra runs
+#: on the subgraph within reach of the patch only. 256 measured fastest among 64..2048 on
+#: FAUST (5k vertices) and TOSCA cat0 (28k).
+_CHUNK_SOURCES = 256
+#: Relative margin on the Euclidean reach of a chunk's subgraph (rounding of edge lengths).
+_REACH_MARGIN = 1e-9
 
 #: Worst-case ratio of edge-path length to straight distance on an equilateral grid; the
 #: graph limit is the Euclidean radius times this, so zig-zag does not cut off pairs.
@@ -64,14 +72,25 @@ def _geodesic_pairs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertex pairs closer than ``limit`` along the edge graph.
 
-    Runs radius-limited Dijkstra from chunks of source vertices, so the dense block per
-    chunk has at most ``chunk_bytes`` bytes; only pairs ``i < j`` (``i`` the source) are kept,
-    which makes the result exactly symmetric once mirrored.
+    Runs radius-limited Dijkstra from chunks of source vertices. A chunk is a run of the
+    kd-tree's leaf order (a compact patch), and its Dijkstra runs on the subgraph induced by
+    the vertices of a ball that holds every point within Euclidean distance ``limit`` of the
+    patch (centre of its bounding box, radius half its diagonal plus ``limit``): an edge
+    path of length at most ``limit`` never leaves the ``limit``-ball of its source, so the
+    distances are exactly those on the whole graph, while the dense block per chunk is
+    ``(chunk, n_local)`` instead of ``(chunk, n)`` (linear instead of quadratic time in
+    ``n``). Only pairs ``i < j`` are kept, which makes the result exactly symmetric once
+    mirrored.
 
     Parameters
     ----------
+    vertices : numpy.ndarray, shape (n_vertices, 3), float64
+    faces : numpy.ndarray, shape (n_faces, 3), int64
     limit : float
         Edge-graph distance limit.
+    chunk_bytes : int
+        Upper bound of one chunk's dense distance block, in bytes (fewer sources per chunk
+        when the local subgraph is large); at most :data:`_CHUNK_SOURCES` sources per chunk.
     euclidean_limit : float, optional
         If given, additionally keep only pairs with ``|p_i - p_j| <= euclidean_limit``
         (filtered per chunk, so memory stays bounded).
@@ -79,35 +98,51 @@ def _geodesic_pairs(
     Returns
     -------
     rows, cols : numpy.ndarray, shape (n_pairs,), int64
-        Pairs with ``rows < cols`` and edge-graph distance ``<= limit``.
+        Pairs with ``rows < cols`` and edge-graph distance ``<= limit``, in lexicographic
+        order of ``(rows, cols)``; the result does not depend on the chunking.
     dist : numpy.ndarray, shape (n_pairs,), float64
         Their edge-graph distances.
     """
     n = len(vertices)
     graph = edge_graph(vertices, faces)
-    chunk = max(1, min(n, chunk_bytes // (8 * max(n, 1))))
+    tree = cKDTree(vertices)
+    leaf_order = np.asarray(tree.indices, dtype=np.int64)
+    reach = float(limit) * (1.0 + _REACH_MARGIN)
     sq_limit = None if euclidean_limit is None else float(euclidean_limit) ** 2
     out_r, out_c, out_d = [], [], []
-    for start in range(0, n, chunk):
-        src = np.arange(start, min(start + chunk, n))
-        block = dijkstra(graph, directed=False, indices=src, limit=limit)
+    start = 0
+    per_chunk = _CHUNK_SOURCES
+    while start < n:
+        src = np.sort(leaf_order[start:start + per_chunk])
+        lo, hi = vertices[src].min(axis=0), vertices[src].max(axis=0)
+        centre, half = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+        local = np.sort(np.asarray(tree.query_ball_point(centre, half + reach), dtype=np.int64))
+        cap = max(1, chunk_bytes // (8 * max(local.size, 1)))
+        if cap < src.size:  # the block would be too large: fewer sources, same start
+            per_chunk = cap
+            continue
+        sub = graph[local][:, local]
+        block = dijkstra(sub, directed=False, indices=np.searchsorted(local, src), limit=limit)
         r, c = np.nonzero(np.isfinite(block))
-        keep = c > src[r]
-        r, c = r[keep], c[keep]
         d = block[r, c]
         del block
-        r = src[r]
+        r, c = src[r], local[c]
+        keep = c > r
+        r, c, d = r[keep], c[keep], d[keep]
         if sq_limit is not None:
-            diff = vertices[r] - vertices[c]
-            inside = np.einsum("ij,ij->i", diff, diff) <= sq_limit
+            inside = _pair_sq_dist(vertices, r, c) <= sq_limit
             r, c, d = r[inside], c[inside], d[inside]
-        out_d.append(d)
         out_r.append(r)
-        out_c.append(c.astype(np.int64))
+        out_c.append(c)
+        out_d.append(d)
+        start += src.size
+        per_chunk = _CHUNK_SOURCES
     if not out_r:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty, np.zeros(0)
-    return np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_d)
+    rows, cols, dist = np.concatenate(out_r), np.concatenate(out_c), np.concatenate(out_d)
+    order = np.argsort(rows * np.int64(n) + cols)
+    return rows[order], cols[order], dist[order]
 
 
 def _moment_calibration(vertices: np.ndarray, rows: np.ndarray, cols: np.ndarray,
@@ -120,8 +155,7 @@ def _moment_calibration(vertices: np.ndarray, rows: np.ndarray, cols: np.ndarray
     The stiffness is multiplied by ``16 pi t^2`` over the area-weighted mean of that sum, a
     single number per mesh measured on the mesh itself.
     """
-    diff = vertices[rows] - vertices[cols]
-    chord2 = np.einsum("ij,ij->i", diff, diff)
+    chord2 = _pair_sq_dist(vertices, rows, cols)
     k = np.exp(-sq_graph / (4.0 * t)) * chord2
     n = len(vertices)
     moment = np.bincount(rows, mass[cols] * k, n) + np.bincount(cols, mass[rows] * k, n)
@@ -177,9 +211,11 @@ def belkin_geodesic_laplacian(
     ``"belkin"`` stiffness up to pairs near the cut-off (see the module docstring); its
     unit-sphere error is then the kernel's ``O(t)`` bias, ``lambda - t lambda (lambda - 2) / 2``.
 
-    Memory: the distances are computed in chunks of source vertices whose dense
-    ``(chunk, n)`` block stays below 64 MiB; only the sparse within-radius entries are kept.
-    Time grows like ``n * (neighbours within graph_limit) * log``.
+    Memory: the distances are computed in chunks of at most 256 source vertices, each on
+    the subgraph within reach of its patch, whose dense ``(chunk, n_local)`` block stays
+    below 64 MiB; only the sparse within-radius entries are kept. Time grows like
+    ``n * (vertices within graph_limit of a patch) * log`` (linear in ``n`` at a fixed
+    number of kernel neighbours; the earlier ``(chunk, n)`` blocks made it quadratic).
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
@@ -196,8 +232,7 @@ def belkin_geodesic_laplacian(
     else:
         graph_limit = radius * _ZIGZAG
         rows, cols, _ = _geodesic_pairs(vertices, faces, graph_limit, euclidean_limit=radius)
-        diff = vertices[rows] - vertices[cols]
-        sq = np.einsum("ij,ij->i", diff, diff)
+        sq = _pair_sq_dist(vertices, rows, cols)  # as "belkin" computes it: same weights
     S = _kernel_stiffness(rows, cols, sq, mass, t)
     if kappa != 1.0:
         S = (S * kappa).tocsr()

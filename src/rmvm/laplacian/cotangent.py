@@ -67,6 +67,55 @@ def _laplacian_from_weights(
     return L
 
 
+def _laplacian_from_pairs(
+    rows: np.ndarray, cols: np.ndarray, w: np.ndarray, n: int
+) -> sp.csr_matrix:
+    """:func:`_laplacian_from_weights` for unique, sorted pairs, without any index sort.
+
+    Parameters
+    ----------
+    rows, cols : numpy.ndarray, shape (n_pairs,), int64
+        Strict upper-triangle pairs ``rows < cols``, each unordered pair once, in
+        lexicographic order of ``(rows, cols)`` (checked; pairs that are not are sorted
+        first, which costs an ``argsort``).
+    w : numpy.ndarray, shape (n_pairs,), float64
+        Their weights ``W_ij``.
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n, n), float64
+        The same matrix as :func:`_laplacian_from_weights` (same pattern for non-zero
+        weights, canonical format; off-diagonal entries bit-identical, the diagonal summed
+        in pair order).
+
+    Notes
+    -----
+    The strict upper triangle ``U`` is written as CSR straight from the sorted pairs; the
+    matrix is then ``U + U^T + diag`` by scipy's linear-time transpose and canonical
+    merges (``x + 0`` is exact, so the values are unchanged; an exactly zero weight is
+    dropped from the pattern). No ``coo -> csr`` conversion or per-row sort is needed.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    w = np.asarray(w, dtype=np.float64)
+    key = rows * np.int64(n) + cols
+    if key.size > 1 and not bool(np.all(key[1:] > key[:-1])):
+        order = np.argsort(key, kind="stable")
+        rows, cols, w = rows[order], cols[order], w[order]
+    del key
+    diag = np.bincount(rows, weights=w, minlength=n) + np.bincount(cols, weights=w, minlength=n)
+    idx = np.int32 if max(2 * rows.size + n, n) < np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(n + 1, dtype=idx)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    upper = sp.csr_matrix((-w, cols.astype(idx), indptr), shape=(n, n))
+    upper.has_sorted_indices = True
+    L = (upper + upper.T.tocsr() + sp.diags(diag, format="csr")).tocsr()
+    L.sort_indices()  # a no-op: the merges keep the columns sorted
+    return L
+
+
 def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> LaplacianResult:
     """Cotangent stiffness and lumped mass of a triangle mesh.
 
