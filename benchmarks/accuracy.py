@@ -140,8 +140,38 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     emit("\n")
 
 
+#: The configurations compared by the presets section: the two presets, and the core
+#: implementation's choices (cotangent, per-class log-normals and Gamma, plain sum).
+CONFIGS = [("default preset", ["--preset", "default"]),
+           ("paper preset", ["--preset", "paper"]),
+           ("core implementation", ["--preset", "default", "--eigen-model", "lognormal",
+                                    "--gamma-model", "class", "--vector-weight", "1"])]
+
+
+def section_presets(args: argparse.Namespace, cache: str, emit) -> None:
+    emit("## Presets side by side\n\n"
+         "`rmvm evaluate COLLECTION --methods rmvm --preset P`, 10-fold model-as-query, "
+         f"{args.repeats} repeat(s); the core implementation is the default preset with the "
+         "paper's statistics (per-class log-normals and Gamma, plain sum). Few-shot: "
+         "`--train-per-class 3 --repeats 10` on faust_5k.\n\n"
+         "| collection | protocol | " + " | ".join(c for c, _ in CONFIGS) + " |\n|---|---|"
+         + "---|" * len(CONFIGS) + "\n")
+    runs = [(name, "10-fold", ["--repeats", str(args.repeats)]) for name in COLLECTIONS]
+    runs.append(("faust_5k", "3 per class", ["--train-per-class", "3", "--repeats", "10"]))
+    for name, protocol, extra in runs:
+        cells = []
+        for _, flags in CONFIGS:
+            res, sec = run(["evaluate", str(args.data / name / "labels.csv"), "--methods",
+                            "rmvm", *flags, *extra, "--cache", cache, "--jobs", str(args.jobs)])
+            row = res["results"][0]
+            cells.append(f"{pm(row['map'], row['map_std'])} / "
+                         f"{pm(row['accuracy'], row['accuracy_std'])} ({sec:.0f} s)")
+        emit(f"| {name} | {protocol} | " + " | ".join(cells) + " |\n")
+    emit("\nCells: mAP / accuracy (%), mean ± std over repeats (wall time).\n\n")
+
+
 SECTIONS = {"core": section_core, "collections": section_collections, "cross": section_cross,
-            "transforms": section_transforms}
+            "transforms": section_transforms, "presets": section_presets}
 
 
 def main() -> None:

@@ -53,7 +53,8 @@ def test_components_are_separate_terms(synthetic_spectra):
     parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, components=c)
              .fit(spectra, labels).decision_function(spectra[:2])
              for c in ("both", "eigenvalues", "eigenvectors")}
-    np.testing.assert_allclose(parts["both"], parts["eigenvalues"] + parts["eigenvectors"],
+    w = RMVMClassifier().vector_weight  # the Gamma term's weight in the full score
+    np.testing.assert_allclose(parts["both"], parts["eigenvalues"] + w * parts["eigenvectors"],
                                rtol=1e-10)
 
 

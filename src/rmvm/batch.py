@@ -10,15 +10,13 @@ import dataclasses
 import logging
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-
-from tqdm.auto import tqdm
 
 from rmvm._errors import RMVMError
 from rmvm.cache import SpectrumCache, spectrum_key
 from rmvm.mesh import Mesh, load_mesh
+from rmvm.parallel import Backend, borrowed, make_backend
 from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, Spectrum, compute_spectrum, spectrum_settings
 
 logger = logging.getLogger(__name__)
@@ -61,6 +59,7 @@ def compute_spectra(
     components: str = "largest",
     sample_size: int = DEFAULT_SAMPLE_SIZE,
     mesh_hook: Callable[[Mesh], Mesh] | None = None,
+    backend: Backend | None = None,
 ) -> BatchResult:
     """Load each file and compute (or fetch from ``cache``) its spectrum.
 
@@ -72,7 +71,8 @@ def compute_spectra(
     cache : SpectrumCache, optional
         Look-ups and stores; ``None`` computes everything.
     jobs : int
-        Worker processes (``1``: in this process). Results do not depend on it.
+        Worker processes (``1``: in this process) when ``backend`` is not given. Results do
+        not depend on it.
     progress : bool
         Show a progress bar on standard error.
     components : {"largest", "refuse", "all"}
@@ -83,6 +83,10 @@ def compute_spectra(
         Applied to each loaded mesh before its spectrum is computed (e.g. a seeded
         transformation, ``functools.partial(apply_transform, spec="noise:2")``); must be
         picklable when ``jobs > 1``. The cache key is taken from the mesh it returns.
+    backend : rmvm.parallel.Backend, optional
+        Where the per-mesh tasks run (left open); overrides ``jobs``. Workers read the
+        files from their paths and use the cache folder, so both must be reachable from
+        every worker (a shared file system for a cluster).
 
     Returns
     -------
@@ -93,24 +97,17 @@ def compute_spectra(
            "cache_dir": str(cache.directory) if cache is not None else None,
            "mesh_hook": mesh_hook}
     result = BatchResult(spectra=[None] * len(paths))
-    bar = tqdm(total=len(paths), desc="spectra", unit="mesh", disable=not progress,
-               leave=False)
-    try:
-        if jobs <= 1 or len(paths) <= 1:
-            outcomes = ((i, _one(str(p), job)) for i, p in enumerate(paths))
-            for i, outcome in outcomes:
-                _record(result, i, outcome)
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = {pool.submit(_one, str(p), job): i for i, p in enumerate(paths)}
-                for fut in as_completed(futures):
-                    _record(result, futures[fut], fut.result())
-                    bar.update()
-    finally:
-        bar.close()
+    runner = borrowed(backend) if backend is not None else make_backend(max(1, int(jobs)))
+    with runner:
+        outcomes = runner.map(_one, [(str(p), job) for p in paths], desc="spectra",
+                              progress=progress, unit="mesh")
+    for i, outcome in enumerate(outcomes):
+        _record(result, i, outcome)
     for i in sorted(result.failures):
-        logger.error("%s", result.failures[i])
+        logger.info("failed: %s", result.failures[i])
+    if result.failures:
+        logger.warning("%d of %d meshes failed (BatchResult.failures names each)",
+                       len(result.failures), len(paths))
     return result
 
 

@@ -7,6 +7,7 @@ for collections, compute spectra once (``rmvm.batch.compute_spectra``, cached) a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from collections.abc import Sequence
@@ -20,9 +21,14 @@ from threadpoolctl import threadpool_limits
 from rmvm.matching import Matcher, make_matcher
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
+from rmvm.parallel import Backend, borrowed, chunks, make_backend
 from rmvm.spectrum import Spectrum, compute_spectrum, first_eigenpairs
+from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_pooled_lognormal
 
 logger = logging.getLogger(__name__)
+
+#: Parameters that say where the work runs, not what the model is (not saved with it).
+EXECUTION_PARAMS = ("n_jobs", "backend")
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
 # multithreaded BLAS only adds synchronisation there, and is 3-4x slower on a loaded
@@ -58,6 +64,26 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Floor of the log-normal spreads.
     priors : {"uniform", "empirical"}
         Class priors added to the log-densities in ``predict``/``predict_proba``.
+    eigen_model : {"pooled", "lognormal"}
+        ``"pooled"`` (default): class means with one covariance of the log-eigenvalues
+        shared by all classes, shrunk towards its diagonal
+        (:func:`rmvm.stats.fit_pooled_lognormal`); ``"lognormal"``: independent
+        log-normals per class and index (the paper's).
+    shrinkage : float, optional
+        Shrinkage of the pooled covariance; ``None``: Ledoit-Wolf.
+    gamma_model : {"pooled", "class"}
+        ``"pooled"`` (default): one Gamma fitted to the squared distances of all classes'
+        training meshes (each to its own centroid), shared by the classes; ``"class"``: a
+        Gamma per class (the paper's), which three training meshes cannot pin down.
+    vector_weight : float
+        Weight of the eigenvector (Gamma) term against the eigenvalue term in the score
+        (1: the paper's plain sum; default 0.5; :meth:`rmvm.model.ClassModel.score`).
+    n_jobs : int
+        Local worker processes for fitting (one task per class) and scoring (blocks of
+        meshes against every class) when ``backend`` is not given; ``1`` runs in this
+        process. Results do not depend on it (bit for bit).
+    backend : rmvm.parallel.Backend, optional
+        Where tasks run (e.g. :class:`rmvm.parallel.DaskBackend`); overrides ``n_jobs``.
 
     Attributes
     ----------
@@ -81,6 +107,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         fit_iter: int = 20,
         min_sigma: float = 1e-2,
         priors: str = "uniform",
+        eigen_model: str = "pooled",
+        shrinkage: float | None = None,
+        gamma_model: str = "pooled",
+        vector_weight: float = 0.5,
+        n_jobs: int = 1,
+        backend: Backend | None = None,
     ) -> None:
         self.laplacian = laplacian
         self.n_eigs = n_eigs
@@ -92,6 +124,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.fit_iter = fit_iter
         self.min_sigma = min_sigma
         self.priors = priors
+        self.eigen_model = eigen_model
+        self.shrinkage = shrinkage
+        self.gamma_model = gamma_model
+        self.vector_weight = vector_weight
+        self.n_jobs = n_jobs
+        self.backend = backend
 
     # -- fitting -------------------------------------------------------------------------
     def fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str]) -> RMVMClassifier:
@@ -111,6 +149,11 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"components must be one of {COMPONENTS}, got {self.components!r}")
         if self.priors not in ("uniform", "empirical"):
             raise ValueError(f"priors must be 'uniform' or 'empirical', got {self.priors!r}")
+        if self.gamma_model not in ("class", "pooled"):
+            raise ValueError(f"gamma_model must be 'class' or 'pooled', got {self.gamma_model!r}")
+        if self.eigen_model not in EIGEN_MODELS:
+            raise ValueError(f"eigen_model must be one of {EIGEN_MODELS}, "
+                             f"got {self.eigen_model!r}")
         spectra = self._spectra(X)
         labels = np.asarray([str(v) for v in y])
         if len(labels) != len(spectra):
@@ -122,16 +165,24 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError("training spectra were computed with different settings")
         self.spectrum_settings_ = dict(spectra[0].settings, n_eigs=int(self.n_eigs))
         self.classes_ = np.unique(labels)
-        matcher = self.matcher()
-        self.models_: list[ClassModel] = []
-        with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
-            for label in self.classes_:
-                members = [s for s, lab in zip(spectra, labels, strict=True) if lab == label]
-                self.models_.append(fit_class_model(
-                    members, str(label), matcher, correspondence=self.correspondence,
-                    max_iter=self.fit_iter, min_sigma=self.min_sigma,
-                    components=self.components,
-                ))
+        params = self._matcher_params()
+        tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
+                  str(label), params, self.correspondence, self.fit_iter, self.min_sigma,
+                  self.components) for label in self.classes_]
+        with self._backend() as backend:
+            self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
+                                                         unit="class")
+        if self.eigen_model == "pooled":
+            groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
+                                if lab == label]) for label in self.classes_]
+            fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
+                                        min_sigma=self.min_sigma)
+            self.models_ = [dataclasses.replace(m, eigen=f)
+                            for m, f in zip(self.models_, fits, strict=True)]
+            logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
+        if self.gamma_model == "pooled" and self.components != "eigenvalues":
+            gamma = fit_gamma(np.concatenate([m.train_distances for m in self.models_]))
+            self.models_ = [dataclasses.replace(m, gamma=gamma) for m in self.models_]
         counts = np.array([np.sum(labels == c) for c in self.classes_], dtype=np.float64)
         if self.priors == "empirical":
             self.log_prior_ = np.log(counts / counts.sum())
@@ -149,15 +200,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """
         check_is_fitted(self, "models_")
         spectra = self._spectra(X, check=True)
-        matcher = self.matcher()
-        out = np.empty((len(spectra), len(self.models_)))
-        with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
-            for i, spec in enumerate(spectra):
-                view = matcher.view(embedding_of(spec))
-                for j, model in enumerate(self.models_):
-                    out[i, j] = model.score(spec, matcher, components=self.components,
-                                            view=view, correspondence=self.correspondence)
-        return out
+        return self._score(spectra, self.models_)
 
     def predict_log_proba(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
         """Log posteriors ``log p(S_c | M)``, shape (n_meshes, n_classes)."""
@@ -196,20 +239,40 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"unknown class {label!r}; known: {list(self.classes_)}")
         model = self.models_[int(matches[0])]
         spectra = self._spectra(X, check=True)
-        matcher = self.matcher()
-        with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
-            scores = np.array([model.score(s, matcher, components=self.components,
-                                           correspondence=self.correspondence)
-                               for s in spectra])
+        scores = self._score(spectra, [model])[:, 0]
         return np.argsort(-scores, kind="stable").astype(np.int64), scores
 
     # -- helpers -------------------------------------------------------------------------
     def matcher(self) -> Matcher:
         """The matching strategy these parameters describe."""
-        params: dict = {"max_iter": self.match_iter}
+        return make_matcher(**self._matcher_params())
+
+    def _matcher_params(self) -> dict:
+        params: dict = {"name": self.matching, "max_iter": self.match_iter}
         if self.matching == "sampled":
             params["n_samples"] = self.n_samples
-        return make_matcher(self.matching, **params)
+        return params
+
+    def _backend(self) -> Backend:
+        """The given backend (left open), or one made from ``n_jobs`` (closed after use)."""
+        if self.backend is not None:
+            return borrowed(self.backend)
+        return make_backend(max(1, int(self.n_jobs)))
+
+    def _score(self, spectra: list[Spectrum], models: list[ClassModel]) -> np.ndarray:
+        """``out[i, j] = models[j].score(spectra[i])``, in blocks of meshes."""
+        params = self._matcher_params()
+        with self._backend() as backend:
+            blocks = chunks(len(spectra), 4 * backend.workers if backend.workers > 1 else 1)
+            parts = backend.map(
+                _score_task,
+                [([spectra[i] for i in block], models, params, self.components,
+                  self.correspondence, float(self.vector_weight)) for block in blocks],
+                desc="score", unit="block",
+            )
+        if not parts:
+            return np.empty((0, len(models)))
+        return np.concatenate(parts, axis=0)
 
     def _spectra(self, X: Sequence[Spectrum | Mesh], check: bool = False) -> list[Spectrum]:
         out = []
@@ -235,3 +298,47 @@ def _settings_key_of(settings: dict) -> str:
 
 def _settings_key(spectrum: Spectrum) -> str:
     return _settings_key_of(spectrum.settings)
+
+
+def posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
+    """Posteriors ``p(S_c | M)`` from log-densities (``decision_function``) and log priors.
+
+    Parameters
+    ----------
+    scores : numpy.ndarray, shape (n_meshes, n_classes)
+    log_prior : numpy.ndarray, shape (n_classes,)
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_meshes, n_classes)
+        Rows sum to 1.
+    """
+    joint = np.asarray(scores, dtype=np.float64) + log_prior
+    if joint.shape[0] == 0:
+        return joint
+    return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+
+
+def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,
+              correspondence: bool, fit_iter: int, min_sigma: float,
+              components: str) -> ClassModel:
+    """Task: learn one class (see :func:`rmvm.model.fit_class_model`)."""
+    with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
+        return fit_class_model(members, label, make_matcher(**matcher_params),
+                               correspondence=correspondence, max_iter=fit_iter,
+                               min_sigma=min_sigma, components=components)
+
+
+def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
+                components: str, correspondence: bool, vector_weight: float) -> np.ndarray:
+    """Task: ``log p(M | S)`` of a block of meshes against every model, shape (n, n_models)."""
+    matcher = make_matcher(**matcher_params)
+    out = np.empty((len(spectra), len(models)))
+    with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
+        for i, spec in enumerate(spectra):
+            view = matcher.view(embedding_of(spec))
+            for j, model in enumerate(models):
+                out[i, j] = model.score(spec, matcher, components=components, view=view,
+                                        correspondence=correspondence,
+                                        vector_weight=vector_weight)
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 
 from rmvm.matching import Embedding, Matcher, align_identity, procrustes
 from rmvm.spectrum import Spectrum
-from rmvm.stats import GammaFit, LogNormalFit, fit_gamma, fit_lognormal
+from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit, fit_gamma, fit_lognormal
 
 logger = logging.getLogger(__name__)
 
@@ -40,8 +40,10 @@ class ClassModel:
         Triangulation of the centroid's rows when the class was learnt in vertex
         correspondence (then a test mesh with the same digest is aligned row by row);
         ``""`` otherwise.
-    eigen : LogNormalFit
-        Per-index log-normal eigenvalue model (``exp(mu)`` is ``Lambda_0``).
+    eigen : LogNormalFit or PooledLogNormalFit
+        Eigenvalue model (``exp(mu)`` is ``Lambda_0``): per-index log-normals of this
+        class (the paper's), or a multivariate log-normal whose covariance is shared by
+        all classes (set by the classifier, :func:`rmvm.stats.fit_pooled_lognormal`).
     gamma : GammaFit
         Gamma model of the training meshes' squared distances to the centroid.
     train_distances : numpy.ndarray, shape (n_train,)
@@ -53,7 +55,7 @@ class ClassModel:
     label: str
     centroid: Embedding
     faces_digest: str
-    eigen: LogNormalFit
+    eigen: LogNormalFit | PooledLogNormalFit
     gamma: GammaFit
     train_distances: np.ndarray
     n_iter: int
@@ -84,12 +86,14 @@ class ClassModel:
         return matcher.match(view, matcher.view(self.centroid)).d2
 
     def score(self, spectrum: Spectrum, matcher: Matcher, *, components: str = "both",
-              view: Embedding | None = None, correspondence: bool = True) -> float:
+              view: Embedding | None = None, correspondence: bool = True,
+              vector_weight: float = 1.0) -> float:
         """``log p(M | class)`` (METHOD.md section 4), or one of its two terms.
 
         ``components="both"`` adds ``log Gamma(d^2; k, theta)`` and
         ``sum_i log LogNormal(lambda_i; mu_i, sigma_i)``; ``"eigenvalues"`` /
-        ``"eigenvectors"`` keep one term (ablations).
+        ``"eigenvectors"`` keep one term (ablations). ``vector_weight`` multiplies the
+        Gamma term of ``"both"`` (1: the paper's plain sum of log-densities).
         """
         _check_components(components)
         total = 0.0
@@ -97,7 +101,8 @@ class ClassModel:
             total += float(self.eigen.logpdf(spectrum.eigenvalues[: self.n_eigs]))
         if components in ("both", "eigenvectors"):
             d2 = self.distance(spectrum, matcher, view, correspondence=correspondence)
-            total += float(self.gamma.logpdf(d2))
+            weight = vector_weight if components == "both" else 1.0
+            total += weight * float(self.gamma.logpdf(d2))
         return total
 
 

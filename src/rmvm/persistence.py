@@ -20,10 +20,10 @@ import numpy as np
 from rmvm import __version__
 from rmvm._errors import ModelFileError
 from rmvm._npzio import read_npz, write_npz_atomic
-from rmvm.classifier import RMVMClassifier
+from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
 from rmvm.model import ClassModel
-from rmvm.stats import GammaFit, LogNormalFit
+from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit
 
 logger = logging.getLogger(__name__)
 
@@ -49,16 +49,22 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         arrays[f"c{i}.order"] = m.centroid.order
         arrays[f"c{i}.mu"] = m.eigen.mu
         arrays[f"c{i}.sigma"] = m.eigen.sigma
+        if isinstance(m.eigen, PooledLogNormalFit):
+            arrays[f"c{i}.cov"] = m.eigen.cov
         arrays[f"c{i}.train_distances"] = m.train_distances
         classes.append({
             "label": m.label, "faces_digest": m.faces_digest,
             "gamma_shape": m.gamma.shape, "gamma_scale": m.gamma.scale,
             "gamma_n": m.gamma.n_samples, "gamma_steps": m.gamma.newton_steps,
             "n_iter": m.n_iter, "converged": bool(m.converged),
+            **({"eigen_shrinkage": m.eigen.shrinkage}
+               if isinstance(m.eigen, PooledLogNormalFit) else {}),
         })
     meta = {
         "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "rmvm_version": __version__,
-        "params": classifier.get_params(), "spectrum_settings": classifier.spectrum_settings_,
+        "params": {k: v for k, v in classifier.get_params().items()
+                   if k not in EXECUTION_PARAMS},
+        "spectrum_settings": classifier.spectrum_settings_,
         "log_prior": [float(v) for v in classifier.log_prior_], "classes": classes,
     }
     return write_npz_atomic(path, arrays, meta)
@@ -120,6 +126,17 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             raise ValueError(f"class {i}: non-finite {name}")
     if np.any(sigma <= 0) or np.any(weights <= 0):
         raise ValueError(f"class {i}: non-positive sigma or weights")
+    if f"c{i}.cov" in arrays:
+        cov = get("cov").astype(np.float64)
+        if cov.shape != (p, p) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T):
+            raise ValueError(f"class {i}: eigenvalue covariance is not a finite symmetric "
+                             f"{p} x {p} matrix")
+        if np.linalg.eigvalsh(cov).min() <= 0:
+            raise ValueError(f"class {i}: eigenvalue covariance is not positive definite")
+        eigen = PooledLogNormalFit(mu.astype(np.float64), cov,
+                                   float(rec.get("eigen_shrinkage", 0.0)))
+    else:
+        eigen = LogNormalFit(mu.astype(np.float64), sigma.astype(np.float64))
     shape, scale = float(rec["gamma_shape"]), float(rec["gamma_scale"])
     if not (shape > 0 and scale > 0):
         raise ValueError(f"class {i}: non-positive Gamma parameters")
@@ -128,7 +145,7 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
         centroid=Embedding(values.astype(np.float64), weights.astype(np.float64),
                            order.astype(np.int64)),
         faces_digest=str(rec["faces_digest"]),
-        eigen=LogNormalFit(mu.astype(np.float64), sigma.astype(np.float64)),
+        eigen=eigen,
         gamma=GammaFit(shape, scale, int(rec["gamma_n"]), int(rec["gamma_steps"])),
         train_distances=get("train_distances").astype(np.float64),
         n_iter=int(rec["n_iter"]), converged=bool(rec["converged"]),

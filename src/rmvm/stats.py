@@ -8,10 +8,13 @@ score of METHOD.md section 4 is a plain sum. The paper's equations 11, 13 and 19
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 from scipy.special import digamma, gammaln, polygamma
+from sklearn.covariance import ledoit_wolf_shrinkage
 
 logger = logging.getLogger(__name__)
 
@@ -171,3 +174,118 @@ def fit_lognormal(eigenvalues: np.ndarray, *, min_sigma: float = 1e-2) -> LogNor
     mu = loglam.mean(axis=0)
     sigma = np.maximum(loglam.std(axis=0), min_sigma)
     return LogNormalFit(mu, sigma)
+
+
+#: Eigenvalue models: the paper's independent per-class log-normals, or one shared
+#: (pooled, shrunk) covariance of the log-eigenvalues across classes.
+EIGEN_MODELS = ("lognormal", "pooled")
+
+
+@dataclass(frozen=True)
+class PooledLogNormalFit:
+    """Multivariate log-normal eigenvalue model of one class with a covariance shared by
+    all classes (see :func:`fit_pooled_lognormal`).
+
+    Attributes
+    ----------
+    mu : numpy.ndarray, shape (p,)
+        Class mean of ``log lambda``.
+    cov : numpy.ndarray, shape (p, p)
+        Shared covariance of ``log lambda`` (symmetric positive definite).
+    shrinkage : float
+        Weight of the diagonal target in ``cov`` (0: the pooled sample covariance).
+    """
+
+    mu: np.ndarray
+    cov: np.ndarray
+    shrinkage: float
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Per-index standard deviations ``sqrt(diag(cov))``, shape (p,)."""
+        return np.sqrt(np.diag(self.cov))
+
+    def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
+        """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
+
+        Parameters
+        ----------
+        eigenvalues : array_like, shape (p,) or (n_meshes, p)
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (n_meshes,)
+        """
+        lam = np.asarray(eigenvalues, dtype=np.float64)
+        p = self.mu.shape[0]
+        if lam.shape[-1] != p:
+            raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
+        loglam = np.log(np.maximum(lam, np.finfo(float).tiny))
+        chol = np.linalg.cholesky(self.cov)
+        diff = np.atleast_2d(loglam - self.mu)
+        z = scipy.linalg.solve_triangular(chol, diff.T, lower=True)
+        out = (-0.5 * (z**2).sum(axis=0) - np.log(np.diag(chol)).sum()
+               - 0.5 * p * np.log(2 * np.pi) - np.atleast_2d(loglam).sum(axis=1))
+        return out if lam.ndim == 2 else out[0]
+
+
+def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | None = None,
+                         min_sigma: float = 1e-2) -> list[PooledLogNormalFit]:
+    """Class means of ``log lambda`` with one covariance pooled over all classes.
+
+    The within-class residuals of every class are pooled (divisor ``N - C``: unbiased), and
+    the covariance is shrunk towards its diagonal, ``(1 - a) S + a diag(S)``, with ``a``
+    from the Ledoit-Wolf formula (:func:`sklearn.covariance.ledoit_wolf_shrinkage`, on the
+    standardised residuals) unless ``shrinkage`` is given. Pooling is what makes a class
+    of two or three meshes usable: its own spread is not estimable, the collection's is;
+    the off-diagonal terms capture that neighbouring eigenvalues move together.
+
+    Parameters
+    ----------
+    groups : sequence of numpy.ndarray, each shape (n_c, p)
+        Positive eigenvalues of each class's training meshes.
+    shrinkage : float in [0, 1], optional
+    min_sigma : float
+        Floor of the per-index standard deviations (log units), as in
+        :func:`fit_lognormal`; also what a collection of one mesh per class gets.
+
+    Returns
+    -------
+    list of PooledLogNormalFit
+        One per group, in order, sharing ``cov``.
+    """
+    logs = []
+    for lam in groups:
+        lam = np.asarray(lam, dtype=np.float64)
+        if lam.ndim != 2 or lam.shape[0] == 0:
+            raise ValueError("every group needs an (n_meshes, p) array with n_meshes >= 1")
+        if np.any(~np.isfinite(lam)) or np.any(lam <= 0):
+            raise ValueError("eigenvalues must be finite and positive")
+        logs.append(np.log(lam))
+    p = logs[0].shape[1]
+    if any(g.shape[1] != p for g in logs):
+        raise ValueError("groups have different numbers of eigenvalues")
+    mus = [g.mean(axis=0) for g in logs]
+    resid = np.concatenate([g - m for g, m in zip(logs, mus, strict=True)])
+    dof = resid.shape[0] - len(logs)
+    if dof < 1:
+        cov = np.diag(np.full(p, min_sigma**2))
+        a = 1.0
+    else:
+        s = resid.T @ resid / dof
+        sd = np.sqrt(np.maximum(np.diag(s), min_sigma**2))
+        if shrinkage is None:
+            a = float(ledoit_wolf_shrinkage(resid / sd, assume_centered=True))
+            a = a if np.isfinite(a) else 1.0  # no spread at all: nothing to correlate
+        else:
+            a = float(shrinkage)
+        if not 0.0 <= a <= 1.0:
+            raise ValueError(f"shrinkage must be in [0, 1], got {a}")
+        corr = s / np.outer(sd, sd)
+        np.fill_diagonal(corr, 1.0)  # the floored variances
+        corr = (1.0 - a) * corr + a * np.eye(p)
+        if np.linalg.eigvalsh(corr).min() <= 1e-10:
+            raise ValueError(f"the pooled covariance is singular ({dof} residual degrees of "
+                             f"freedom for {p} eigenvalues): use a shrinkage above 0")
+        cov = corr * np.outer(sd, sd)
+    return [PooledLogNormalFit(m, cov, a) for m in mus]

@@ -13,13 +13,19 @@ Exit codes
 2  usage error (argparse).
 3  finished, but some meshes failed (each named on standard error; the others' results are
    printed). ``--strict`` turns any failed mesh into exit code 1 with no results.
+130  interrupted (Ctrl-C, SIGINT): the one line ``rmvm: interrupted`` on standard error, no
+   results. Cache entries already written are complete (atomic writes) and are reused by
+   the next run; with ``--jobs N`` the meshes being solved are finished first.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Callable, Sequence
 
 from rmvm import __version__
 from rmvm._errors import RMVMError
@@ -31,10 +37,16 @@ from rmvm.cli._common import (
     EXIT_USAGE,
     CommandError,
     UsageError,
+    apply_preset,
+    close_backend,
     configure_logging,
 )
 
-__all__ = ["EXIT_ERROR", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "build_parser", "main"]
+__all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE",
+           "build_parser", "main"]
+
+#: Exit code after Ctrl-C (SIGINT): 128 + 2, as shells report a SIGINT death.
+EXIT_INTERRUPTED = 130
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -42,6 +54,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose - args.quiet)
+    apply_preset(args)
+    previous = _interrupt_this_process_only()
     try:
         return int(args.func(args) or EXIT_OK)
     except UsageError as exc:
@@ -52,7 +66,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_ERROR
     except KeyboardInterrupt:
         sys.stderr.write("rmvm: interrupted\n")
-        return 130
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+        close_backend(args)
+
+
+def _interrupt_this_process_only() -> Callable | int | None:
+    """Make SIGINT a KeyboardInterrupt in this process only; returns the previous handler.
+
+    A terminal's Ctrl-C reaches the whole process group, so the ``--jobs`` workers (forked
+    with this handler) get it too. A worker killed mid-task breaks the process pool: the
+    workers print tracebacks and the exit can hang. With this handler a worker ignores the
+    signal and finishes its mesh, while this process raises ``KeyboardInterrupt`` as usual.
+    ``None`` (nothing changed) off the main thread, or when SIGINT was not the default.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return None  # ignored, or someone else's handler: leave it alone
+    pid = os.getpid()
+
+    def handler(signum: int, frame: object) -> None:
+        if os.getpid() == pid:
+            raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGINT, handler)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,7 +19,10 @@ from rmvm.datasets import load_dataset
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
 from rmvm.model import COMPONENTS
+from rmvm.parallel import Backend, make_backend
+from rmvm.presets import PRESETS
 from rmvm.spectrum import spectrum_settings
+from rmvm.stats import EIGEN_MODELS
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
 
@@ -35,10 +38,16 @@ class UsageError(CommandError):
 def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
     g = p.add_argument_group("spectra")
     if operator:
-        g.add_argument("--laplacian", choices=sorted(OPERATORS), default="cotangent",
-                       help="discrete Laplace-Beltrami operator (default: cotangent)")
-        g.add_argument("-p", "--n-eigs", type=int, default=20,
-                       help="number of non-trivial eigenpairs (default 20)")
+        g.add_argument("--preset", choices=sorted(PRESETS), default="default",
+                       help="a named set of choices (operator, p, eigenvalue model, term "
+                       "weight) that explicit options override: 'paper' (Gasparetto & "
+                       "Torsello's) or 'default' (the best measured)")
+        g.add_argument("--laplacian", choices=sorted(OPERATORS), default=None,
+                       help="discrete Laplace-Beltrami operator (preset default: "
+                       f"{PRESETS['default']['laplacian']}; paper: belkin)")
+        g.add_argument("-p", "--n-eigs", type=int, default=None,
+                       help="number of non-trivial eigenpairs (preset default: "
+                       f"{PRESETS['default']['n_eigs']})")
         g.add_argument("--t", type=float, help="Belkin kernel parameter t (default: squared "
                        "mean edge length of the unit-area mesh)")
         g.add_argument("--rho", type=float, help="Belkin truncation radius in units of "
@@ -49,20 +58,69 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
     g.add_argument("--cache", type=Path, default=None,
                    help=f"spectra cache folder (default: {default_cache_dir()})")
     g.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
-    g.add_argument("--jobs", type=int, default=1, help="parallel eigensolves (default 1)")
     g.add_argument("--strict", action="store_true", help="any failed mesh is fatal")
+    execution_args(p)
+
+
+def execution_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("execution (results do not depend on it)")
+    g.add_argument("--jobs", type=int, default=1,
+                   help="local worker processes for spectra, class fitting and scoring "
+                   "(default 1: this process; 0: one per core)")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a dask.distributed cluster, e.g. tcp://host:8786 "
+                   "(pip install 'rmvm[distributed]')")
+    g.add_argument("--dask-local", type=int, metavar="N",
+                   help="start a local Dask cluster of N single-threaded workers")
+
+
+def backend_of(args: argparse.Namespace) -> Backend:
+    """The execution backend of ``--jobs``/``--scheduler``/``--dask-local``, made once per
+    command (closed by :func:`close_backend`)."""
+    backend = getattr(args, "_backend", None)
+    if backend is None:
+        if args.scheduler is not None and args.dask_local is not None:
+            raise UsageError("give --scheduler or --dask-local, not both")
+        if args.dask_local is not None and args.dask_local < 1:
+            raise UsageError("--dask-local needs at least 1 worker")
+        backend = make_backend(args.jobs, scheduler=args.scheduler,
+                               dask_local=args.dask_local)
+        args._backend = backend
+    return backend
+
+
+def close_backend(args: argparse.Namespace) -> None:
+    """Release the pool or cluster :func:`backend_of` started, if any."""
+    backend = getattr(args, "_backend", None)
+    if backend is not None:
+        backend.close()
+        args._backend = None
 
 
 def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
-    g.add_argument("--matching", choices=sorted(MATCHERS), default="sampled",
+    g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (default: sampled)")
-    g.add_argument("--n-samples", type=int, default=300,
+    g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh for the sampled strategy (default 300)")
     g.add_argument("--components", choices=COMPONENTS, default="both",
                    help="score terms: both, or one of them for ablations")
     g.add_argument("--no-correspondence", action="store_true",
                    help="match every mesh even when meshes share a triangulation")
+    g.add_argument("--eigen-model", choices=EIGEN_MODELS, default=None,
+                   help="eigenvalue model: per-class log-normals (the paper's) or class "
+                   "means with a pooled, shrunk covariance (preset default: "
+                   f"{PRESETS['default']['eigen_model']})")
+    g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
+                   help="Gamma of the squared distances: per class (the paper's) or one "
+                   "fitted to all classes' distances (preset default: "
+                   f"{PRESETS['default']['gamma_model']})")
+    g.add_argument("--vector-weight", type=float, default=None,
+                   help="weight of the eigenvector (Gamma) term against the eigenvalue "
+                   "term (1: the paper's plain sum; preset default: "
+                   f"{PRESETS['default']['vector_weight']:g})")
+    g.add_argument("--shrinkage", type=float,
+                   help="pooled covariance shrinkage in [0, 1] (default: Ledoit-Wolf)")
 
 
 def protocol_args(p: argparse.ArgumentParser, folds: int | None = 10) -> None:
@@ -76,6 +134,14 @@ def protocol_args(p: argparse.ArgumentParser, folds: int | None = 10) -> None:
 def output_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def apply_preset(args: argparse.Namespace) -> None:
+    """Fill every option left unset (``None``) from ``--preset`` (``default`` if absent)."""
+    values = PRESETS[getattr(args, "preset", None) or "default"]
+    for key, value in values.items():
+        if hasattr(args, key) and getattr(args, key) is None:
+            setattr(args, key, value)
 
 
 def settings_from_args(args: argparse.Namespace) -> dict:
@@ -93,7 +159,9 @@ def classifier_from_args(args: argparse.Namespace) -> RMVMClassifier:
     return RMVMClassifier(
         laplacian=args.laplacian, n_eigs=args.n_eigs, matching=args.matching,
         n_samples=args.n_samples, components=args.components,
-        correspondence=not args.no_correspondence,
+        correspondence=not args.no_correspondence, eigen_model=args.eigen_model,
+        shrinkage=args.shrinkage, gamma_model=args.gamma_model,
+        vector_weight=args.vector_weight, backend=backend_of(args),
     )
 
 
@@ -116,7 +184,8 @@ def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict
     batch = compute_spectra(
         paths, laplacian=settings["laplacian"], n_eigs=settings["n_eigs"],
         laplacian_params=settings["laplacian_params"], normalize=settings["normalize"],
-        cache=cache, jobs=max(1, args.jobs), progress=show_progress(args), mesh_hook=mesh_hook,
+        cache=cache, progress=show_progress(args), mesh_hook=mesh_hook,
+        backend=backend_of(args),
     )
     if batch.failures:
         for i in sorted(batch.failures):

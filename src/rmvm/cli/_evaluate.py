@@ -67,6 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
                    "comma-separated or repeated); training stays on the clean meshes")
     p.add_argument("--report", type=Path, help="write results.json, summary.md and figures here")
+    p.add_argument("--train-per-class", type=int, metavar="K",
+                   help="few-shot protocol: each repeat trains on K random meshes per class "
+                   "and tests the others (instead of --folds)")
     spectrum_args(p)
     model_args(p)
     protocol_args(p)
@@ -81,7 +84,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     model_args(p)
     protocol_args(p, folds=None)
     output_args(p)
-    p.set_defaults(func=cmd_demo, methods=None, transform=[], report=None)
+    p.set_defaults(func=cmd_demo, methods=None, transform=[], report=None,
+                   train_per_class=None)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -111,9 +115,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise UsageError("give a DATASET, or --train A --test B")
         dataset = load_dataset(args.dataset)
         batch = load_spectra(args, dataset.paths, settings)
-        results, retrieval = _kfold(args, methods, dataset, batch, args.folds)
-        name, batches = str(args.dataset), [batch]
-        failures = failure_rows(batch, dataset.paths)
+        results, retrieval, transformed = _kfold(args, methods, dataset, batch, args.folds)
+        name, batches = str(args.dataset), [batch, *(tb for _, tb in transformed)]
+        ok_paths = [dataset.paths[i] for i in batch.ok]
+        failures = failure_rows(batch, dataset.paths) + [
+            {**row, "transform": spec} for spec, tb in transformed
+            for row in failure_rows(tb, ok_paths)]
         primary = (*_usable(batch, dataset), [dataset.paths[i] for i in batch.ok])
     seconds = time.perf_counter() - start
     report_results(args, results, retrieval, batches, failures, seconds, name)
@@ -140,8 +147,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
             args.cache = root / "cache"  # keep the demo self-contained
         batch = load_spectra(args, dataset.paths, settings_from_args(args))
         methods = methods_from_args(args)
-        results, retrieval = _kfold(args, methods, dataset, batch, args.folds
-                                    or min(10, args.poses))
+        results, retrieval, _ = _kfold(args, methods, dataset, batch, args.folds
+                                       or min(10, args.poses))
         # The saved-model round trip: fit on everything, save, load, predict.
         spectra = [batch.spectra[i] for i in batch.ok]
         clf = classifier_from_args(args).fit(spectra, [dataset.labels[i] for i in batch.ok])
@@ -200,19 +207,29 @@ def transform_specs(items: Sequence[str]) -> list[str]:
 
 def _kfold(args: argparse.Namespace, methods: dict[str, Method], dataset: Dataset,
            batch: BatchResult, folds: int
-           ) -> tuple[dict[str, dict[str, EvaluationResult]], dict[str, dict[str, dict]]]:
+           ) -> tuple[dict[str, dict[str, EvaluationResult]], dict[str, dict[str, dict]],
+                      list[tuple[str, BatchResult]]]:
+    """Results, mesh-as-query retrieval, and the batch of each transformed test set."""
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
     labels = [dataset.labels[i] for i in ok]
     test_sets: dict[str, list[Spectrum | None]] = {CLEAN: spectra}
+    transformed: list[tuple[str, BatchResult]] = []
     for spec in transform_specs(args.transform):
         hook = functools.partial(apply_transform, spec_or_name=spec, seed=args.seed)
         tb = load_spectra(args, [dataset.paths[i] for i in ok], settings_from_args(args),
                           mesh_hook=hook, allow_empty=True)
         test_sets[spec] = tb.spectra
-    results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
-                                n_repeats=args.repeats, seed=args.seed,
-                                progress=show_progress(args))
+        transformed.append((spec, tb))
+    try:
+        results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
+                                    n_repeats=args.repeats, seed=args.seed,
+                                    progress=show_progress(args),
+                                    train_per_class=args.train_per_class)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.train_per_class is not None:  # training meshes are never tested: no mesh-as-query
+        return results, {t: {} for t in results}, transformed
     fitted = {m: method.clone().fit(spectra, labels) for m, method in methods.items()
               if has_descriptors(method)}  # one fit per descriptor method for all test sets
     retrieval = {
@@ -220,7 +237,7 @@ def _kfold(args: argparse.Namespace, methods: dict[str, Method], dataset: Datase
                              fitted=fitted.get(m))
             for m, res in by_method.items()}
         for t, by_method in results.items()}
-    return results, retrieval
+    return results, retrieval, transformed
 
 
 # -- output -------------------------------------------------------------------------------
@@ -242,7 +259,8 @@ def report_results(args: argparse.Namespace, results: dict[str, dict[str, Evalua
         "results": rows, "wall_seconds": seconds, "n_meshes": n_meshes,
         "n_cached": sum(b.n_cached for b in batches),
         "protocol": {"n_folds": first["n_folds"], "n_repeats": first["n_repeats"],
-                     "seed": first["seed"]},
+                     "seed": first["seed"],
+                     "train_per_class": getattr(args, "train_per_class", None)},
         "settings": {"laplacian": args.laplacian, "n_eigs": args.n_eigs,
                      "matching": args.matching, "n_samples": args.n_samples,
                      "components": args.components},
@@ -252,7 +270,9 @@ def report_results(args: argparse.Namespace, results: dict[str, dict[str, Evalua
         out_json(summary)
         return
     out(f"dataset: {name}  ({n_meshes} meshes, {len(first['classes'])} classes)\n")
-    out(f"protocol: {first['n_folds']}-fold x {first['n_repeats']} repeat(s), seed "
+    few = getattr(args, "train_per_class", None)
+    scheme = f"{few} training meshes per class" if few else f"{first['n_folds']}-fold"
+    out(f"protocol: {scheme} x {first['n_repeats']} repeat(s), seed "
         f"{first['seed']}; laplacian={args.laplacian} p={args.n_eigs} matching={args.matching}"
         f" n_samples={args.n_samples}\n")
     header = (f"{'method':<18} {'test set':<13} {'mAP':>13} {'accuracy':>13}   mesh-as-query:"

@@ -9,10 +9,11 @@ import numpy as np
 
 from rmvm import __version__
 from rmvm.cache import default_cache_dir
-from rmvm.classifier import RMVMClassifier
+from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.cli._common import EXIT_OK, out, out_json, output_args
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
+from rmvm.presets import PRESETS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +33,9 @@ def cmd_info(args: argparse.Namespace) -> int:
         "scipy": scipy.__version__, "scikit-learn": sklearn.__version__,
         "trimesh": trimesh.__version__, "cache_dir": str(default_cache_dir()),
         "laplacians": sorted(OPERATORS), "matching": sorted(MATCHERS),
-        "defaults": {k: v for k, v in RMVMClassifier().get_params().items()},
+        "defaults": {k: v for k, v in RMVMClassifier().get_params().items()
+                     if k not in EXECUTION_PARAMS},
+        "presets": PRESETS,
     }
     if args.json:
         out_json(info)

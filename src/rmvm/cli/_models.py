@@ -8,8 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rmvm.classifier import posteriors
 from rmvm.cli._common import (
     CommandError,
+    backend_of,
     classifier_from_args,
     exit_code_for,
     failure_rows,
@@ -83,13 +85,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
-    clf = load_model(args.model)
+    clf = load_model(args.model).set_params(backend=backend_of(args))
     paths, labels = resolve_inputs(args.inputs)
     batch = load_spectra(args, paths, clf.spectrum_settings_)
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
-    proba = clf.predict_proba(spectra) if spectra else np.zeros((0, len(clf.classes_)))
-    scores = clf.decision_function(spectra) if spectra else proba
+    scores = clf.decision_function(spectra) if spectra else np.zeros((0, len(clf.classes_)))
+    proba = posteriors(scores, clf.log_prior_)
     pred = clf.classes_[np.argmax(scores + clf.log_prior_, axis=1)] if spectra else []
     rows = [{"path": str(paths[i]), "predicted": str(pred[k]),
              "probability": float(proba[k].max()),
@@ -111,7 +113,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
 
 def cmd_retrieve(args: argparse.Namespace) -> int:
-    clf = load_model(args.model)
+    clf = load_model(args.model).set_params(backend=backend_of(args))
     if str(args.label) not in set(map(str, clf.classes_)):
         raise CommandError(f"unknown class {args.label!r}; the model has "
                            f"{', '.join(map(str, clf.classes_))}")

@@ -143,6 +143,35 @@ def kfold_splits(
     return out
 
 
+def few_shot_split(
+    labels: Sequence[str], train_per_class: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """``train_per_class`` random training meshes per class; all the others are tested.
+
+    Returns
+    -------
+    (train_indices, test_indices)
+        Sorted int64 arrays partitioning ``range(len(labels))``.
+
+    Raises
+    ------
+    ValueError
+        When a class has no more than ``train_per_class`` meshes (nothing left to test).
+    """
+    if train_per_class < 1:
+        raise ValueError(f"train_per_class must be at least 1, got {train_per_class}")
+    labels = np.asarray([str(v) for v in labels])
+    train = []
+    for label in np.unique(labels):
+        members = np.flatnonzero(labels == label)
+        if members.size <= train_per_class:
+            raise ValueError(f"class {str(label)!r} has {members.size} meshes: not enough to "
+                             f"train on {train_per_class} and test the others")
+        train.append(rng.choice(members, size=train_per_class, replace=False))
+    train_idx = np.sort(np.concatenate(train)).astype(np.int64)
+    return train_idx, np.setdiff1d(np.arange(len(labels)), train_idx).astype(np.int64)
+
+
 def evaluate(
     spectra: Sequence[Spectrum],
     labels: Sequence[str],
@@ -153,6 +182,7 @@ def evaluate(
     seed: int = 0,
     progress: bool = False,
     test_spectra: Sequence[Spectrum] | None = None,
+    train_per_class: int | None = None,
 ) -> EvaluationResult:
     """Run the k-fold protocol of METHOD.md section 5 for one RMVM classifier.
 
@@ -173,6 +203,10 @@ def evaluate(
         Progress bar on standard error, one step per fold.
     test_spectra : sequence of Spectrum, optional
         What is tested in place of ``spectra[i]`` (e.g. a transformed copy of mesh ``i``).
+    train_per_class : int, optional
+        Few-shot protocol instead of k-fold: each repeat trains on this many random meshes
+        per class (seeded, :func:`few_shot_split`) and tests all the others; ``n_folds``
+        is then ignored (reported as 0).
 
     Returns
     -------
@@ -182,7 +216,7 @@ def evaluate(
     method = RMVMMethod(**template.get_params())
     return compare(spectra, labels, {method.name: method}, n_folds=n_folds,
                    n_repeats=n_repeats, seed=seed, progress=progress,
-                   test_spectra=test_spectra)[method.name]
+                   test_spectra=test_spectra, train_per_class=train_per_class)[method.name]
 
 
 def compare(
@@ -195,6 +229,7 @@ def compare(
     seed: int = 0,
     progress: bool = False,
     test_spectra: Sequence[Spectrum] | None = None,
+    train_per_class: int | None = None,
 ) -> dict[str, EvaluationResult]:
     """Run the k-fold protocol for several methods on the same folds.
 
@@ -208,7 +243,8 @@ def compare(
     """
     tests = {"": spectra if test_spectra is None else test_spectra}
     return compare_test_sets(spectra, labels, methods, tests, n_folds=n_folds,
-                             n_repeats=n_repeats, seed=seed, progress=progress)[""]
+                             n_repeats=n_repeats, seed=seed, progress=progress,
+                             train_per_class=train_per_class)[""]
 
 
 def compare_test_sets(
@@ -221,13 +257,15 @@ def compare_test_sets(
     n_repeats: int = 1,
     seed: int = 0,
     progress: bool = False,
+    train_per_class: int | None = None,
 ) -> dict[str, dict[str, EvaluationResult]]:
     """The k-fold protocol with several versions of the test meshes, one fit per fold.
 
     Each fold trains every method once on ``spectra`` and tests it on each test set
     (``test_sets[name][i]`` stands for mesh ``i``: e.g. its transformed copies at several
     strengths; ``None`` where that copy could not be made, which leaves it untested), so
-    all versions are compared on the same models.
+    all versions are compared on the same models. ``train_per_class`` switches to the
+    few-shot protocol (see :func:`evaluate`).
 
     Returns
     -------
@@ -247,16 +285,21 @@ def compare_test_sets(
     sizes = {c: int(np.sum(labels == c)) for c in classes}
     if any(n < 2 for n in sizes.values()):
         raise ValueError("every class needs at least 2 meshes (one to train, one to test)")
+    if train_per_class is not None:
+        n_folds = 0
     small = [c for c, n in sizes.items() if n < n_folds]
     if small:
         logger.warning("%d classes have fewer meshes than the %d folds (%s): some folds test "
                        "none of their meshes", len(small), n_folds, ", ".join(small[:5]))
     accs = {(t, m): _Accumulator(m, classes, n_repeats, len(labels))
             for t in test_sets for m in methods}
-    bar = tqdm(total=n_folds * n_repeats * len(methods), desc="folds", unit="fold",
+    bar = tqdm(total=max(n_folds, 1) * n_repeats * len(methods), desc="folds", unit="fold",
                disable=not progress, leave=False)
     for r in range(n_repeats):
-        for train, test in kfold_splits(labels, n_folds, np.random.default_rng(seed + r)):
+        rng = np.random.default_rng(seed + r)
+        splits = (kfold_splits(labels, n_folds, rng) if train_per_class is None
+                  else [few_shot_split(labels, train_per_class, rng)])
+        for train, test in splits:
             for m, template in methods.items():
                 if test.size:
                     t0 = time.perf_counter()

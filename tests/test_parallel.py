@@ -1,0 +1,89 @@
+"""Execution backends: every backend gives the serial results bit for bit."""
+
+import copy
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+
+from rmvm.classifier import RMVMClassifier
+from rmvm.parallel import ProcessBackend, SerialBackend, borrowed, chunks, make_backend
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _fails(x: int) -> int:
+    raise RuntimeError(f"task {x} failed")
+
+
+def test_chunks_cover_range_in_order():
+    for n in (0, 1, 5, 17):
+        for k in (1, 3, 8, 40):
+            parts = chunks(n, k)
+            assert [i for part in parts for i in part] == list(range(n))
+            assert all(len(part) > 0 for part in parts)
+            assert len(parts) == min(k, n)
+            if parts:
+                sizes = [len(part) for part in parts]
+                assert max(sizes) - min(sizes) <= 1
+
+
+def test_make_backend_kinds():
+    assert isinstance(make_backend(1), SerialBackend)
+    with make_backend(2) as backend:
+        assert isinstance(backend, ProcessBackend) and backend.workers == 2
+    assert make_backend(0).workers >= 1
+    with pytest.raises(ValueError, match="at least 1"):
+        ProcessBackend(0)
+
+
+def test_process_map_keeps_task_order_and_raises_task_errors():
+    with ProcessBackend(2) as backend:
+        assert backend.map(_square, [(i,) for i in range(23)]) == [i * i for i in range(23)]
+        with pytest.raises(RuntimeError, match="task 1 failed"):
+            backend.map(_fails, [(1,), (1,)])
+        # the pool survives a failed map
+        assert backend.map(_square, [(3,), (4,)]) == [9, 16]
+
+
+def test_backend_is_shared_not_copied():
+    backend = ProcessBackend(2)
+    assert copy.deepcopy(backend) is backend
+    clf = RMVMClassifier(backend=backend)
+    assert clone(clf).backend is backend
+    wrapped = borrowed(backend)
+    with wrapped:
+        wrapped.map(_square, [(1,), (2,)])
+    assert backend._pool is not None  # a borrowed backend is not closed
+    backend.close()
+    assert backend._pool is None
+
+
+@pytest.mark.parametrize("matching", ["sampled", "exact"])
+def test_parallel_fit_and_scores_equal_serial(synthetic_spectra, matching):
+    spectra, labels = synthetic_spectra
+    train = [i for i in range(len(labels)) if i % 3 != 0]
+    test = [i for i in range(len(labels)) if i % 3 == 0]
+    params = dict(n_eigs=8, matching=matching, n_samples=80)
+    serial = RMVMClassifier(**params).fit([spectra[i] for i in train],
+                                          [labels[i] for i in train])
+    with ProcessBackend(2) as backend:
+        par = RMVMClassifier(**params, backend=backend).fit([spectra[i] for i in train],
+                                                           [labels[i] for i in train])
+        scores = par.decision_function([spectra[i] for i in test])
+        order, ranked = par.rank([spectra[i] for i in test], par.classes_[1])
+    for a, b in zip(serial.models_, par.models_, strict=True):
+        assert a.label == b.label
+        np.testing.assert_array_equal(a.centroid.values, b.centroid.values)
+        np.testing.assert_array_equal(a.train_distances, b.train_distances)
+        assert (a.gamma.shape, a.gamma.scale) == (b.gamma.shape, b.gamma.scale)
+    expected = serial.decision_function([spectra[i] for i in test])
+    np.testing.assert_array_equal(scores, expected)
+    np.testing.assert_array_equal(ranked, expected[:, 1])
+    # n_jobs makes its own pool, with the same result
+    again = RMVMClassifier(**params, n_jobs=2).fit([spectra[i] for i in train],
+                                                   [labels[i] for i in train])
+    np.testing.assert_array_equal(again.decision_function([spectra[i] for i in test]),
+                                  expected)

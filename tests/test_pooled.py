@@ -1,0 +1,97 @@
+"""Pooled eigenvalue model, Gamma-term weight and the few-shot split."""
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from rmvm.classifier import RMVMClassifier
+from rmvm.evaluation.protocol import few_shot_split
+from rmvm.persistence import load_model, save_model
+from rmvm.stats import PooledLogNormalFit, fit_pooled_lognormal
+
+
+def _groups(rng, cov, means, n):
+    return [np.exp(rng.multivariate_normal(m, cov, size=n)) for m in means]
+
+
+def test_pooled_fit_recovers_shared_covariance_and_means():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(4, 4))
+    cov = 0.01 * (a @ a.T + 0.5 * np.eye(4))
+    means = [np.log([2.0, 5.0, 9.0, 14.0]) + 0.3 * k for k in range(5)]
+    fits = fit_pooled_lognormal(_groups(rng, cov, means, 4000), shrinkage=0.0)
+    assert len(fits) == 5
+    for fit, m in zip(fits, means, strict=True):
+        np.testing.assert_allclose(fit.mu, m, atol=0.01)
+        assert fit.cov is fits[0].cov  # one shared matrix
+    np.testing.assert_allclose(fits[0].cov, cov, rtol=0.08, atol=2e-4)
+
+
+def test_ledoit_wolf_shrinkage_is_small_for_plenty_of_data_and_large_for_little():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(6, 6))
+    cov = 0.01 * (a @ a.T + np.eye(6))
+    means = [np.zeros(6) + k for k in range(3)]
+    many = fit_pooled_lognormal(_groups(rng, cov, means, 2000))[0].shrinkage
+    few = fit_pooled_lognormal(_groups(rng, cov, means, 3))[0].shrinkage
+    assert 0.0 <= many < 0.05 < few <= 1.0
+
+
+def test_pooled_logpdf_is_the_multivariate_lognormal_density():
+    rng = np.random.default_rng(2)
+    cov = np.array([[0.02, 0.01], [0.01, 0.03]])
+    fit = PooledLogNormalFit(np.log([3.0, 7.0]), cov, 0.0)
+    lam = np.exp(rng.multivariate_normal(fit.mu, cov, size=5))
+    expected = multivariate_normal(fit.mu, cov).logpdf(np.log(lam)) - np.log(lam).sum(axis=1)
+    np.testing.assert_allclose(fit.logpdf(lam), expected, rtol=1e-12)
+    assert fit.logpdf(lam[0]) == pytest.approx(expected[0], rel=1e-12)
+    np.testing.assert_allclose(fit.sigma, np.sqrt([0.02, 0.03]))
+    with pytest.raises(ValueError, match="the model has 2"):
+        fit.logpdf(np.ones(3))
+
+
+def test_pooled_fit_with_one_mesh_per_class_and_identical_meshes_stays_finite():
+    one = fit_pooled_lognormal([np.array([[1.0, 2.0, 3.0]]), np.array([[2.0, 3.0, 4.0]])])
+    np.testing.assert_allclose(np.diag(one[0].cov), 1e-4)  # min_sigma**2, no data for more
+    same = fit_pooled_lognormal([np.tile([1.0, 2.0, 3.0], (4, 1)),
+                                 np.tile([2.0, 3.0, 4.0], (3, 1))])
+    assert np.all(np.isfinite(same[0].logpdf(np.array([1.0, 2.0, 3.0]))))
+    assert np.linalg.eigvalsh(same[0].cov).min() > 0
+    with pytest.raises(ValueError, match="positive"):
+        fit_pooled_lognormal([np.array([[1.0, -2.0]])])
+
+
+def test_few_shot_split_is_seeded_and_stratified():
+    labels = np.repeat(["a", "b", "c"], [5, 4, 6])
+    train, test = few_shot_split(labels, 3, np.random.default_rng(0))
+    assert sorted(np.concatenate([train, test]).tolist()) == list(range(15))
+    for c in "abc":
+        assert int(np.sum(labels[train] == c)) == 3
+    again = few_shot_split(labels, 3, np.random.default_rng(0))
+    np.testing.assert_array_equal(again[0], train)
+    other = few_shot_split(labels, 3, np.random.default_rng(1))
+    assert not np.array_equal(other[0], train)
+    with pytest.raises(ValueError, match="class 'b' has 4 meshes"):
+        few_shot_split(labels, 4, np.random.default_rng(0))
+
+
+def test_classifier_pooled_model_weight_and_round_trip(synthetic_spectra, tmp_path):
+    spectra, labels = synthetic_spectra
+    train = [i for i in range(len(labels)) if i % 3 != 0]
+    test = [spectra[i] for i in range(len(labels)) if i % 3 == 0]
+    params = dict(n_eigs=8, n_samples=80, eigen_model="pooled", vector_weight=1.0)
+    clf = RMVMClassifier(**params).fit([spectra[i] for i in train], [labels[i] for i in train])
+    assert all(isinstance(m.eigen, PooledLogNormalFit) for m in clf.models_)
+    assert clf.models_[0].eigen.cov is clf.models_[1].eigen.cov
+    both = clf.decision_function(test)
+    eig = clf.set_params(components="eigenvalues").decision_function(test)
+    vec = clf.set_params(components="eigenvectors").decision_function(test)
+    np.testing.assert_allclose(both, eig + vec, rtol=1e-12)
+    clf.set_params(components="both", vector_weight=0.25)
+    np.testing.assert_allclose(clf.decision_function(test), eig + 0.25 * vec, rtol=1e-12)
+    path = save_model(clf, tmp_path / "m.rmvm")
+    back = load_model(path)
+    assert back.eigen_model == "pooled" and back.vector_weight == 0.25
+    np.testing.assert_array_equal(back.decision_function(test), clf.decision_function(test))
+    with pytest.raises(ValueError, match="eigen_model"):
+        RMVMClassifier(eigen_model="gaussian").fit(test, ["x"] * len(test))
