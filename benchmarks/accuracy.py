@@ -6,7 +6,9 @@ Runs ``rmvm evaluate`` in-process with ``--json`` (exactly what a user runs) and
 - ``core``: the RMVM operators and ablations on faust_5k (the core issue's table);
 - ``collections``: every method on every collection, mean ± std over ``--repeats``;
 - ``cross``: train on one FAUST triangulation, test on the other (SHREC'10 "triangulation");
-- ``transforms``: faust_5k test meshes transformed at strengths 1..5 (Tables 1-2 style).
+- ``transforms``: faust_5k test meshes transformed at strengths 1..5 (Tables 1-2 style);
+- ``presets``: the default and paper presets and the core implementation's statistics on
+  every collection, and the few-shot protocol (3 training meshes per class) on faust_5k.
 
     python benchmarks/accuracy.py [--repeats 3] [--sections core,collections,cross,transforms]
 
@@ -203,8 +205,9 @@ def main() -> None:
          f"- versions: rmvm {rmvm.__version__}, numpy {np.__version__}, scipy "
          f"{scipy.__version__}, Python {platform.python_version()}\n"
          f"- machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}\n"
-         "- defaults: cotangent Laplacian, p = 20, sampled matching (300 points), "
-         "seed 0, 10 folds\n\n")
+         "- defaults: the default preset (cotangent Laplacian, p = 20, pooled eigenvalue "
+         "covariance, pooled Gamma at weight 0.5, sampled matching of 300 points), seed 0, "
+         "10 folds\n\n")
     for name in chosen:
         SECTIONS[name](args, cache, emit)
     emit(f"Total wall time: {time.perf_counter() - start:.0f} s.\n")

@@ -12,7 +12,12 @@ Stages (``--stages``, comma-separated):
   which="LM")`` timed in the same process, with the eigenvalue differences;
 - ``matching``: ``make_matcher(name).match`` for every name in ``rmvm.matching.MATCHERS``
   against the exact dense ``linear_sum_assignment`` matcher on the same embeddings (dense
-  exact skipped above ``--exact-max`` vertices), under ``threadpool_limits(1)``.
+  exact skipped above ``--exact-max`` vertices), under ``threadpool_limits(1)``;
+- ``evaluate``: the whole ``rmvm evaluate ../shared/data/faust_5k/labels.csv`` (10 folds,
+  default preset) as a user runs it, in a subprocess: cold cache then warm cache, with
+  ``--jobs 1``, ``--jobs 2`` and ``--dask-local 2`` (when ``distributed`` is installed);
+  the results must agree exactly across backends (printed). Not in the default stages
+  (about 10 minutes); run it on a machine with nothing else running.
 
 Resampling: up = ``trimesh.remesh.subdivide`` (midpoint, x4 faces); down = vertex
 clustering on a regular grid (cell-mean positions, faces re-indexed, then the repairs of
@@ -603,6 +608,47 @@ def stage_matching(args, sized, report: list[str]) -> None:
     report.append("")
 
 
+def stage_evaluate(args, report: list[str]) -> None:
+    """Wall times of the whole evaluation, cold and warm cache, per backend."""
+    import json
+    import subprocess
+
+    print("== evaluate", flush=True)
+    manifest = DATA / "faust_5k" / "labels.csv"
+    backends = [("--jobs 1", ["--jobs", "1"]), ("--jobs 2", ["--jobs", "2"])]
+    if _have("distributed"):
+        backends.append(("--dask-local 2", ["--dask-local", "2"]))
+    report += ["## Whole evaluation", "",
+               f"`rmvm evaluate {manifest} --cache DIR BACKEND --json` (10 folds, default "
+               "preset), run in a subprocess with a fresh cache folder per backend: cold "
+               "(every spectrum computed) then warm (the same command again). `fit`/`score` "
+               "are the protocol's own timers (summed over folds).", "",
+               "| backend | cache | wall | fit | score | spectra from cache | mAP | accuracy |",
+               "|---|---|---|---|---|---|---|---|"]
+    seen = set()
+    with tempfile.TemporaryDirectory(prefix="rmvm-speed-") as tmp:
+        for label, flags in backends:
+            cache = Path(tmp) / label.replace(" ", "").replace("-", "")
+            for state in ("cold", "warm"):
+                cmd = [sys.executable, "-m", "rmvm", "evaluate", str(manifest), "--cache",
+                       str(cache), *flags, "--json", "--no-progress"]
+                start = time.perf_counter()
+                done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+                wall = time.perf_counter() - start
+                if done.returncode != 0:
+                    raise SystemExit(f"{' '.join(cmd)} failed: {done.stderr.strip()[-500:]}")
+                res = json.loads(done.stdout)
+                row = res["results"][0]
+                seen.add((round(row["map"], 10), round(row["accuracy"], 10)))
+                line = (f"| {label} | {state} | {wall:.1f} s | {row['fit_seconds']:.1f} s | "
+                        f"{row['score_seconds']:.1f} s | {res['n_cached']} of "
+                        f"{res['n_meshes']} | {row['map']:.2f} | {row['accuracy']:.1f} |")
+                print(line, flush=True)
+                report.append(line)
+    report += ["", "Results identical across backends and cache states: "
+               + ("yes" if len(seen) == 1 else f"NO ({sorted(seen)})") + ".", ""]
+
+
 def _sections(text: str) -> tuple[str, dict[str, str]]:
     parts = text.split("\n## ")
     return parts[0], {p.split("\n", 1)[0]: "## " + p for p in parts[1:]}
@@ -665,12 +711,13 @@ def main(argv: list[str] | None = None) -> int:
                   x for x in ("pyamg", "cholespy", "lapy", "sksparse") if _have(x)) or "none"),
               ""]
     print("\n".join(report), flush=True)
-    sized = make_sized(args) if set(stages) - {"real"} else {}
+    sized = make_sized(args) if set(stages) - {"real", "evaluate"} else {}
     for stage in stages:
         {"real": lambda: stage_real(args, report),
          "scaling": lambda: stage_scaling(args, sized, report),
          "solvers": lambda: stage_solvers(args, sized, report),
-         "matching": lambda: stage_matching(args, sized, report)}[stage]()
+         "matching": lambda: stage_matching(args, sized, report),
+         "evaluate": lambda: stage_evaluate(args, report)}[stage]()
     report.append(f"Total benchmark time: {time.perf_counter() - t_start:.0f} s.")
     if args.out:
         out = Path(args.out)

@@ -545,6 +545,55 @@ def test_spectrum_cli_on_the_whole_corpus(corpus, tmp_path, capsys):
         assert f"rmvm: failed: {reason}" in captured.err
 
 
+def _check_failures(doc: dict, corpus: dict[str, Path], captured_err: str) -> None:
+    """Every unusable case is named with its own reason; no usable one is."""
+    failures = {f["path"]: f["reason"] for f in doc["failures"]}
+    bad = [c for c in CASES if not c.usable]
+    assert set(failures) == {str(corpus[c.name]) for c in bad}
+    for case in bad:
+        reason = failures[str(corpus[case.name])]
+        assert reason.startswith(str(corpus[case.name]) + ": ")
+        assert "unexpected" not in reason, reason
+        if case.load is not None:
+            assert re.search(case.load[1], reason) or "the spectrum needs at least" in reason
+        assert f"rmvm: failed: {reason}" in captured_err
+    assert "Traceback" not in captured_err
+
+
+def test_fit_and_predict_cli_on_the_whole_corpus(corpus, tmp_path, capsys):
+    """The corpus inside a labelled dataset: fit and predict keep going, name each bad file
+    and still use the good ones (exit 3)."""
+    rng = np.random.default_rng(7)
+    good = []
+    for k in range(4):  # two classes: the good mesh, and the same stretched along x
+        v = GOOD_V * (np.array([1.6, 1.0, 1.0]) if k >= 2 else 1.0)
+        v = v + rng.normal(scale=1e-3, size=v.shape)
+        path = tmp_path / f"good{k}.off"
+        path.write_bytes(off_bytes(v, GOOD_F))
+        good.append(path)
+    rows = [f"{p},{'round' if k < 2 else 'long'}" for k, p in enumerate(good)]
+    rows += [f"{corpus[c.name]},{'round' if i % 2 else 'long'}" for i, c in enumerate(CASES)]
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("path,label\n" + "\n".join(rows) + "\n")
+    model = tmp_path / "m.rmvm"
+    code = main(["fit", str(manifest), "-o", str(model), "--no-cache", "--json",
+                 "--no-progress", "-p", str(P), "--n-samples", "100"])
+    captured = capsys.readouterr()
+    assert code == 3 and model.is_file()
+    _check_failures(json.loads(captured.out), corpus, captured.err)
+
+    paths = [str(p) for p in good] + [str(corpus[c.name]) for c in CASES]
+    code = main(["predict", str(model), *paths, "--no-cache", "--json", "--no-progress"])
+    captured = capsys.readouterr()
+    assert code == 3
+    doc = json.loads(captured.out)
+    _check_failures(doc, corpus, captured.err)
+    predicted = {r["path"]: r["predicted"] for r in doc["predictions"]}
+    assert [predicted[str(p)] for p in good] == ["round", "round", "long", "long"]
+    assert set(predicted) == {str(p) for p in good} | {str(corpus[c.name]) for c in CASES
+                                                         if c.usable}
+
+
 # ----------------------------------------------------------------------------- properties
 # Random small inputs (derandomized: the same examples on every run).
 
