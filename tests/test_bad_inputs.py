@@ -531,18 +531,7 @@ def test_spectrum_cli_on_the_whole_corpus(corpus, tmp_path, capsys):
     done = {r["path"] for r in doc["spectra"]}
     assert str(good) in done
     assert done == {str(good)} | {str(corpus[c.name]) for c in CASES if c.usable}
-    failures = {f["path"]: f["reason"] for f in doc["failures"]}
-    bad = [c for c in CASES if not c.usable]
-    assert set(failures) == {str(corpus[c.name]) for c in bad}
-    for case in bad:
-        reason = failures[str(corpus[case.name])]
-        assert reason.startswith(str(corpus[case.name]) + ": ")
-        assert "unexpected" not in reason, reason
-        if case.load is not None:
-            assert re.search(case.load[1], reason) or "the spectrum needs at least" in reason
-        else:  # loads with 4 vertices but not with P + 2
-            assert f"the spectrum needs at least {P + 2}" in reason
-        assert f"rmvm: failed: {reason}" in captured.err
+    _check_failures(doc, corpus, captured.err)
 
 
 def _check_failures(doc: dict, corpus: dict[str, Path], captured_err: str) -> None:
@@ -556,6 +545,8 @@ def _check_failures(doc: dict, corpus: dict[str, Path], captured_err: str) -> No
         assert "unexpected" not in reason, reason
         if case.load is not None:
             assert re.search(case.load[1], reason) or "the spectrum needs at least" in reason
+        else:  # loads with 4 vertices but not with P + 2
+            assert f"the spectrum needs at least {P + 2}" in reason
         assert f"rmvm: failed: {reason}" in captured_err
     assert "Traceback" not in captured_err
 
