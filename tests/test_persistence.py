@@ -57,7 +57,8 @@ def test_bad_files_give_clear_errors(model, tmp_path):
         load_model(truncated)
     future = tmp_path / "future.rmvm"
     _rewrite(good, future, edit_meta=lambda m: {**m, "format_version": FORMAT_VERSION + 1})
-    with pytest.raises(ModelFileError, match="format version 2 is not supported"):
+    newer = FORMAT_VERSION + 1
+    with pytest.raises(ModelFileError, match=f"format version {newer} is not supported"):
         load_model(future)
     other = tmp_path / "other.rmvm"
     _rewrite(good, other, edit_meta=lambda m: {**m, "format": "something"})
@@ -80,3 +81,29 @@ def test_bad_files_give_clear_errors(model, tmp_path):
 def test_save_requires_a_fitted_model(tmp_path):
     with pytest.raises(ValueError, match="not fitted"):
         save_model(RMVMClassifier(), tmp_path / "x.rmvm")
+
+
+def test_version_1_files_still_load_with_the_per_class_model(synthetic_spectra, tmp_path):
+    """Files written before the pooled model (format 1: no ``cov``, no new parameters)."""
+    spectra, labels = synthetic_spectra
+    old = RMVMClassifier(n_eigs=10, n_samples=100, eigen_model="lognormal",
+                         gamma_model="class", vector_weight=1.0).fit(spectra, labels)
+    new_file = save_model(old, tmp_path / "v2.rmvm")
+    legacy = tmp_path / "v1.rmvm"
+    drop_new = ("eigen_model", "shrinkage", "gamma_model", "vector_weight")
+    _rewrite(new_file, legacy, edit_meta=lambda m: {
+        **m, "format_version": 1,
+        "params": {k: v for k, v in m["params"].items() if k not in drop_new}})
+    loaded = load_model(legacy)  # scored as then, whatever the new defaults are
+    assert (loaded.eigen_model, loaded.gamma_model, loaded.vector_weight) == (
+        "lognormal", "class", 1.0)
+    np.testing.assert_array_equal(loaded.decision_function(spectra),
+                                  old.decision_function(spectra))
+
+
+def test_pooled_model_files_need_format_2(model, tmp_path):
+    path = save_model(model, tmp_path / "pooled.rmvm")
+    with zipfile.ZipFile(path) as zf:
+        meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
+        assert meta["format_version"] == FORMAT_VERSION == 2
+        assert "c0.cov.npy" in zf.namelist()

@@ -29,7 +29,11 @@ logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "rmvm-model"
 #: Bumped on any incompatible change of the layout; readers refuse newer versions.
-FORMAT_VERSION = 1
+#: 2: optional per-class ``cov`` (pooled eigenvalue covariance); a version-1 reader would
+#: ignore it and score with the wrong density, so it must refuse these files.
+FORMAT_VERSION = 2
+#: What a format-1 file's classifier did for parameters it predates (the paper's plain sum).
+_V1_PARAMS = {"eigen_model": "lognormal", "gamma_model": "class", "vector_weight": 1.0}
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -95,7 +99,8 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
             f"{__version__} (reads 1..{FORMAT_VERSION}); upgrade rmvm"
         )
     try:
-        clf = RMVMClassifier(**meta["params"])
+        params = {**_V1_PARAMS, **meta["params"]} if version == 1 else meta["params"]
+        clf = RMVMClassifier(**params)
         models = [_class_from_record(i, rec, arrays) for i, rec in enumerate(meta["classes"])]
         clf.models_ = models
         clf.classes_ = np.array([m.label for m in models])
