@@ -39,8 +39,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     """Riemannian Metric Variation Model classifier (Gasparetto & Torsello).
 
     One statistical model per class (:class:`rmvm.model.ClassModel`); a mesh is scored by
-    ``log p(M | S) = log Gamma(d^2) + sum_i log LogNormal(lambda_i)`` and assigned to the class
-    of largest score (plus log prior).
+    ``log p(M | S) = log p(lambda | S) + w log Gamma(d^2 | S)`` and assigned to the class of
+    largest score (plus log prior). The paper's choices are per-class independent
+    log-normal eigenvalues, a per-class Gamma and ``w = 1`` (``rmvm.presets.PRESETS
+    ["paper"]``); the defaults are the best measured ones (pooled statistics, ``w = 0.5``).
 
     Parameters
     ----------
