@@ -34,3 +34,13 @@ def permuted(mesh: Mesh, seed: int = 1) -> tuple[Mesh, np.ndarray]:
     inverse = np.empty_like(perm)
     inverse[perm] = np.arange(perm.size)
     return mesh_from_arrays(mesh.vertices[perm], inverse[mesh.faces], source="permuted"), perm
+
+
+def concat_arrays(*meshes: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex and face arrays of several meshes side by side (faces re-indexed)."""
+    vs, fs, offset = [], [], 0
+    for v, f in meshes:
+        vs.append(v)
+        fs.append(f + offset)
+        offset += len(v)
+    return np.vstack(vs), np.vstack(fs)

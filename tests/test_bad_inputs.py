@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from helpers import bumpy_ellipsoid
+from helpers import bumpy_ellipsoid, concat_arrays
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from threadpoolctl import threadpool_limits
@@ -287,7 +287,7 @@ CASES = [
          report={"n_components": 2000, "largest_component_vertices": 3,
                  "n_boundary_loops": 2000}),
     Case("mesh_with_debris", "mesh_debris.off",
-         lambda rng: off_bytes(*_concat(good_mesh(), triangles(1000, rng))), None,
+         lambda rng: off_bytes(*concat_arrays(good_mesh(), triangles(1000, rng))), None,
          usable=True, report={"n_components": 1001, "largest_component_vertices": NV,
                               "loaded_vertices": NV}),
     Case("nonmanifold_fan", "fan.off", lambda rng: off_bytes(*fan()), None,
@@ -342,15 +342,6 @@ CASES = [
 ]
 BY_NAME = {c.name: c for c in CASES}
 N_CASES = len(CASES)
-
-
-def _concat(*meshes: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    vs, fs, offset = [], [], 0
-    for v, f in meshes:
-        vs.append(v)
-        fs.append(f + offset)
-        offset += len(v)
-    return np.vstack(vs), np.vstack(fs)
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from helpers import concat_arrays
 from threadpoolctl import threadpool_limits
 
 from rmvm.diagnosis import MeshReport, diagnose
@@ -61,7 +62,7 @@ def test_open_cube_has_one_boundary_loop():
 
 
 def test_two_spheres_are_two_components():
-    r = diagnose(_concat(icosphere(1), icosphere(2, offset=5.0)), spectrum=False)
+    r = diagnose(concat_arrays(icosphere(1), icosphere(2, offset=5.0)), spectrum=False)
     assert (r.n_components, r.largest_component_vertices) == (2, 162)
     assert r.repairs() == {"dropped_components": 1, "dropped_vertices": 42}
     assert "2 connected components (largest: 162 of 204 vertices)" in r.problems()
@@ -171,11 +172,3 @@ def test_polygon_faces_are_fan_triangulated():
     r = diagnose((v, [[0, 1, 2, 3]]), spectrum=False)
     assert (r.n_faces, r.n_edges, r.n_boundary_edges) == (2, 5, 4)
 
-
-def _concat(*meshes: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    vs, fs, offset = [], [], 0
-    for v, f in meshes:
-        vs.append(v)
-        fs.append(f + offset)
-        offset += len(v)
-    return np.vstack(vs), np.vstack(fs)

@@ -16,7 +16,7 @@ from pathlib import Path
 from rmvm._errors import RMVMError
 from rmvm.cache import SpectrumCache, spectrum_key
 from rmvm.mesh import Mesh, load_mesh
-from rmvm.parallel import Backend, borrowed, make_backend
+from rmvm.parallel import Backend, using
 from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, Spectrum, compute_spectrum, spectrum_settings
 
 logger = logging.getLogger(__name__)
@@ -97,8 +97,7 @@ def compute_spectra(
            "cache_dir": str(cache.directory) if cache is not None else None,
            "mesh_hook": mesh_hook}
     result = BatchResult(spectra=[None] * len(paths))
-    runner = borrowed(backend) if backend is not None else make_backend(max(1, int(jobs)))
-    with runner:
+    with using(backend, jobs) as runner:
         outcomes = runner.map(_one, [(str(p), job) for p in paths], desc="spectra",
                               progress=progress, unit="mesh")
     for i, outcome in enumerate(outcomes):

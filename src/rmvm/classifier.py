@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 from rmvm.matching import Matcher, make_matcher
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
-from rmvm.parallel import Backend, borrowed, chunks, make_backend
+from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, compute_spectrum, first_eigenpairs
 from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_pooled_lognormal
 
@@ -206,8 +206,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
     def predict_log_proba(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
         """Log posteriors ``log p(S_c | M)``, shape (n_meshes, n_classes)."""
-        joint = self.decision_function(X) + self.log_prior_
-        return joint - logsumexp(joint, axis=1, keepdims=True)
+        return log_posteriors(self.decision_function(X), self.log_prior_)
 
     def predict_proba(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
         """Posteriors ``p(S_c | M)``; rows sum to 1. Shape (n_meshes, n_classes)."""
@@ -257,9 +256,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
     def _backend(self) -> Backend:
         """The given backend (left open), or one made from ``n_jobs`` (closed after use)."""
-        if self.backend is not None:
-            return borrowed(self.backend)
-        return make_backend(max(1, int(self.n_jobs)))
+        return using(self.backend, self.n_jobs)
 
     def _score(self, spectra: list[Spectrum], models: list[ClassModel]) -> np.ndarray:
         """``out[i, j] = models[j].score(spectra[i])``, in blocks of meshes."""
@@ -302,6 +299,25 @@ def _settings_key(spectrum: Spectrum) -> str:
     return _settings_key_of(spectrum.settings)
 
 
+def log_posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
+    """Log posteriors ``log p(S_c | M)`` from log-densities and log priors.
+
+    Parameters
+    ----------
+    scores : numpy.ndarray, shape (n_meshes, n_classes)
+    log_prior : numpy.ndarray, shape (n_classes,)
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_meshes, n_classes)
+        Each row's exponentials sum to 1.
+    """
+    joint = np.asarray(scores, dtype=np.float64) + log_prior
+    if joint.shape[0] == 0:
+        return joint
+    return joint - logsumexp(joint, axis=1, keepdims=True)
+
+
 def posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
     """Posteriors ``p(S_c | M)`` from log-densities (``decision_function``) and log priors.
 
@@ -315,10 +331,7 @@ def posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (n_meshes, n_classes)
         Rows sum to 1.
     """
-    joint = np.asarray(scores, dtype=np.float64) + log_prior
-    if joint.shape[0] == 0:
-        return joint
-    return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+    return np.exp(log_posteriors(scores, log_prior))
 
 
 def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,

@@ -40,7 +40,7 @@ from rmvm._imports import import_optional
 logger = logging.getLogger(__name__)
 
 __all__ = ["Backend", "DaskBackend", "ProcessBackend", "SerialBackend", "borrowed", "chunks",
-           "make_backend"]
+           "make_backend", "using"]
 
 
 class Backend:
@@ -273,6 +273,12 @@ class _Borrowed(Backend):
 def borrowed(backend: Backend) -> Backend:
     """``backend`` wrapped so that leaving a ``with`` block does not close it."""
     return _Borrowed(backend)
+
+
+def using(backend: Backend | None, jobs: int = 1) -> Backend:
+    """What a library call runs on: the caller's ``backend`` (left open at the end of a
+    ``with`` block), or a fresh one of ``jobs`` local processes (closed at the end)."""
+    return borrowed(backend) if backend is not None else make_backend(max(1, int(jobs)))
 
 
 def make_backend(jobs: int = 1, *, scheduler: str | None = None,

@@ -165,15 +165,22 @@ def fit_lognormal(eigenvalues: np.ndarray, *, min_sigma: float = 1e-2) -> LogNor
     -------
     LogNormalFit
     """
-    lam = np.asarray(eigenvalues, dtype=np.float64)
-    if lam.ndim != 2 or lam.shape[0] == 0:
-        raise ValueError("fit_lognormal needs an (n_meshes, p) array with n_meshes >= 1")
-    if np.any(~np.isfinite(lam)) or np.any(lam <= 0):
-        raise ValueError("eigenvalues must be finite and positive")
-    loglam = np.log(lam)
+    loglam = _log_eigenvalues(eigenvalues,
+                              "fit_lognormal needs an (n_meshes, p) array with n_meshes >= 1")
     mu = loglam.mean(axis=0)
     sigma = np.maximum(loglam.std(axis=0), min_sigma)
     return LogNormalFit(mu, sigma)
+
+
+def _log_eigenvalues(eigenvalues: np.ndarray, shape_error: str) -> np.ndarray:
+    """``log`` of an (n_meshes, p) array of eigenvalues, refusing empty, non-finite or
+    non-positive input (``shape_error`` is the message for a bad shape)."""
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    if lam.ndim != 2 or lam.shape[0] == 0:
+        raise ValueError(shape_error)
+    if np.any(~np.isfinite(lam)) or np.any(lam <= 0):
+        raise ValueError("eigenvalues must be finite and positive")
+    return np.log(lam)
 
 
 #: Eigenvalue models: the paper's independent per-class log-normals, or one shared
@@ -254,14 +261,8 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
     list of PooledLogNormalFit
         One per group, in order, sharing ``cov``.
     """
-    logs = []
-    for lam in groups:
-        lam = np.asarray(lam, dtype=np.float64)
-        if lam.ndim != 2 or lam.shape[0] == 0:
-            raise ValueError("every group needs an (n_meshes, p) array with n_meshes >= 1")
-        if np.any(~np.isfinite(lam)) or np.any(lam <= 0):
-            raise ValueError("eigenvalues must be finite and positive")
-        logs.append(np.log(lam))
+    logs = [_log_eigenvalues(lam, "every group needs an (n_meshes, p) array with "
+                                  "n_meshes >= 1") for lam in groups]
     p = logs[0].shape[1]
     if any(g.shape[1] != p for g in logs):
         raise ValueError("groups have different numbers of eigenvalues")

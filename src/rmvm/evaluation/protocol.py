@@ -79,7 +79,8 @@ class EvaluationResult:
     queries : list of QueryOutcome
         Every ranking (for precision-recall curves).
     oof_scores : numpy.ndarray, shape (n_repeats, n_meshes, n_classes)
-        Out-of-fold scores (NaN for a mesh never tested, which cannot happen with k-fold).
+        Out-of-fold scores (NaN for a mesh never tested: with k-fold that cannot happen; in
+        the few-shot protocol it is every training mesh of that repeat).
     """
 
     map: float
