@@ -11,7 +11,14 @@ at the identity rotation, and the best map into the strategy's view):
     python benchmarks/correspondence.py --dataset ../shared/data/faust_5k/labels.csv \\
         --pairs 20 --matchers sampled,exact --max-pairs exact=3 --out /tmp/corr
 
-``--matchers all`` (the default) runs every strategy of :data:`rmvm.matching.MATCHERS`.
+``--matchers all`` (the default) runs every strategy of :data:`rmvm.matching.PAIR_MATCHERS`.
+``NAME+dense`` measures instead the full-resolution map at that strategy's rotation (every
+query vertex to its nearest target vertex in the aligned embedding,
+:func:`rmvm.matching.point_map`), e.g. ``--matchers sampled,sampled+dense,refined+dense``;
+``NAME+zoomoutK`` refines that map with ``K`` eigenvectors (spectra of ``K`` eigenpairs,
+the matching on the first ``--n-eigs``; :func:`rmvm.matching.upsample_map`). Dense maps
+are evaluated on the first 300 farthest-point vertices of each query (the vertices of the
+sampled strategy's own pairs).
 A strategy listed in ``--max-pairs`` uses the first ``k`` of the seeded pairs (the dense
 ``exact`` assignment of 5k x 5k takes about a minute per pair). With ``--out`` the table
 (``correspondence.md``), the curves (``correspondence.json``) and, with matplotlib, a plot
@@ -37,7 +44,7 @@ from rmvm.evaluation.correspondence import (
     evaluate_correspondence,
     same_class_pairs,
 )
-from rmvm.matching import MATCHERS, make_matcher
+from rmvm.matching import PAIR_MATCHERS, make_matcher
 
 SHOWN_RADII = (0.02, 0.05, 0.1, 0.25)
 REFERENCES = {"ground_truth": "ground-truth map", "random": "random map",
@@ -108,31 +115,12 @@ def per_pair(results: list[CorrespondenceResult], names: list[str]) -> str:
 
 
 def plot(results: list[CorrespondenceResult], path: Path) -> bool:
+    """The report's curve figure (:func:`rmvm.evaluation.report.plot_correspondence_curves`)."""
     try:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from rmvm.evaluation.report import plot_correspondence_curves
+        plot_correspondence_curves(path, results)
     except ImportError:
         return False
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    for k, res in enumerate(results):
-        color = f"C{k}"
-        ax.plot(res.radii, res.mean_curve(), color=color,
-                label=f"{res.strategy} ({len(res.pairs)} pairs), AUC {res.auc():.3f}")
-        if any("identity_start" in p.references for p in res.pairs):
-            ax.plot(res.radii, res.mean_curve("identity_start"), color=color, ls="--",
-                    label=f"{res.strategy}: R = I start only")
-        ax.plot(res.radii, res.mean_curve("view_oracle"), color=color, ls=":",
-                label=f"{res.strategy}: best map into view")
-    ax.plot(results[0].radii, results[0].mean_curve("random"), color="grey", label="random")
-    ax.set_xlabel("geodesic error r / sqrt(area)")
-    ax.set_ylabel("fraction of vertices with error <= r")
-    ax.set_ylim(0, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
     return True
 
 
@@ -143,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("rmvm.mesh").setLevel(logging.ERROR)
     ds = load_dataset(args.dataset)
     names = [item.path.stem for item in ds]
-    strategies = (sorted(MATCHERS) if args.matchers == "all"
+    strategies = (sorted(PAIR_MATCHERS) if args.matchers == "all"
                   else [s.strip() for s in args.matchers.split(",") if s.strip()])
     caps = {}
     for item in filter(None, (c.strip() for c in args.max_pairs.split(","))):
@@ -156,12 +144,18 @@ def main(argv: list[str] | None = None) -> int:
         refs.append("identity_start")
     results = []
     for name in strategies:
-        matcher = make_matcher(name)
-        use = pairs[: caps.get(name, len(pairs))]
+        base, plus, mode = name.partition("+")
+        upsample = int(mode[len("zoomout"):]) if mode.startswith("zoomout") else None
+        if plus and mode != "dense" and upsample is None:
+            raise SystemExit(f"unknown map mode {mode!r} in {name!r} "
+                             "(NAME+dense or NAME+zoomoutK)")
+        matcher = make_matcher(base)
+        use = pairs[: caps.get(name, caps.get(base, len(pairs)))]
         start = time.perf_counter()
         res = evaluate_correspondence(ds, matcher, pairs=use, seed=args.seed, cache=cache,
                                       laplacian=args.laplacian, n_eigs=args.n_eigs,
-                                      radii=DEFAULT_RADII, references=refs, jobs=args.jobs)
+                                      radii=DEFAULT_RADII, references=refs, jobs=args.jobs,
+                                      dense=bool(plus), upsample=upsample)
         sys.stderr.write(f"{name}: {len(use)} pairs in {time.perf_counter() - start:.0f} s\n")
         results.append(res)
     text = table(results)

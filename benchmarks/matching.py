@@ -1,7 +1,7 @@
 """Matching strategies against the exact dense assignment, on pairs of real meshes.
 
 For seeded random pairs of meshes of a collection (half of the same class, half of
-different classes), every strategy of ``rmvm.matching.MATCHERS`` aligns the first mesh's
+different classes), every strategy of ``rmvm.matching.PAIR_MATCHERS`` aligns the first mesh's
 eigenvectors to the second's, as scoring does (``matcher.match(view(query), view(target))``).
 Printed per strategy, medians over pairs:
 
@@ -23,6 +23,7 @@ dense ``n x n`` affinities), so keep ``--pairs`` small.
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import statistics
 import sys
@@ -38,7 +39,7 @@ import rmvm
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.datasets import load_dataset
-from rmvm.matching import MATCHERS, Embedding, affinity, make_matcher
+from rmvm.matching import PAIR_MATCHERS, Embedding, affinity, make_matcher
 from rmvm.model import embedding_of
 
 
@@ -87,7 +88,7 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, required=True)
     parser.add_argument("--pairs", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--strategies", default=",".join(MATCHERS),
+    parser.add_argument("--strategies", default=",".join(PAIR_MATCHERS),
                         help="space- or comma-separated strategies, each NAME or "
                         "NAME:KEY=VALUE[:KEY=VALUE] (e.g. sampled:n_samples=1000); the "
                         "exact one is always run")
@@ -95,6 +96,11 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--no-objective", action="store_true",
                         help="skip J(R) (one more dense assignment per pair and strategy)")
+    parser.add_argument("--exact-cache", type=Path, default=None,
+                        help="JSON file of the exact strategy's time, d2 and J per pair "
+                        "(read if present, written after each new pair): the exact "
+                        "matching is deterministic and takes minutes per 5k pair, so a "
+                        "rerun comparing new strategies can reuse it")
     args = parser.parse_args()
 
     dataset = load_dataset(args.dataset)
@@ -111,23 +117,36 @@ def main() -> None:
     print(f"# command: python {' '.join(sys.argv)}")
     rows: dict[str, dict[str, list]] = {n: {"t": [], "d2": [], "J": [], "same": [], "diff": []}
                                         for n in names}
+    known = (json.loads(args.exact_cache.read_text())
+             if args.exact_cache is not None and args.exact_cache.is_file() else {})
     with threadpool_limits(limits=1, user_api="blas"):
         for k, (i, j, same) in enumerate(pairs):
             full_q, full_t = embedding_of(spectra[i]), embedding_of(spectra[j])
             line = [f"pair {k} ({'same' if same else 'diff'}, {full_q.n_points}x{full_t.n_points})"]
+            key = f"{dataset.paths[i].name}|{dataset.paths[j].name}|p={args.n_eigs}"
             for name in names:
-                matcher = strategy(name)
-                q, t = matcher.view(full_q), matcher.view(full_t)
-                start = time.perf_counter()
-                result = matcher.match(q, t)
-                seconds = time.perf_counter() - start
                 r = rows[name]
+                if name == "exact" and key in known and (args.no_objective
+                                                         or "J" in known[key]):
+                    seconds, d2 = known[key]["t"], known[key]["d2"]
+                    objective = known[key].get("J")
+                else:
+                    matcher = strategy(name)
+                    q, t = matcher.view(full_q), matcher.view(full_t)
+                    start = time.perf_counter()
+                    result = matcher.match(q, t)
+                    seconds, d2 = time.perf_counter() - start, result.d2
+                    objective = (None if args.no_objective
+                                 else full_objective(full_q, full_t, result.rotation))
+                    if name == "exact" and args.exact_cache is not None:
+                        known[key] = {"t": seconds, "d2": d2, "J": objective}
+                        args.exact_cache.write_text(json.dumps(known, indent=1))
                 r["t"].append(seconds)
-                r["d2"].append(result.d2)
-                r["same" if same else "diff"].append(result.d2)
-                if not args.no_objective:
-                    r["J"].append(full_objective(full_q, full_t, result.rotation))
-                line.append(f"{name} {seconds:.3f}s d2 {result.d2:.3f}"
+                r["d2"].append(d2)
+                r["same" if same else "diff"].append(d2)
+                if objective is not None:
+                    r["J"].append(objective)
+                line.append(f"{name} {seconds:.3f}s d2 {d2:.3f}"
                             + (f" J {r['J'][-1]:.4f}" if r["J"] else ""))
             print("  " + " | ".join(line), flush=True)
 

@@ -77,3 +77,9 @@ def test_fit_errors(synthetic_spectra):
         RMVMClassifier(n_eigs=10).fit(spectra, labels[:-1])
     with pytest.raises(ValueError, match="components"):
         RMVMClassifier(components="neither").fit(spectra, labels)
+
+
+def test_pairwise_only_strategy_is_refused_for_class_models(synthetic_spectra):
+    spectra, labels = synthetic_spectra
+    with pytest.raises(ValueError, match="for class models, got 'refined'"):
+        RMVMClassifier(n_eigs=10, matching="refined").fit(spectra, labels)

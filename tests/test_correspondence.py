@@ -23,8 +23,16 @@ from rmvm.evaluation.correspondence import (
     same_class_pairs,
     view_vertices,
 )
-from rmvm.matching import Embedding, Matcher, SampledMatcher
+from rmvm.matching import (
+    Embedding,
+    Matcher,
+    RefinedMatcher,
+    SampledMatcher,
+    point_map,
+    upsample_map,
+)
 from rmvm.mesh import load_mesh, mesh_from_arrays
+from rmvm.model import embedding_of
 
 
 def grid_mesh(n: int = 21, h: float = 0.1):
@@ -227,7 +235,6 @@ def test_same_class_pairs_seeded_and_within_class():
 
 def test_view_vertices_by_strategy(synthetic_spectra):
     spectrum = synthetic_spectra[0][0]
-    from rmvm.model import embedding_of
     emb = embedding_of(spectrum)
     exact, sampled = Matcher(), SampledMatcher(n_samples=50)
     np.testing.assert_array_equal(view_vertices(exact, spectrum, exact.view(emb)),
@@ -259,6 +266,37 @@ def test_match_vertices_returns_vertex_ids(synthetic_spectra):
         match_vertices(m, spectra[0], spectra[1], start="bogus")
 
 
+def test_dense_and_pull_back_maps_give_distinct_query_vertices(synthetic_spectra):
+    spectra, _ = synthetic_spectra
+    a, b = spectra[0], spectra[1]
+    m = SampledMatcher(n_samples=40)
+    q, t, d2 = match_vertices(m, a, b, dense=True)
+    np.testing.assert_array_equal(q, np.arange(a.n_vertices))
+    rot = m.match(m.view(embedding_of(a)), m.view(embedding_of(b))).rotation
+    np.testing.assert_array_equal(t, point_map(a.eigenvectors @ rot, b.eigenvectors))
+    _, ti, _ = match_vertices(m, a, b, start="identity", dense=True)
+    np.testing.assert_array_equal(ti, point_map(a.eigenvectors, b.eigenvectors))
+    # ZoomOut: matched on the first 6 eigenpairs, map refined with all 12
+    q6, t6, _ = match_vertices(m, a, b, dense=True, dense_points=50, n_eigs=6)
+    qz, tz, _ = match_vertices(m, a, b, dense=True, dense_points=50, n_eigs=6, upsample=True)
+    np.testing.assert_array_equal(q6, a.sample[:50])
+    np.testing.assert_array_equal(qz, q6)
+    rot6 = m.match(m.view(embedding_of(a.truncated(6))),
+                   m.view(embedding_of(b.truncated(6)))).rotation
+    np.testing.assert_array_equal(t6, point_map(a.eigenvectors[q6, :6] @ rot6,
+                                                b.eigenvectors[:, :6]))
+    sub = [Embedding(x.eigenvectors[x.sample], x.mass[x.sample] / x.mass[x.sample].sum(),
+                     np.arange(x.sample.size)) for x in (a, b)]
+    big, _ = upsample_map(sub[0], sub[1], rot6)
+    assert big.shape == (12, 12)
+    np.testing.assert_array_equal(tz, point_map(a.eigenvectors[q6] @ big, b.eigenvectors))
+    # refined's pairs repeat query rows: each query view row gets its nearest target row
+    r = RefinedMatcher(n_samples=40, n_refine=120)
+    q, t, d2 = match_vertices(r, a, b)
+    assert q.shape == (120,) and np.unique(q).size == 120 and d2 >= 0
+    assert set(q) == set(a.sample[:120]) and set(t) <= set(b.sample[:120])
+
+
 # ----------------------------------------------------------------------------- real data
 
 
@@ -283,3 +321,35 @@ def test_real_faust_pair_sampled(data_dir, tmp_path):
     assert np.all(res.mean_curve("symmetric") >= curve)
     assert res.mean_curve("view_oracle")[np.searchsorted(radii, 0.1)] > 0.95
     assert 0.0 <= pair.flip_fraction <= 1.0
+
+
+def test_report_has_correspondence_curves_on_a_collection_with_ground_truth(data_dir, tmp_path):
+    import contextlib
+    import io
+    import json
+
+    from rmvm.cli import main as rmvm_main
+
+    root = data_dir / "faust_5k"
+    lines = (root / "labels.csv").read_text().splitlines()
+    rows = [r.split(",") for r in lines[1:]]
+    keep = [r for r in rows if r[1] in {rows[0][1], rows[-1][1]}][:3] + [
+        r for r in rows if r[1] == rows[-1][1]][:3]
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("\n".join([lines[0], *(",".join([str(root / r[0]), *r[1:]])
+                                               for r in keep)]) + "\n")
+    report = tmp_path / "report"
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = rmvm_main(["evaluate", str(manifest), "--folds", "3", "--n-samples", "150",
+                          "--cache", str(tmp_path / "cache"), "--report", str(report),
+                          "--correspondence-pairs", "2", "--json", "--no-progress"])
+    assert code == 0
+    results = json.loads((report / "results.json").read_text())
+    curves = results["correspondence_curves"]
+    assert set(curves) == {"sampled", "sampled+dense"}
+    for c in curves.values():
+        assert c["pairs"] == 2
+        assert np.all(np.diff(c["mean_curve"]) >= 0) and 0.15 < c["auc"] <= 1.0
+    assert curves["sampled+dense"]["params"]["dense_points"] == 300
+    assert (report / "correspondence_curves.png").stat().st_size > 1000
+    assert "## Correspondence quality" in (report / "summary.md").read_text()

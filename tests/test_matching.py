@@ -5,11 +5,15 @@ from helpers import bumpy_ellipsoid, permuted
 from rmvm.matching import (
     Embedding,
     Matcher,
+    RefinedMatcher,
     SampledMatcher,
     align_identity,
     initial_signs,
     make_matcher,
+    point_map,
     procrustes,
+    refine_rotation,
+    upsample_map,
     weighted_quantiles,
 )
 from rmvm.model import embedding_of
@@ -51,6 +55,72 @@ def test_sampled_matching_recovers_the_sample(pair):
     t_vertices = emb.order[:200][result.target_rows]
     assert np.mean(q_vertices == t_vertices) >= 0.99
     assert result.d2 == pytest.approx(0.0, abs=1e-6)
+
+
+def test_refined_matching_recovers_the_sample_and_signs(pair):
+    emb, emb2, perm, flips = pair
+    m = RefinedMatcher(n_samples=100, n_refine=400)
+    qv, tv = m.view(emb2), m.view(emb)
+    assert qv.n_points == tv.n_points == 400
+    result = m.match(qv, tv)
+    # pull-back pairs: every target row once, with the query row of the same vertex
+    np.testing.assert_array_equal(result.target_rows, np.arange(400))
+    q_vertices = perm[emb2.order[:400][result.query_rows]]
+    t_vertices = emb.order[:400][result.target_rows]
+    assert np.mean(q_vertices == t_vertices) >= 0.99
+    assert result.d2 == pytest.approx(0.0, abs=1e-6)
+    np.testing.assert_allclose(np.diag(result.rotation), flips, atol=1e-6)
+    # the start given: refinement alone reaches the same rotation
+    again = m.match(qv, tv, init=np.diag(flips) + 0.05 * np.triu(np.ones((10, 10)), 1))
+    np.testing.assert_allclose(again.rotation, result.rotation, atol=1e-8)
+
+
+def test_refine_rotation_undoes_a_small_rotation():
+    rng = np.random.default_rng(11)
+    n, p = 600, 6
+    values = np.linalg.qr(rng.standard_normal((n, p)))[0] * np.sqrt(n)  # orthonormal in 1/n
+    a, _ = np.linalg.qr(rng.standard_normal((p, p)))
+    small = procrustes(np.eye(p) + 0.03 * a)  # a rotation close to I
+    perm = rng.permutation(n)
+    weights = np.full(n, 1.0 / n)
+    target = Embedding(values, weights, np.arange(n))
+    query = Embedding(values[perm] @ small.T, weights, np.arange(n))  # query @ small = target
+    rot = refine_rotation(query, target, np.eye(p), max_iter=20)
+    np.testing.assert_allclose(rot, small, atol=1e-10)
+    np.testing.assert_array_equal(refine_rotation(query, target, np.eye(p), max_iter=0),
+                                  np.eye(p))
+
+
+def test_upsample_map_recovers_permutation_and_the_signs_of_added_eigenvectors(pair):
+    emb, _, _, _ = pair
+    n, big = emb.n_points, emb.values.shape[1]  # 10 eigenvectors; the matching used 4
+    rng = np.random.default_rng(2)
+    perm = rng.permutation(n)
+    flips = np.where(rng.random(big) < 0.5, -1.0, 1.0)
+    flips[:4] = 1.0
+    flips[6] = -1.0
+    query = Embedding(emb.values[perm] * flips, emb.weights[perm], emb.order)
+    # a start that is a little off on the first 4 columns
+    start = procrustes(np.eye(4) + 0.02 * rng.standard_normal((4, 4)))
+    rot, mapping = upsample_map(query, emb, start, step=2)
+    np.testing.assert_array_equal(mapping, perm)  # query row i is target vertex perm[i]
+    np.testing.assert_allclose(rot, np.diag(flips), atol=1e-8)
+    with pytest.raises(ValueError, match="same K"):
+        upsample_map(query, Embedding(emb.values[:, :3], emb.weights, emb.order), start)
+    with pytest.raises(ValueError, match="step"):
+        upsample_map(query, emb, start, step=0)
+
+
+def test_point_map_is_the_exact_nearest_row():
+    rng = np.random.default_rng(5)
+    fq, ft = rng.standard_normal((700, 8)), rng.standard_normal((300, 8))  # > one block
+    d = ((fq[:, None, :] - ft[None, :, :]) ** 2).sum(axis=2)
+    np.testing.assert_array_equal(point_map(fq, ft), d.argmin(axis=1))
+    np.testing.assert_array_equal(point_map(ft[::-1], ft), np.arange(300)[::-1])
+    with pytest.raises(ValueError, match="same p"):
+        point_map(fq, ft[:, :3])
+    with pytest.raises(ValueError, match="at least one"):
+        point_map(fq, ft[:0])
 
 
 def test_distance_is_positive_for_a_different_shape(pair):
@@ -102,6 +172,15 @@ def test_weighted_quantiles_match_numpy_for_equal_weights():
     q = weighted_quantiles(x, np.ones(1001), np.array([0.25, 0.5, 0.75]))
     expected = np.quantile(x, [0.25, 0.5, 0.75], axis=0, method="hazen")
     np.testing.assert_allclose(q, expected, atol=1e-12)
+
+
+def test_refined_matcher_parameters():
+    m = make_matcher("refined", n_samples=50, n_refine=200, refine_iter=3)
+    assert m.params() == {"max_iter": 5, "n_samples": 50, "n_refine": 200, "refine_iter": 3}
+    with pytest.raises(ValueError, match="n_refine"):
+        make_matcher("refined", n_samples=300, n_refine=100)
+    with pytest.raises(ValueError, match="refine_iter"):
+        make_matcher("refined", refine_iter=-1)
 
 
 def test_make_matcher_errors():

@@ -28,6 +28,22 @@ def test_class_in_correspondence_uses_rows_directly():
                                np.exp(np.mean([np.log(s.eigenvalues) for s in spectra], 0)))
 
 
+def test_training_and_test_distances_agree_in_correspondence():
+    # Poses of one triangulation with different vertex areas (stretched, jittered): scoring
+    # a training mesh against its converged centroid must give its training distance; a
+    # normaliser on one side only (sum sqrt(w w0) < 1) made test distances smaller.
+    base = bumpy_ellipsoid(3)
+    meshes = [mesh_from_arrays(_jittered(base, s, 0.02).vertices * (1.0 + 0.15 * s, 1.0, 1.0),
+                               base.faces) for s in range(4)]
+    spectra = [compute_spectrum(m, n_eigs=8) for m in meshes]
+    assert np.std([sp.mass for sp in spectra], axis=0).max() > 1e-5  # the areas do differ
+    model = fit_class_model(spectra, "a", SampledMatcher(100), tol=1e-10, max_iter=200)
+    assert model.converged
+    test = [model.distance(sp, SampledMatcher(100)) for sp in spectra]
+    np.testing.assert_allclose(test, model.train_distances, rtol=1e-6, atol=1e-9)
+    assert min(test) > 1e-3
+
+
 def test_class_without_correspondence_matches_to_the_centroid():
     base = bumpy_ellipsoid(3)
     meshes = [permuted(_jittered(base, s), seed=10 + s)[0] for s in range(4)]

@@ -15,9 +15,11 @@ from rmvm.evaluation.report import (
     DensityExample,
     MethodSummary,
     QueryRecord,
+    correspondence_table,
     interpolated_precision,
     plot_confusion,
     plot_correspondence,
+    plot_correspondence_curves,
     plot_densities,
     plot_per_class_ap,
     plot_precision_recall,
@@ -81,6 +83,26 @@ def _correspondence() -> CorrespondenceExample:
     values_b = values.copy()
     values_b[:5] = np.nan  # unmatched vertices are drawn grey
     return CorrespondenceExample(v, f, values, v * 1.1 + 0.2, f, values_b, "synthetic")
+
+
+def _curves():
+    """Two strategies' correspondence results with known curves: errors 0.01 and 0.1."""
+    from rmvm.evaluation.correspondence import (
+        DEFAULT_RADII,
+        CorrespondenceResult,
+        PairCorrespondence,
+        error_curve,
+    )
+
+    def result(name, error, sym):
+        pair = PairCorrespondence(
+            query=0, target=1, label="a", curve=error_curve(np.full(10, error)),
+            symmetric_curve=error_curve(np.full(10, sym)), n_evaluated=10,
+            mean_error=error, flip_fraction=0.0, d2=1.0,
+            references={"random": error_curve(np.linspace(0, 1, 10))})
+        return CorrespondenceResult(name, {}, DEFAULT_RADII, [pair, pair])
+
+    return [result("sampled", 0.1, 0.1), result("sampled+dense", 0.01, 0.005)]
 
 
 def _check_png(path, min_w: int = 200, min_h: int = 150) -> np.ndarray:
@@ -222,12 +244,27 @@ def test_plot_functions_write_valid_pngs(tmp_path):
         plot_per_class_ap(tmp_path / "ap.png", summaries),
         plot_densities(tmp_path / "dens.png", _density(), indices=(0, 2, 5, 99)),
         plot_correspondence(tmp_path / "sub" / "corr.png", _correspondence()),
+        plot_correspondence_curves(tmp_path / "curves.png", _curves(), title="t"),
     ]
     for p in paths:
         _check_png(p)
     # the densities figure has 4 panels (Gamma + 3 valid indices): wider than tall
     h, w = _check_png(paths[3]).shape[:2]
     assert w > 3 * h
+    with pytest.raises(ValueError, match="no correspondence"):
+        plot_correspondence_curves(tmp_path / "none.png", [])
+
+
+def test_correspondence_table_known_values():
+    text = correspondence_table(_curves(), radii=(0.02, 0.1))
+    lines = text.splitlines()
+    assert lines[0] == ("| strategy | pairs | vertices/pair | r = 0.02 | r = 0.1 | AUC | "
+                        "AUC, mirror partner counted |")
+    # error e on the grid 0..0.25 by 0.005: the curve steps from 0 to 1 at r = e, so the
+    # trapezoid AUC is (0.25 - e + 0.0025) / 0.25: 0.61 for e = 0.1, 0.97 for 0.01, 0.99
+    # for 0.005
+    assert lines[2] == "| sampled | 2 | 10 | 0.000 | 1.000 | 0.610 | 0.610 |"
+    assert lines[3] == "| sampled+dense | 2 | 10 | 1.000 | 1.000 | 0.970 | 0.990 |"
 
 
 def test_plots_handle_long_labels_gamma_shape_below_one_and_no_variation(tmp_path):
@@ -260,7 +297,8 @@ def test_write_report_files_round_trip(tmp_path):
     extra = {"Timing": "| step | s |\n|---|---|\n| fit | 1.5 |\n"}
     md_path = write_report(tmp_path / "report", summaries, records, title="FAUST evaluation",
                            settings=settings, density=_density(),
-                           correspondence=_correspondence(), extra_tables=extra)
+                           correspondence=_correspondence(), correspondence_curves=_curves(),
+                           extra_tables=extra)
     out = tmp_path / "report"
     assert md_path == out / "summary.md"
 
@@ -296,7 +334,13 @@ def test_write_report_files_round_trip(tmp_path):
     assert f"| shapedna | {s1.map:.1f} ± 1.2 | 83.5 ± 2.5 |  |  |  |  |  |" in md
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert {"pr_curves.png", "per_class_ap.png", "confusion_rmvm.png", "confusion_shapedna.png",
-            "densities.png", "correspondence.png"} <= set(links)
+            "densities.png", "correspondence.png", "correspondence_curves.png"} <= set(links)
+    assert "## Correspondence quality" in md
+    assert "| sampled+dense | 2 | 10 | 1.000 | 1.000 | 1.000 | 1.000 | 0.970 | 0.990 |" in md
+    curves = results["correspondence_curves"]
+    assert set(curves) == {"sampled", "sampled+dense"}
+    assert curves["sampled"]["auc"] == pytest.approx(0.61)
+    assert len(curves["sampled"]["mean_curve"]) == len(curves["sampled"]["radii"]) == 51
     for link in links:
         _check_png(out / link)
     assert set(results["figures"]) == set(links)

@@ -18,7 +18,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from rmvm.matching import Matcher, make_matcher
+from rmvm.matching import MATCHERS, Matcher, make_matcher
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
@@ -51,7 +51,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     n_eigs : int
         ``p``. Spectra with more eigenpairs are truncated; fewer is an error.
     matching : {"sampled", "exact"}
-        Matching strategy (:mod:`rmvm.matching`).
+        Matching strategy (:data:`rmvm.matching.MATCHERS`).
     n_samples : int
         Points per mesh of the ``sampled`` strategy.
     match_iter : int
@@ -156,6 +156,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         if self.eigen_model not in EIGEN_MODELS:
             raise ValueError(f"eigen_model must be one of {EIGEN_MODELS}, "
                              f"got {self.eigen_model!r}")
+        if self.matching not in MATCHERS:
+            raise ValueError(f"matching must be one of {sorted(MATCHERS)} for class models, "
+                             f"got {self.matching!r} (see rmvm.matching.PAIR_MATCHERS)")
         spectra = self._spectra(X)
         labels = np.asarray([str(v) for v in y])
         if len(labels) != len(spectra):

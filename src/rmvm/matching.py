@@ -19,6 +19,15 @@ Strategies differ only in which rows take part (:meth:`Matcher.view`) and how th
 is solved (:meth:`Matcher.assign`): ``exact`` uses every vertex with its area weight (dense
 Hungarian/Jonker-Volgenant, ``O(n^3)``: the reference), ``sampled`` (the default) uses a fixed
 farthest-point sample of ``n_samples`` vertices per mesh with equal weights ``1/n_samples``.
+``refined`` starts like ``sampled`` and then refines the rotation on a larger farthest-point
+sample (``n_refine`` points) by iterative closest points in the rotated spectral embedding,
+both directions (:func:`refine_rotation`): no assignment problem is solved there, so the cost
+is ``O(n_refine^2 p)`` per iteration in blocks of rows (linear memory).
+
+A rotation induces a pointwise map at any resolution: every query vertex goes to its nearest
+target vertex in the aligned embedding (:func:`point_map`, the usual functional-map to
+point-map conversion); :func:`upsample_map` refines that map with more eigenvectors than the
+matching used (ZoomOut).
 
 The start ``R_0`` is a diagonal of signs chosen without correspondence: column ``k`` of the
 query is flipped when the quantile function of ``-phi_k`` is closer to the target's than that
@@ -261,8 +270,94 @@ class SampledMatcher(Matcher):
         )
 
 
-#: Registered matching strategies, by name.
+class RefinedMatcher(SampledMatcher):
+    """The sampled matching, then closest-point refinement on a larger sample.
+
+    The view is the first ``n_refine`` points of the farthest-point order with equal
+    weights and the eigenvector values as they are (not re-orthonormalised, unlike
+    :class:`SampledMatcher`), so the rotation found is in the basis of the full-resolution
+    eigenvectors and applies to every vertex (:func:`point_map`). Matching
+
+    1. runs the sampled strategy (its view: the first ``n_samples`` rows,
+       re-orthonormalised; the correspondence-free start and its alternations), unless a
+       starting rotation is given;
+    2. refines the rotation on all ``n_refine`` rows by :func:`refine_rotation` (symmetric
+       nearest neighbours and Procrustes, ``refine_iter`` iterations at most);
+    3. reports the pull-back pairs at the final rotation: every target row with its nearest
+       query row (``target_rows = arange(n_target)``; query rows may repeat), and the
+       residual ``d^2 = sum_j w_j |f_*(i(j)) R - f_0(j)|^2 = ||X_*[i] R - X_0||_F^2`` over
+       those pairs (0 for a perfect match, never negative; it equals the
+       ``2p - 2 Tr(...)`` form for orthonormal views and a permutation; the
+       nearest-neighbour map is not one, so the scale differs from the other strategies').
+
+    It is a strategy for aligning two meshes (:data:`PAIR_MATCHERS`), not for class models:
+    a centroid accumulated over pull-back pairs keeps drifting.
+
+    Parameters
+    ----------
+    n_samples : int
+        Points of the assignment problem of the start (default 300).
+    n_refine : int
+        Points of the refinement (default 1000; capped by the stored farthest-point order,
+        :data:`rmvm.spectrum.DEFAULT_SAMPLE_SIZE`).
+    refine_iter : int
+        Maximum closest-point iterations (default 10).
+    max_iter : int
+        Maximum alternations of the start.
+    """
+
+    name = "refined"
+
+    def __init__(self, n_samples: int = 300, n_refine: int = 1000, refine_iter: int = 10,
+                 max_iter: int = 5) -> None:
+        super().__init__(n_samples=n_samples, max_iter=max_iter)
+        if n_refine < n_samples:
+            raise ValueError(f"n_refine ({n_refine}) must be at least n_samples ({n_samples})")
+        if refine_iter < 0:
+            raise ValueError(f"refine_iter must be non-negative, got {refine_iter}")
+        self.n_refine = int(n_refine)
+        self.refine_iter = int(refine_iter)
+
+    def params(self) -> dict:
+        return {**super().params(), "n_refine": self.n_refine, "refine_iter": self.refine_iter}
+
+    def view(self, embedding: Embedding) -> Embedding:
+        idx = embedding.order[: self.n_refine]
+        k = idx.shape[0]
+        return Embedding(embedding.values[idx], np.full(k, 1.0 / k),
+                         np.arange(k, dtype=np.int64))
+
+    def match(self, query: Embedding, target: Embedding,
+              init: np.ndarray | None = None) -> MatchResult:
+        """Align two :meth:`view` embeddings (see the class docstring)."""
+        if init is None:
+            # The sampled strategy on the first n_samples rows (its view of this view is
+            # its view of the mesh); its rotation is then refined in the basis of the
+            # plain eigenvector values.
+            start = super().match(super().view(query), super().view(target))
+            rot, n_iter, converged = start.rotation, start.n_iter, start.converged
+        else:
+            if target.values.shape[1] != query.values.shape[1]:
+                raise ValueError(f"embeddings have {query.values.shape[1]} and "
+                                 f"{target.values.shape[1]} eigenvectors; they must agree")
+            rot, n_iter, converged = np.asarray(init, dtype=np.float64), 0, True
+        rot = refine_rotation(query, target, rot, max_iter=self.refine_iter)
+        moved = query.values @ rot
+        rows = point_map(target.values, moved)
+        cols = np.arange(target.n_points, dtype=np.int64)
+        residual = moved[rows] - target.values
+        d2 = float(np.einsum("i,ij,ij->", target.weights, residual, residual))
+        return MatchResult(rot, rows, cols, d2, n_iter, converged)
+
+
+#: Strategies for class models (classifier, CLI ``--matching``), by name.
 MATCHERS: dict[str, type[Matcher]] = {"exact": Matcher, "sampled": SampledMatcher}
+#: Every strategy for aligning two embeddings (:func:`make_matcher`, the matching and
+#: correspondence benchmarks). ``refined`` is not a class-model strategy: the centroid
+#: iteration (:func:`rmvm.model.fit_class_model`) over its nearest-neighbour pull-back
+#: pairs does not converge (measured on faust_5k: the centroid keeps moving by about 0.04
+#: per iteration after 20, where ``sampled`` converges to 1e-6 in 9).
+PAIR_MATCHERS: dict[str, type[Matcher]] = {**MATCHERS, "refined": RefinedMatcher}
 
 
 def make_matcher(name: str = "sampled", **params: object) -> Matcher:
@@ -273,12 +368,139 @@ def make_matcher(name: str = "sampled", **params: object) -> Matcher:
     ValueError
         For an unknown name or a parameter the strategy does not take.
     """
-    if name not in MATCHERS:
-        raise ValueError(f"unknown matching strategy {name!r}; choose from {sorted(MATCHERS)}")
+    if name not in PAIR_MATCHERS:
+        raise ValueError(f"unknown matching strategy {name!r}; choose from "
+                         f"{sorted(PAIR_MATCHERS)}")
     try:
-        return MATCHERS[name](**params)
+        return PAIR_MATCHERS[name](**params)
     except TypeError as exc:
         raise ValueError(f"bad parameters for matching strategy {name!r}: {exc}") from None
+
+
+#: Rows per block of :func:`point_map` (a block of distances is ``_NN_BLOCK x n`` floats).
+_NN_BLOCK = 256
+
+
+def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
+    """Nearest row of ``ft`` for every row of ``fq`` (Euclidean), exact, in linear memory.
+
+    Brute force in blocks of :data:`_NN_BLOCK` rows (BLAS products): in ``p = 20``
+    dimensions a k-d tree prunes little (benchmarks/SPEED.md), and the memory is
+    ``O((m + n) p + _NN_BLOCK n)``. Ties go to the lowest index.
+
+    Parameters
+    ----------
+    fq : numpy.ndarray, shape (m, p)
+        Query points (e.g. query eigenvector values already rotated, ``F_* R``).
+    ft : numpy.ndarray, shape (n, p)
+
+    Returns
+    -------
+    numpy.ndarray, shape (m,), int64
+        Row of ``ft`` nearest to each row of ``fq``.
+    """
+    fq = np.asarray(fq, dtype=np.float64)
+    ft = np.asarray(ft, dtype=np.float64)
+    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
+        raise ValueError(f"point_map needs two (rows, p) arrays with the same p; got "
+                         f"{fq.shape} and {ft.shape}")
+    if ft.shape[0] == 0:
+        raise ValueError("point_map needs at least one target row")
+    norms = np.einsum("ij,ij->i", ft, ft)
+    out = np.empty(fq.shape[0], dtype=np.int64)
+    for start in range(0, fq.shape[0], _NN_BLOCK):
+        block = fq[start:start + _NN_BLOCK] @ ft.T
+        block *= -2.0
+        block += norms[None, :]
+        out[start:start + _NN_BLOCK] = block.argmin(axis=1)
+    return out
+
+
+def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *,
+                    max_iter: int = 10) -> np.ndarray:
+    """Iterative closest points in the spectral embedding, both directions.
+
+    Each iteration maps every query row to its nearest target row and every target row to
+    its nearest query row at the current rotation (:func:`point_map` on ``F_* R`` and
+    ``F_0``), then solves Procrustes on the union of the two pair sets in Stiefel rows:
+    ``R = polar(X_*[i]^T X_0[j] + ...)``. It stops when the rotation stops changing
+    (``1e-10``) or after ``max_iter`` iterations. Using both directions keeps one side
+    from collapsing onto a few points of the other (a one-sided closest-point map is not a
+    bijection).
+
+    Parameters
+    ----------
+    query, target : Embedding
+        With the same ``p``; any point counts and weights.
+    rotation : numpy.ndarray, shape (p, p)
+        Start, in the convention ``W = X_* R X_0^T``.
+    max_iter : int
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, p)
+        The refined orthogonal rotation.
+    """
+    rot = np.asarray(rotation, dtype=np.float64)
+    fq, ft = query.values, target.values
+    xq, xt = query.stiefel(), target.stiefel()
+    for _ in range(max_iter):
+        moved = fq @ rot
+        to_target = point_map(moved, ft)
+        to_query = point_map(ft, moved)
+        new = procrustes(xq.T @ xt[to_target] + xq[to_query].T @ xt)
+        done = bool(np.abs(new - rot).max() < 1e-10)
+        rot = new
+        if done:
+            break
+    return rot
+
+
+def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
+                 step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Spectral upsampling of the map a rotation induces (ZoomOut, Melzi et al. 2019).
+
+    Starting from the nearest-neighbour map at ``rotation`` on the first ``k = p`` columns,
+    repeat with ``k`` grown by ``step`` up to all ``K`` columns of the embeddings: the
+    orthogonal ``k x k`` map that best carries the query's first ``k`` eigenvectors onto
+    the target's through the current point map (Procrustes, weighted by the query's point
+    weights: ``C = polar(F_*^T W F_0[T])``), then the nearest-neighbour map at ``C``
+    (:func:`point_map`). Each step costs one nearest-neighbour search; memory is linear.
+    The map only refines within the basin it starts in: a left/right mirrored start stays
+    mirrored.
+
+    Parameters
+    ----------
+    query, target : Embedding
+        Full-resolution embeddings with ``K >= p`` columns each (spectra computed with
+        more eigenpairs than the matching used).
+    rotation : numpy.ndarray, shape (p, p)
+        The matching's rotation on the first ``p`` columns (``W = X_* R X_0^T``).
+    step : int
+        Columns added per step.
+
+    Returns
+    -------
+    rotation : numpy.ndarray, shape (K, K)
+        The last orthogonal map.
+    mapping : numpy.ndarray, shape (n_query,), int64
+        Target row of every query row.
+    """
+    rot = np.asarray(rotation, dtype=np.float64)
+    p, big = rot.shape[0], query.values.shape[1]
+    if target.values.shape[1] != big or big < p:
+        raise ValueError(f"upsample_map needs embeddings with the same K >= p = {p} columns; "
+                         f"got {big} and {target.values.shape[1]}")
+    if step < 1:
+        raise ValueError(f"step must be at least 1, got {step}")
+    fq, ft, w = query.values, target.values, query.weights
+    mapping = point_map(fq[:, :p] @ rot, ft[:, :p])
+    k = p
+    while k < big:
+        k = min(big, k + step)
+        rot = procrustes(fq[:, :k].T @ (w[:, None] * ft[mapping, :k]))
+        mapping = point_map(fq[:, :k] @ rot, ft[:, :k])
+    return rot, mapping
 
 
 def affinity(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
@@ -354,14 +576,18 @@ def align_identity(query: Embedding, target: Embedding) -> MatchResult:
     """Alignment of two embeddings in vertex correspondence (row ``i`` matches row ``i``).
 
     Only the rotation is estimated (one Procrustes step is optimal for a fixed ``P``).
+    ``d^2 = 2p - 2 Tr(R^T X_*^T X_0) = ||X_* R - X_0||_F^2``: both Stiefel matrices are
+    orthonormal, so no normaliser is needed (the ``sum sqrt(w_* w_0)`` of
+    :func:`matched_distance` is for views of different point counts; with the vertex areas
+    of two poses of one triangulation it is below 1 and would make test distances smaller
+    than the training distances of :func:`rmvm.model.fit_class_model`, which use none).
     """
     if query.n_points != target.n_points:
         raise ValueError("identity alignment needs embeddings with the same number of rows")
     xq, xt = query.stiefel(), target.stiefel()
     rot = procrustes(xq.T @ xt)
     rows = np.arange(query.n_points, dtype=np.int64)
-    norm = float(np.sqrt(query.weights * target.weights).sum())
-    return MatchResult(rot, rows, rows, matched_distance(xq, xt, rot, norm), 1, True)
+    return MatchResult(rot, rows, rows, matched_distance(xq, xt, rot, 1.0), 1, True)
 
 
 def initial_signs(query: Embedding, target: Embedding, *, confidence: bool = False

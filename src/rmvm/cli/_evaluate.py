@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from rmvm.batch import BatchResult
 from rmvm.cli._common import (
@@ -41,6 +40,7 @@ from rmvm.evaluation.retrieval import (
     mesh_as_query,
 )
 from rmvm.evaluation.transforms import apply_transform, parse_transform
+from rmvm.matching import point_map
 from rmvm.mesh import load_mesh
 from rmvm.model import embedding_of
 from rmvm.persistence import load_model, save_model
@@ -49,6 +49,8 @@ from rmvm.spectrum import Spectrum
 logger = logging.getLogger(__name__)
 
 CLEAN = "clean"
+#: Default ``--correspondence-pairs`` of a report on a collection with ground truth.
+CORRESPONDENCE_PAIRS = 5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,6 +69,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
                    "comma-separated or repeated); training stays on the clean meshes")
     p.add_argument("--report", type=Path, help="write results.json, summary.md and figures here")
+    p.add_argument("--correspondence-pairs", type=int, default=CORRESPONDENCE_PAIRS,
+                   metavar="N",
+                   help="with --report, on a collection with ground-truth .vts files "
+                   "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
+                   f"same-class pairs (default {CORRESPONDENCE_PAIRS}; 0: none)")
     p.add_argument("--train-per-class", type=int, metavar="K",
                    help="few-shot protocol: each repeat trains on K random meshes per class "
                    "and tests the others (instead of --folds)")
@@ -125,7 +132,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     seconds = time.perf_counter() - start
     report_results(args, results, retrieval, batches, failures, seconds, name)
     if args.report is not None:
-        _write_report(args, results, retrieval, name, *primary)
+        curves = (_correspondence_curves(args, dataset.subset(batch.ok), primary[0])
+                  if not args.train else None)
+        _write_report(args, results, retrieval, name, *primary, curves=curves)
     return max(exit_code_for(b) for b in batches)
 
 
@@ -294,7 +303,7 @@ def report_results(args: argparse.Namespace, results: dict[str, dict[str, Evalua
 
 def _write_report(args: argparse.Namespace, results: dict[str, dict[str, EvaluationResult]],
                   retrieval: dict[str, dict[str, dict]], name: str, spectra: list[Spectrum],
-                  labels: list[str], paths: list[Path]) -> None:
+                  labels: list[str], paths: list[Path], curves: list | None = None) -> None:
     from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
 
     summaries, records = [], []
@@ -312,9 +321,37 @@ def _write_report(args: argparse.Namespace, results: dict[str, dict[str, Evaluat
                 "methods": list(next(iter(results.values()))),
                 "transforms": [t for t in results if t != CLEAN]}
     path = write_report(args.report, summaries, records, title=f"rmvm evaluation: {name}",
-                        settings=settings, density=density, correspondence=corr)
+                        settings=settings, density=density, correspondence=corr,
+                        correspondence_curves=curves)
     if not args.json:
         out(f"report written to {path}\n")
+
+
+def _correspondence_curves(args: argparse.Namespace, dataset: Dataset,
+                           spectra: list[Spectrum]) -> list | None:
+    """The report's correspondence curves, when every mesh has a ground-truth file.
+
+    The classifier's matching strategy on ``--correspondence-pairs`` seeded same-class
+    pairs: its own pairs, and the full-resolution map at its rotation (``+dense``), both on
+    the same query vertices (:data:`rmvm.evaluation.correspondence.DENSE_POINTS`); the
+    ``exact`` strategy's own pairs are already at full resolution (and take minutes per
+    pair), so it gets no second run.
+    """
+    from rmvm.evaluation.correspondence import evaluate_correspondence, has_ground_truth
+
+    if args.correspondence_pairs <= 0 or not has_ground_truth(dataset.paths):
+        return None
+    clf = classifier_from_args(args)
+    matcher = clf.matcher()
+    spectra = [s.truncated(clf.n_eigs) for s in spectra]
+    t0 = time.perf_counter()
+    curves = [evaluate_correspondence(dataset, matcher, n_pairs=args.correspondence_pairs,
+                                      seed=args.seed, n_eigs=clf.n_eigs, spectra=spectra,
+                                      references=("random",), dense=dense)
+              for dense in ((False,) if clf.matching == "exact" else (False, True))]
+    logger.info("correspondence curves: %d pairs in %.1f s", len(curves[0].pairs),
+                time.perf_counter() - t0)
+    return curves
 
 
 def _examples(args: argparse.Namespace, spectra: list[Spectrum], labels: list[str],
@@ -344,7 +381,7 @@ def _examples(args: argparse.Namespace, spectra: list[Spectrum], labels: list[st
     mesh_a, mesh_b = (load_mesh(paths[i]) for i in members[:2])
     matcher = clf.matcher()
     rot = matcher.match(matcher.view(embedding_of(b)), matcher.view(embedding_of(a))).rotation
-    nearest = cKDTree(a.eigenvectors).query(b.eigenvectors @ rot)[1]
+    nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
     k = min(1, clf.n_eigs - 1)
     corr = CorrespondenceExample(
         vertices_a=mesh_a.vertices, faces_a=mesh_a.faces, values_a=a.eigenvectors[:, k],

@@ -55,13 +55,14 @@ from scipy.sparse.csgraph import dijkstra
 
 from rmvm._errors import DatasetError
 from rmvm.geometry import edge_graph
-from rmvm.matching import Embedding, Matcher, affinity
+from rmvm.matching import Embedding, Matcher, affinity, point_map, upsample_map
 from rmvm.mesh import Mesh, load_mesh, read_mesh_arrays
 from rmvm.model import embedding_of
 from rmvm.spectrum import Spectrum, normalized_vertices
 
 __all__ = [
     "DEFAULT_RADII",
+    "DENSE_POINTS",
     "CorrespondenceResult",
     "GroundTruth",
     "PairCorrespondence",
@@ -72,6 +73,7 @@ __all__ = [
     "geodesic_distances",
     "geodesic_graph",
     "ground_truth_path",
+    "has_ground_truth",
     "load_ground_truth",
     "match_vertices",
     "read_vts",
@@ -83,6 +85,9 @@ logger = logging.getLogger(__name__)
 
 #: Default radii of the error curve, in units of ``sqrt(total area)``.
 DEFAULT_RADII = np.linspace(0.0, 0.25, 51)
+#: Query vertices evaluated for a dense map (the first of the farthest-point order): as many
+#: as the default sampled strategy's own pairs, so the two are measured on the same vertices.
+DENSE_POINTS = 300
 #: Sources per Dijkstra call (bounds memory at ``chunk * n_vertices`` floats).
 _DIJKSTRA_CHUNK = 256
 
@@ -158,6 +163,14 @@ def ground_truth_path(mesh_path: str | os.PathLike[str], *, symmetric: bool = Fa
     mesh_path = Path(os.fspath(mesh_path))
     folder = Path(os.fspath(corres_dir)) if corres_dir is not None else mesh_path.parent / "corres"
     return folder / f"{mesh_path.stem}{'.sym' if symmetric else ''}.vts"
+
+
+def has_ground_truth(mesh_paths: Sequence[str | os.PathLike[str]], *,
+                     corres_dir: str | os.PathLike[str] | None = None) -> bool:
+    """Whether every mesh has a ``.vts`` file (:func:`ground_truth_path`); ``False`` for none."""
+    paths = list(mesh_paths)
+    return bool(paths) and all(ground_truth_path(p, corres_dir=corres_dir).is_file()
+                               for p in paths)
 
 
 @dataclass(frozen=True, eq=False)
@@ -516,7 +529,9 @@ def view_vertices(matcher: Matcher, spectrum: Spectrum, view: Embedding) -> np.n
 
 
 def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
-                   start: str = "matcher") -> tuple[np.ndarray, np.ndarray, float]:
+                   start: str = "matcher", dense: bool = False,
+                   dense_points: int | None = None, n_eigs: int | None = None,
+                   upsample: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """Match two meshes as in classification and return the map as vertex ids.
 
     Parameters
@@ -528,26 +543,68 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
         ``"identity"``: a single assignment at the rotation ``R = I`` (the deterministic
         sign rule of :mod:`rmvm.spectrum` only, no sign search, no Procrustes), a lower
         reference of what the alignment adds.
+    dense : bool
+        ``False``: the matching's own pairs, on the views' vertices (a strategy whose
+        pairs repeat query rows, such as ``refined``'s pull-back pairs, gives instead each
+        query view row its nearest target view row at the found rotation). ``True``: every
+        query vertex to its nearest target vertex in the full-resolution embeddings at the
+        found rotation (:func:`rmvm.matching.point_map`; ``R = I`` for
+        ``start="identity"``), a map at full resolution whatever the view.
+    dense_points : int, optional
+        With ``dense``: map only the first ``dense_points`` query vertices of the
+        farthest-point order ``query.sample`` (evaluating every vertex of a 5k mesh costs
+        thousands of Dijkstra runs); all vertices when ``None``.
+    n_eigs : int, optional
+        Eigenpairs the matching uses (the first; default all of the spectra's).
+    upsample : bool
+        With ``dense``: refine the map with all the spectra's eigenpairs by
+        :func:`rmvm.matching.upsample_map` (ZoomOut), starting from the matching's rotation,
+        iterated on the stored farthest-point samples (``spectrum.sample``); the last
+        orthogonal map then maps the evaluated vertices at full resolution.
 
     Returns
     -------
     query_vertices, target_vertices : numpy.ndarray, shape (n_matched,), int64
-        Matched vertex ids of the two meshes.
+        Matched vertex ids of the two meshes (query ids distinct).
     d2 : float
         The matching's squared distance (``nan`` for ``start="identity"``).
     """
+    full_q, full_t = query, target
+    if n_eigs is not None:
+        query, target = query.truncated(n_eigs), target.truncated(n_eigs)
     qv = matcher.view(embedding_of(query))
     tv = matcher.view(embedding_of(target))
     if start == "matcher":
         res = matcher.match(qv, tv)
-        rows, cols, d2 = res.query_rows, res.target_rows, float(res.d2)
+        rows, cols, d2, rot = res.query_rows, res.target_rows, float(res.d2), res.rotation
     elif start == "identity":
         rows, cols = matcher.assign(affinity(qv.values, tv.values))
-        d2 = float("nan")
+        d2, rot = float("nan"), np.eye(qv.values.shape[1])
     else:
         raise ValueError(f"start must be 'matcher' or 'identity', got {start!r}")
+    if dense:
+        ids = (np.arange(query.n_vertices, dtype=np.int64) if dense_points is None
+               else np.asarray(query.sample[:dense_points], dtype=np.int64))
+        if upsample:
+            # ZoomOut on the stored farthest-point samples (ZoomOut's own speed-up), then
+            # the last map applied to the evaluated vertices at full resolution.
+            big, _ = upsample_map(_sample_view(full_q), _sample_view(full_t), rot)
+            k = big.shape[0]
+            return ids, point_map(full_q.eigenvectors[ids, :k] @ big,
+                                  full_t.eigenvectors[:, :k]), d2
+        return ids, point_map(query.eigenvectors[ids] @ rot, target.eigenvectors), d2
+    if np.unique(rows).size != rows.size:
+        rows = np.arange(qv.n_points, dtype=np.int64)
+        cols = point_map(qv.values @ rot, tv.values)
     return (view_vertices(matcher, query, qv)[rows],
             view_vertices(matcher, target, tv)[cols], d2)
+
+
+def _sample_view(spectrum: Spectrum) -> Embedding:
+    """The stored farthest-point sample of a spectrum, vertex areas renormalised to sum 1."""
+    idx = np.asarray(spectrum.sample, dtype=np.int64)
+    w = spectrum.mass[idx]
+    return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size))
 
 
 # ----------------------------------------------------------------------------- dataset runs
@@ -684,6 +741,10 @@ def evaluate_correspondence(
     references: Sequence[str] = ("ground_truth", "random", "identity_start", "view_oracle"),
     flip_min_separation: float = 0.1,
     jobs: int = 1,
+    dense: bool = False,
+    dense_points: int | None = DENSE_POINTS,
+    spectra: Sequence[Spectrum] | None = None,
+    upsample: int | None = None,
 ) -> CorrespondenceResult:
     """Run a matcher on same-class pairs of a dataset and measure its maps.
 
@@ -711,6 +772,22 @@ def evaluate_correspondence(
         for it to count in :attr:`PairCorrespondence.flip_fraction`.
     jobs : int
         Worker processes for the spectra.
+    dense : bool
+        Measure the full-resolution map at each matching's rotation instead of the
+        matching's own pairs (:func:`match_vertices`); the result's strategy is then named
+        ``"<name>+dense"``, and the view oracle is the whole target mesh.
+    dense_points : int or None
+        Query vertices evaluated with ``dense``: the first ``dense_points`` of each
+        query's farthest-point order (default :data:`DENSE_POINTS`, the vertices the
+        default ``sampled`` strategy's own pairs are evaluated on), or all (``None``).
+    spectra : sequence of Spectrum, optional
+        Spectra already computed, one per item of ``dataset`` in its order (``cache``,
+        ``laplacian`` and ``jobs`` are then unused; ``n_eigs`` still sets the mesh check).
+    upsample : int, optional
+        ``K > n_eigs``: spectra of ``K`` eigenpairs; the matching uses the first
+        ``n_eigs`` and its dense map is refined with all ``K`` (ZoomOut,
+        :func:`rmvm.matching.upsample_map`); implies ``dense``; the strategy is named
+        ``"<name>+zoomout<K>"``.
 
     Returns
     -------
@@ -730,10 +807,20 @@ def evaluate_correspondence(
     pairs = [(int(a), int(b)) for a, b in pairs]
     needed = sorted({i for pair in pairs for i in pair})
     paths = [dataset[i].path for i in needed]
-    batch = compute_spectra(paths, laplacian=laplacian, n_eigs=n_eigs, cache=cache, jobs=jobs)
-    if batch.failures:
-        raise DatasetError("; ".join(batch.failures[i] for i in sorted(batch.failures)))
-    spectra = dict(zip(needed, batch.spectra, strict=True))
+    if upsample is not None and upsample <= n_eigs:
+        raise ValueError(f"upsample ({upsample}) must exceed n_eigs ({n_eigs})")
+    dense = dense or upsample is not None
+    if spectra is None:
+        batch = compute_spectra(paths, laplacian=laplacian, n_eigs=upsample or n_eigs,
+                                cache=cache, jobs=jobs)
+        if batch.failures:
+            raise DatasetError("; ".join(batch.failures[i] for i in sorted(batch.failures)))
+        found = batch.spectra
+    else:
+        if len(spectra) != len(dataset):
+            raise ValueError(f"{len(spectra)} spectra for a dataset of {len(dataset)} meshes")
+        found = [spectra[i] for i in needed]
+    spectra = dict(zip(needed, found, strict=True))
     meshes: dict[int, Mesh] = {}
     truth: dict[int, GroundTruth] = {}
     graphs: dict[int, sp.csr_matrix] = {}
@@ -750,21 +837,32 @@ def evaluate_correspondence(
             graphs[ti] = geodesic_graph(meshes[ti])
         results.append(_evaluate_pair(
             matcher, qi, ti, labels[qi], spectra[qi], spectra[ti], truth[qi], truth[ti],
-            graphs[ti], radii, references, flip_min_separation, rng))
+            graphs[ti], radii, references, flip_min_separation, rng, dense, dense_points,
+            n_eigs if upsample is not None else None))
         r = results[-1]
         logger.info("%s %s -> %s: AUC %.3f, %d vertices, mean error %.3f, flips %.2f, %.1f s",
                     matcher.name, dataset[qi].path.name, dataset[ti].path.name,
                     curve_auc(r.curve, radii), r.n_evaluated, r.mean_error, r.flip_fraction,
                     r.seconds)
-    return CorrespondenceResult(matcher.name, matcher.params(), radii, results)
+    name = (f"{matcher.name}+zoomout{upsample}" if upsample is not None
+            else f"{matcher.name}+dense" if dense else matcher.name)
+    params = {**matcher.params(), "dense": dense}
+    if dense:
+        params["dense_points"] = dense_points
+    if upsample is not None:
+        params["upsample"] = upsample
+    return CorrespondenceResult(name, params, radii, results)
 
 
 def _evaluate_pair(matcher: Matcher, qi: int, ti: int, label: str, sq: Spectrum, st: Spectrum,
                    gq: GroundTruth, gt: GroundTruth, graph: sp.csr_matrix, radii: np.ndarray,
                    references: Sequence[str], flip_min_separation: float,
-                   rng: np.random.Generator) -> PairCorrespondence:
+                   rng: np.random.Generator, dense: bool = False,
+                   dense_points: int | None = None,
+                   upsample_from: int | None = None) -> PairCorrespondence:
     start = time.perf_counter()
-    qv, tv, d2 = match_vertices(matcher, sq, st)
+    qv, tv, d2 = match_vertices(matcher, sq, st, dense=dense, dense_points=dense_points,
+                                n_eigs=upsample_from, upsample=upsample_from is not None)
     seconds = time.perf_counter() - start
     evaluated, errors = correspondence_errors(qv, tv, gq.rows, gt.rows, graph)
     curve = error_curve(errors, radii)
@@ -793,11 +891,13 @@ def _evaluate_pair(matcher: Matcher, qi: int, ti: int, label: str, sq: Spectrum,
             refs["random"] = error_curve(
                 correspondence_errors(mq, rand, gq.rows, gt.rows, graph)[1], radii)
     if "identity_start" in references:
-        iq, it, _ = match_vertices(matcher, sq, st, start="identity")
+        iq, it, _ = match_vertices(matcher, sq, st, start="identity", dense=dense,
+                                   dense_points=dense_points, n_eigs=upsample_from)
         refs["identity_start"] = error_curve(
             correspondence_errors(iq, it, gq.rows, gt.rows, graph)[1], radii)
     if "view_oracle" in references:
-        target_ids = view_vertices(matcher, st, matcher.view(embedding_of(st)))
+        target_ids = (np.arange(st.n_vertices, dtype=np.int64) if dense else
+                      view_vertices(matcher, st, matcher.view(embedding_of(st))))
         to_view = geodesic_distances(graph, target_ids, min_only=True)
         q_ok, t_ok = _partner_pairs(gq.rows, gt.rows)
         keep = np.isin(q_ok, evaluated)

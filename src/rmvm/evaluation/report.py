@@ -11,7 +11,9 @@
     extra Markdown sections given by the caller.
 PNG figures
     ``pr_curves.png``, ``per_class_ap.png``, ``confusion_<method>.png``, ``densities.png``,
-    ``correspondence.png``, made by the ``plot_*`` functions below (also usable alone).
+    ``correspondence.png``, ``correspondence_curves.png`` (correspondence quality against
+    ground truth, :mod:`rmvm.evaluation.correspondence`), made by the ``plot_*`` functions
+    below (also usable alone).
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
 through :mod:`matplotlib.pyplot`, so nothing depends on a display or on global state and
@@ -56,7 +58,9 @@ __all__ = [
     "STANDARD_RECALL_LEVELS",
     "interpolated_precision",
     "plot_confusion",
+    "correspondence_table",
     "plot_correspondence",
+    "plot_correspondence_curves",
     "plot_densities",
     "plot_per_class_ap",
     "plot_precision_recall",
@@ -863,6 +867,68 @@ def plot_correspondence(
 # --------------------------------------------------------------------------------------------
 
 
+def plot_correspondence_curves(path: str | Path, results: Sequence[Any], *,
+                               title: str | None = None) -> Path:
+    """Kim et al. curves of correspondence quality, one line per strategy.
+
+    Parameters
+    ----------
+    path : str or Path
+    results : sequence of rmvm.evaluation.correspondence.CorrespondenceResult
+        Each drawn as its mean curve (solid) and, where the mirrored ground truth exists,
+        its symmetry-aware curve (dotted, same colour); the first result's random-map
+        reference in grey when it was computed.
+    title : str, optional
+    """
+    if not results:
+        raise ValueError("no correspondence results to plot")
+    fig = _new_figure((6.4, 4.6), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    colors = _palette([r.strategy for r in results])
+    for res in results:
+        color = colors[res.strategy]
+        ax.plot(res.radii, res.mean_curve(), color=color, lw=1.8,
+                label=f"{res.strategy}: AUC {res.auc():.3f} ({len(res.pairs)} pairs)")
+        sym = res.mean_curve("symmetric")
+        if np.isfinite(sym).any():
+            ax.plot(res.radii, sym, color=color, lw=1.0, ls=":",
+                    label=f"{res.strategy}, mirror partner counted: AUC "
+                          f"{res.auc('symmetric'):.3f}")
+    rand = results[0].mean_curve("random")
+    if np.isfinite(rand).any():
+        ax.plot(results[0].radii, rand, color="0.6", lw=1.0, label="random map")
+    ax.set_xlabel("geodesic error r (unit-area target)")
+    ax.set_ylabel("fraction of vertices with error ≤ r")
+    ax.set_xlim(float(results[0].radii[0]), float(results[0].radii[-1]))
+    ax.set_ylim(0.0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def correspondence_table(results: Sequence[Any],
+                         radii: Sequence[float] = (0.02, 0.05, 0.1, 0.25)) -> str:
+    """Markdown table of correspondence quality: fraction within ``r`` and AUC per strategy.
+
+    Parameters
+    ----------
+    results : sequence of rmvm.evaluation.correspondence.CorrespondenceResult
+    radii : sequence of float
+        Radii shown (the mean curve interpolated there).
+    """
+    head = ("| strategy | pairs | vertices/pair | " + " | ".join(f"r = {r:g}" for r in radii)
+            + " | AUC | AUC, mirror partner counted |")
+    lines = [head, "|" + "---|" * (5 + len(radii))]
+    for res in results:
+        cells = " | ".join(f"{res.at(r):.3f}" for r in radii)
+        nv = np.mean([p.n_evaluated for p in res.pairs]) if res.pairs else float("nan")
+        lines.append(f"| {_md_escape(res.strategy)} | {len(res.pairs)} | {nv:.0f} | {cells} | "
+                     f"{res.auc():.3f} | {_fmt(res.auc('symmetric'))} |")
+    return "\n".join(lines) + "\n"
+
+
 def _slug(name: str) -> str:
     s = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.")
     return s or "method"
@@ -941,6 +1007,7 @@ def write_report(
     settings: Mapping[str, Any],
     density: DensityExample | None = None,
     correspondence: CorrespondenceExample | None = None,
+    correspondence_curves: Sequence[Any] | None = None,
     extra_tables: Mapping[str, str] | None = None,
     max_confusions: int = 3,
 ) -> Path:
@@ -962,6 +1029,11 @@ def write_report(
         Adds ``densities.png``.
     correspondence : CorrespondenceExample, optional
         Adds ``correspondence.png``.
+    correspondence_curves : sequence of CorrespondenceResult, optional
+        Correspondence quality against ground truth
+        (:func:`rmvm.evaluation.correspondence.evaluate_correspondence`): adds
+        ``correspondence_curves.png``, a "Correspondence quality" table and the mean curves
+        under ``correspondence_curves`` in ``results.json``.
     extra_tables : mapping of str to str, optional
         Section title to Markdown body, appended verbatim.
     max_confusions : int
@@ -1034,6 +1106,15 @@ def write_report(
                "function transferred through the correspondence (same colours = matched).",
                lambda p: plot_correspondence(p, correspondence))
 
+    curves_c = list(correspondence_curves or [])
+    if curves_c:
+        n_pairs = max(len(r.pairs) for r in curves_c)
+        figure("correspondence_curves.png", "Correspondence quality",
+               f"Fraction of query vertices whose match lies within geodesic radius r of the "
+               f"true partner (Kim et al. 2011), {n_pairs} seeded same-class pairs; dotted: "
+               "the left/right mirrored partner also counted as correct.",
+               lambda p: plot_correspondence_curves(p, curves_c))
+
     results: dict[str, Any] = {
         "title": title,
         "rmvm_version": _version(),
@@ -1051,6 +1132,11 @@ def write_report(
             "gamma_scale": density.gamma_scale, "train_distances": density.train_distances,
             "mu": density.mu, "sigma": density.sigma,
         }
+    if curves_c:
+        results["correspondence_curves"] = {
+            r.strategy: {"params": r.params, "pairs": len(r.pairs), "auc": r.auc(),
+                         "auc_symmetric": r.auc("symmetric"), "radii": r.radii,
+                         "mean_curve": r.mean_curve()} for r in curves_c}
     if errors:
         results["figure_errors"] = errors
     (out / "results.json").write_text(
@@ -1069,6 +1155,11 @@ def write_report(
     if errors:
         md += ["Figures not drawn: " + ", ".join(f"`{n}` ({e})" for n, e in errors.items()),
                ""]
+    if curves_c:
+        md += ["## Correspondence quality", "",
+               "Fraction of evaluated query vertices within geodesic radius r (unit-area "
+               "target) of a true partner, mean over pairs; AUC over the radii.", "",
+               correspondence_table(curves_c).rstrip("\n"), ""]
     for heading, body in (extra_tables or {}).items():
         md += [f"## {heading}", "", body.rstrip("\n"), ""]
     path = out / "summary.md"
