@@ -43,9 +43,17 @@ def _cmd(paths, cache: Path, *extra: str) -> list[str]:
             "-p", str(N_EIGS), "--json", "--no-progress", *extra]
 
 
+def _lower_priority() -> None:
+    # The child runs at a lower priority than this test, so that on a loaded machine the
+    # test still gets to send its signal before the child has finished every mesh (seen:
+    # under a load of ~6 on 2 cores the child finished all 12 first).
+    os.nice(10)
+
+
 def _start(paths, cache: Path, env, *extra: str, **kwargs) -> subprocess.Popen:
     return subprocess.Popen(_cmd(paths, cache, *extra), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env, **kwargs)
+                            stderr=subprocess.PIPE, env=env, preexec_fn=_lower_priority,
+                            **kwargs)
 
 
 def _entries(cache: Path) -> list[Path]:
