@@ -122,6 +122,34 @@ def test_evaluate_methods_transforms_and_report(capsys, synthetic_manifest, tmp_
     assert code == EXIT_ERROR and "melt" in err
 
 
+def test_evaluate_with_augmentation_copies_and_posterior_scores(capsys, synthetic_manifest,
+                                                                 tmp_path):
+    common = ["evaluate", str(synthetic_manifest), "-p", "10", "--folds", "4", "--n-samples",
+              "100", "--cache", str(tmp_path / "c"), "--methods", "rmvm-eigenvalues", "--json"]
+    mixture = ["--eigen-model", "mixture"]
+    code, out, _ = _run(capsys, *common, *mixture, "--augment-copies", "2", "--augment",
+                        "noise", "--scores", "posterior")
+    assert code == 0
+    res = json.loads(out)
+    assert 0 <= res["map"] <= 100 and res["results"][0]["accuracy"] >= 90
+    # 2 copies of each of the 12 meshes
+    code, out, err = _run(capsys, "-v", *common, *mixture, "--augment-copies", "2",
+                          "--augment", "noise")
+    assert code == 0 and "24 augmentation copies of 12 meshes" in err
+    code, _, err = _run(capsys, *common, "--augment-copies", "1")
+    assert code == EXIT_USAGE and "--eigen-model mixture" in err
+    # fit: the copies become centres of the saved mixture model
+    model = tmp_path / "m.rmvm"
+    code, _, _ = _run(capsys, "fit", str(synthetic_manifest), "-o", str(model), "-p", "10",
+                      "--n-samples", "100", "--cache", str(tmp_path / "c"), *mixture,
+                      "--augment-copies", "2", "--augment", "noise", "--json")
+    assert code == 0
+    from rmvm.persistence import load_model
+    assert [m.eigen.centres.shape[0] for m in load_model(model).models_] == [12, 12, 12]
+    code, _, err = _run(capsys, *common, *mixture, "--augment-copies", "1", "--augment", "melt")
+    assert code == EXIT_USAGE and "melt" in err
+
+
 def test_cross_collection(capsys, synthetic_manifest, tmp_path):
     import csv
 

@@ -105,5 +105,22 @@ def test_pooled_model_files_need_format_2(model, tmp_path):
     path = save_model(model, tmp_path / "pooled.rmvm")
     with zipfile.ZipFile(path) as zf:
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == FORMAT_VERSION == 2
+        assert meta["format_version"] == 2 < FORMAT_VERSION
         assert "c0.cov.npy" in zf.namelist()
+
+
+def test_mixture_model_round_trip_needs_format_3(synthetic_spectra, tmp_path):
+    spectra, labels = synthetic_spectra
+    train = [i for i in range(len(labels)) if i % 4 != 3]
+    test = [spectra[i] for i in range(len(labels)) if i % 4 == 3]
+    clf = RMVMClassifier(n_eigs=10, n_samples=120, eigen_model="mixture").fit(
+        [spectra[i] for i in train], [labels[i] for i in train],
+        extra_X=test[:1], extra_y=[labels[3]])
+    path = save_model(clf, tmp_path / "mixture.rmvm")
+    with zipfile.ZipFile(path) as zf:
+        meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
+        assert meta["format_version"] == FORMAT_VERSION == 3
+        assert "c0.centres.npy" in zf.namelist()
+    loaded = load_model(path)
+    assert [m.eigen.centres.shape[0] for m in loaded.models_] == [4, 3, 3]
+    np.testing.assert_array_equal(loaded.decision_function(test), clf.decision_function(test))

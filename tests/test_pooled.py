@@ -7,7 +7,12 @@ from scipy.stats import multivariate_normal
 from rmvm.classifier import RMVMClassifier
 from rmvm.evaluation.protocol import few_shot_split
 from rmvm.persistence import load_model, save_model
-from rmvm.stats import PooledLogNormalFit, fit_pooled_lognormal
+from rmvm.stats import (
+    MixtureLogNormalFit,
+    PooledLogNormalFit,
+    fit_mixture_lognormal,
+    fit_pooled_lognormal,
+)
 
 
 def _groups(rng, cov, means, n):
@@ -95,3 +100,53 @@ def test_classifier_pooled_model_weight_and_round_trip(synthetic_spectra, tmp_pa
     np.testing.assert_array_equal(back.decision_function(test), clf.decision_function(test))
     with pytest.raises(ValueError, match="eigen_model"):
         RMVMClassifier(eigen_model="gaussian").fit(test, ["x"] * len(test))
+
+
+def test_mixture_logpdf_is_the_mean_of_kernel_densities():
+    rng = np.random.default_rng(4)
+    groups = [np.exp(rng.normal(loc, 0.05, size=(6, 3))) for loc in (0.0, 1.0)]
+    extra = [np.exp(rng.normal(0.5, 0.05, size=(2, 3))), None]
+    fits = fit_mixture_lognormal(groups, extra)
+    pooled = fit_pooled_lognormal(groups)
+    np.testing.assert_array_equal(fits[0].cov, pooled[0].cov)  # the kernel: clean covariance
+    assert fits[0].centres.shape == (8, 3) and fits[1].centres.shape == (6, 3)
+    lam = np.exp(rng.normal(0.3, 0.2, size=(4, 3)))
+    for fit in fits:
+        dens = np.mean([multivariate_normal(c, fit.cov).pdf(np.log(lam))
+                        for c in fit.centres], axis=0)
+        np.testing.assert_allclose(fit.logpdf(lam),
+                                   np.log(dens) - np.log(lam).sum(axis=1), rtol=1e-10)
+        assert fit.logpdf(lam[0]) == pytest.approx(fit.logpdf(lam)[0])
+    # one centre is the pooled log-normal centred there
+    single = MixtureLogNormalFit(np.log(groups[0][:1]), pooled[0].cov, pooled[0].shrinkage)
+    at = PooledLogNormalFit(np.log(groups[0][0]), pooled[0].cov, pooled[0].shrinkage)
+    np.testing.assert_allclose(single.logpdf(lam), at.logpdf(lam), rtol=1e-12)
+    with pytest.raises(ValueError, match="extra has 1 groups"):
+        fit_mixture_lognormal(groups, extra[:1])
+
+
+def test_classifier_mixture_uses_extra_spectra_as_centres_only(synthetic_spectra):
+    spectra, labels = synthetic_spectra
+    train = [i for i in range(len(labels)) if i % 4 != 3]
+    test = [i for i in range(len(labels)) if i % 4 == 3]
+    xs, ys = [spectra[i] for i in train], [labels[i] for i in train]
+    plain = RMVMClassifier(n_eigs=10, n_samples=120, eigen_model="mixture").fit(xs, ys)
+    more = RMVMClassifier(n_eigs=10, n_samples=120, eigen_model="mixture").fit(
+        xs, ys, extra_X=[spectra[i] for i in test], extra_y=[labels[i] for i in test])
+    for a, b in zip(plain.models_, more.models_, strict=True):
+        assert b.eigen.centres.shape[0] == a.eigen.centres.shape[0] + 1
+        np.testing.assert_array_equal(a.eigen.cov, b.eigen.cov)
+        np.testing.assert_array_equal(a.centroid.values, b.centroid.values)
+        assert a.gamma == b.gamma
+    # a test mesh that is a centre of its own class scores at least as high there
+    own = more.set_params(components="eigenvalues").decision_function(
+        [spectra[i] for i in test])
+    assert list(np.argmax(own, axis=1)) == [0, 1, 2]
+    assert list(plain.predict([spectra[i] for i in test])) == [labels[i] for i in test]
+    with pytest.raises(ValueError, match="mixture' only"):
+        RMVMClassifier(n_eigs=10).fit(xs, ys, extra_X=xs[:1], extra_y=ys[:1])
+    with pytest.raises(ValueError, match="not in y"):
+        RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(xs, ys, extra_X=xs[:1],
+                                                             extra_y=["nope"])
+    with pytest.raises(ValueError, match="both extra_X and extra_y"):
+        RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(xs, ys, extra_X=xs[:1])

@@ -23,7 +23,7 @@ from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, compute_spectrum, first_eigenpairs
-from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_pooled_lognormal
+from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_mixture_lognormal, fit_pooled_lognormal
 
 logger = logging.getLogger(__name__)
 
@@ -66,11 +66,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Floor of the log-normal spreads.
     priors : {"uniform", "empirical"}
         Class priors added to the log-densities in ``predict``/``predict_proba``.
-    eigen_model : {"pooled", "lognormal"}
+    eigen_model : {"pooled", "lognormal", "mixture"}
         ``"pooled"`` (default): class means with one covariance of the log-eigenvalues
         shared by all classes, shrunk towards its diagonal
         (:func:`rmvm.stats.fit_pooled_lognormal`); ``"lognormal"``: independent
-        log-normals per class and index (the paper's).
+        log-normals per class and index (the paper's); ``"mixture"``: per class, a mixture
+        with that shared covariance centred on every training spectrum and on the
+        ``extra_X`` given to :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`; for
+        partial meshes, with cut copies of the training meshes as ``extra_X``).
     shrinkage : float, optional
         Shrinkage of the pooled covariance; ``None``: Ledoit-Wolf.
     gamma_model : {"pooled", "class"}
@@ -134,7 +137,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.backend = backend
 
     # -- fitting -------------------------------------------------------------------------
-    def fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str]) -> RMVMClassifier:
+    def fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str], *,
+            extra_X: Sequence[Spectrum | Mesh] | None = None,
+            extra_y: Sequence[str] | None = None) -> RMVMClassifier:
         """Learn one model per class.
 
         Parameters
@@ -142,6 +147,11 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         X : sequence of Spectrum or Mesh, length n_meshes
         y : sequence of labels, length n_meshes
             Converted to ``str``.
+        extra_X, extra_y : sequences, optional
+            Eigenvalue-only training spectra and their labels (e.g. cut copies of the
+            training meshes): more centres of their class's ``eigen_model="mixture"``; they
+            take no part in the centroids, the Gamma fits or the covariance. Only with
+            ``eigen_model="mixture"``.
 
         Returns
         -------
@@ -170,6 +180,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError("training spectra were computed with different settings")
         self.spectrum_settings_ = dict(spectra[0].settings, n_eigs=int(self.n_eigs))
         self.classes_ = np.unique(labels)
+        extra = self._extra_eigenvalues(extra_X, extra_y, settings[0])
         params = self._matcher_params()
         tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
                   str(label), params, self.correspondence, self.fit_iter, self.min_sigma,
@@ -177,11 +188,16 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         with self._backend() as backend:
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
-        if self.eigen_model == "pooled":
-            groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
+        if self.eigen_model in ("pooled", "mixture"):
+            groups = [np.stack([s.eigenvalues[: self.n_eigs]
+                                for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
-            fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
-                                        min_sigma=self.min_sigma)
+            if self.eigen_model == "pooled":
+                fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
+                                            min_sigma=self.min_sigma)
+            else:
+                fits = fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
+                                             min_sigma=self.min_sigma)
             self.models_ = [dataclasses.replace(m, eigen=f)
                             for m, f in zip(self.models_, fits, strict=True)]
             logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
@@ -247,6 +263,30 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return np.argsort(-scores, kind="stable").astype(np.int64), scores
 
     # -- helpers -------------------------------------------------------------------------
+    def _extra_eigenvalues(self, extra_X, extra_y, settings_key: str
+                           ) -> list[np.ndarray | None] | None:
+        """Eigenvalues of the extra spectra per class (``None`` when there are none)."""
+        if extra_X is None and extra_y is None:
+            return None
+        if extra_X is None or extra_y is None:
+            raise ValueError("give both extra_X and extra_y, or neither")
+        if self.eigen_model != "mixture":
+            raise ValueError(f"extra_X is used by eigen_model='mixture' only, not "
+                             f"{self.eigen_model!r}")
+        more = self._spectra(extra_X)
+        more_labels = np.asarray([str(v) for v in extra_y])
+        if len(more_labels) != len(more):
+            raise ValueError(f"extra_X has {len(more)} meshes but extra_y has "
+                             f"{len(more_labels)} labels")
+        if any(_settings_key(s) != settings_key for s in more):
+            raise ValueError("extra spectra were computed with other settings than X")
+        unknown = sorted(set(more_labels) - set(self.classes_))
+        if unknown:
+            raise ValueError(f"extra_y has labels not in y: {unknown}")
+        return [np.stack([s.eigenvalues[: self.n_eigs]
+                          for s, lab in zip(more, more_labels, strict=True) if lab == c])
+                if np.any(more_labels == c) else None for c in self.classes_]
+
     def matcher(self) -> Matcher:
         """The matching strategy these parameters describe."""
         return make_matcher(**self._matcher_params())

@@ -23,7 +23,7 @@ from rmvm._npzio import read_npz, write_npz_atomic
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
 from rmvm.model import ClassModel
-from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit
+from rmvm.stats import GammaFit, LogNormalFit, MixtureLogNormalFit, PooledLogNormalFit
 
 logger = logging.getLogger(__name__)
 
@@ -31,7 +31,8 @@ FORMAT_NAME = "rmvm-model"
 #: Bumped on any incompatible change of the layout; readers refuse newer versions.
 #: 2: optional per-class ``cov`` (pooled eigenvalue covariance); a version-1 reader would
 #: ignore it and score with the wrong density, so it must refuse these files.
-FORMAT_VERSION = 2
+#: 3: optional per-class ``centres`` (mixture eigenvalue model), for the same reason.
+FORMAT_VERSION = 3
 #: What a format-1 file's classifier did for parameters it predates (the paper's plain sum).
 _V1_PARAMS = {"eigen_model": "lognormal", "gamma_model": "class", "vector_weight": 1.0}
 
@@ -53,8 +54,10 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         arrays[f"c{i}.order"] = m.centroid.order
         arrays[f"c{i}.mu"] = m.eigen.mu
         arrays[f"c{i}.sigma"] = m.eigen.sigma
-        if isinstance(m.eigen, PooledLogNormalFit):
+        if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit):
             arrays[f"c{i}.cov"] = m.eigen.cov
+        if isinstance(m.eigen, MixtureLogNormalFit):
+            arrays[f"c{i}.centres"] = m.eigen.centres
         arrays[f"c{i}.train_distances"] = m.train_distances
         classes.append({
             "label": m.label, "faces_digest": m.faces_digest,
@@ -62,10 +65,14 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
             "gamma_n": m.gamma.n_samples, "gamma_steps": m.gamma.newton_steps,
             "n_iter": m.n_iter, "converged": bool(m.converged),
             **({"eigen_shrinkage": m.eigen.shrinkage}
-               if isinstance(m.eigen, PooledLogNormalFit) else {}),
+               if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit) else {}),
         })
     meta = {
-        "format": FORMAT_NAME, "format_version": FORMAT_VERSION, "rmvm_version": __version__,
+        "format": FORMAT_NAME, "rmvm_version": __version__,
+        # the oldest version that reads the file right: version-2 readers read every
+        # model but the mixture one
+        "format_version": (FORMAT_VERSION if any(isinstance(m.eigen, MixtureLogNormalFit)
+                                                 for m in classifier.models_) else 2),
         "params": {k: v for k, v in classifier.get_params().items()
                    if k not in EXECUTION_PARAMS},
         "spectrum_settings": classifier.spectrum_settings_,
@@ -138,8 +145,15 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
                              f"{p} x {p} matrix")
         if np.linalg.eigvalsh(cov).min() <= 0:
             raise ValueError(f"class {i}: eigenvalue covariance is not positive definite")
-        eigen = PooledLogNormalFit(mu.astype(np.float64), cov,
-                                   float(rec.get("eigen_shrinkage", 0.0)))
+        shrinkage = float(rec.get("eigen_shrinkage", 0.0))
+        if f"c{i}.centres" in arrays:
+            centres = get("centres").astype(np.float64)
+            if centres.ndim != 2 or centres.shape[1] != p or centres.shape[0] == 0 \
+                    or not np.all(np.isfinite(centres)):
+                raise ValueError(f"class {i}: mixture centres are not a finite (n, {p}) array")
+            eigen = MixtureLogNormalFit(centres, cov, shrinkage)
+        else:
+            eigen = PooledLogNormalFit(mu.astype(np.float64), cov, shrinkage)
     else:
         eigen = LogNormalFit(mu.astype(np.float64), sigma.astype(np.float64))
     shape, scale = float(rec["gamma_shape"]), float(rec["gamma_scale"])

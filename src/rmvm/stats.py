@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.special import digamma, gammaln, polygamma
+from scipy.special import digamma, gammaln, logsumexp, polygamma
 from sklearn.covariance import ledoit_wolf_shrinkage
 
 logger = logging.getLogger(__name__)
@@ -183,9 +183,10 @@ def _log_eigenvalues(eigenvalues: np.ndarray, shape_error: str) -> np.ndarray:
     return np.log(lam)
 
 
-#: Eigenvalue models: the paper's independent per-class log-normals, or one shared
-#: (pooled, shrunk) covariance of the log-eigenvalues across classes.
-EIGEN_MODELS = ("lognormal", "pooled")
+#: Eigenvalue models: the paper's independent per-class log-normals, one shared (pooled,
+#: shrunk) covariance of the log-eigenvalues across classes, or a mixture with that
+#: covariance centred on every training spectrum (:func:`fit_mixture_lognormal`).
+EIGEN_MODELS = ("lognormal", "pooled", "mixture")
 
 
 @dataclass(frozen=True)
@@ -290,3 +291,111 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
                              f"freedom for {p} eigenvalues): use a shrinkage above 0")
         cov = corr * np.outer(sd, sd)
     return [PooledLogNormalFit(m, cov, a) for m in mus]
+
+
+@dataclass(frozen=True)
+class MixtureLogNormalFit:
+    """Equal-weight mixture of log-normals of one class, one centred on each of its training
+    spectra, all with the covariance shared by the classes (see
+    :func:`fit_mixture_lognormal`).
+
+    Attributes
+    ----------
+    centres : numpy.ndarray, shape (n_centres, p)
+        ``log lambda`` of the class's training spectra (and of any extra, eigenvalue-only
+        spectra such as cut copies of them).
+    cov : numpy.ndarray, shape (p, p)
+        Kernel covariance of ``log lambda`` (the pooled within-class covariance).
+    shrinkage : float
+        Weight of the diagonal target in ``cov``.
+    """
+
+    centres: np.ndarray
+    cov: np.ndarray
+    shrinkage: float
+
+    @property
+    def mu(self) -> np.ndarray:
+        """Mean of the centres, shape (p,)."""
+        return self.centres.mean(axis=0)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Kernel standard deviations ``sqrt(diag(cov))``, shape (p,)."""
+        return np.sqrt(np.diag(self.cov))
+
+    def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
+        """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included):
+        ``log mean_i N(log lambda; c_i, cov) - sum_k log lambda_k``.
+
+        Parameters
+        ----------
+        eigenvalues : array_like, shape (p,) or (n_meshes, p)
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (n_meshes,)
+        """
+        lam = np.asarray(eigenvalues, dtype=np.float64)
+        p = self.centres.shape[1]
+        if lam.shape[-1] != p:
+            raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
+        loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
+        chol = np.linalg.cholesky(self.cov)
+        wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
+        wc = scipy.linalg.solve_triangular(chol, self.centres.T, lower=True).T  # (m, p)
+        d2 = ((wx**2).sum(axis=1)[:, None] - 2.0 * wx @ wc.T
+              + (wc**2).sum(axis=1)[None, :])
+        out = (logsumexp(-0.5 * np.maximum(d2, 0.0), axis=1)
+               - np.log(self.centres.shape[0]) - np.log(np.diag(chol)).sum()
+               - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
+        return out if lam.ndim == 2 else out[0]
+
+
+def fit_mixture_lognormal(groups: Sequence[np.ndarray],
+                          extra: Sequence[np.ndarray | None] | None = None, *,
+                          shrinkage: float | None = None,
+                          min_sigma: float = 1e-2) -> list[MixtureLogNormalFit]:
+    """Per class, a mixture of log-normals centred on every training spectrum (a kernel
+    density estimate of ``log lambda``), the kernel being the pooled within-class covariance.
+
+    The covariance is that of :func:`fit_pooled_lognormal` on ``groups`` only (the pose
+    variation of the clean training meshes); ``extra`` spectra (e.g. cut copies of the
+    training meshes, for partial test meshes) only add centres. A mixture can follow a
+    class whose spectra fall in several clusters (where a cut lands), which one Gaussian
+    cannot: on faust_5k with partial test meshes (partiality:4), 16 cut copies per training
+    mesh give mAP 75 against 32 (benchmarks/partiality.py).
+
+    Parameters
+    ----------
+    groups : sequence of numpy.ndarray, each shape (n_c, p)
+        Positive eigenvalues of each class's training meshes.
+    extra : sequence of numpy.ndarray (n_extra_c, p) or None, optional
+        More centres per class (same order as ``groups``).
+    shrinkage : float in [0, 1], optional
+        Of the covariance; ``None``: Ledoit-Wolf.
+    min_sigma : float
+        Floor of the per-index standard deviations (log units).
+
+    Returns
+    -------
+    list of MixtureLogNormalFit
+        One per group, in order, sharing ``cov``.
+    """
+    pooled = fit_pooled_lognormal(groups, shrinkage=shrinkage, min_sigma=min_sigma)
+    if extra is None:
+        extra = [None] * len(groups)
+    if len(extra) != len(groups):
+        raise ValueError(f"extra has {len(extra)} groups, expected {len(groups)}")
+    p = pooled[0].mu.shape[0]
+    out = []
+    for lam, more, fit in zip(groups, extra, pooled, strict=True):
+        centres = _log_eigenvalues(lam, "every group needs an (n_meshes, p) array")
+        if more is not None and len(more):
+            more_log = _log_eigenvalues(more, "extra spectra need an (n, p) array")
+            if more_log.shape[1] != p:
+                raise ValueError(f"extra spectra have {more_log.shape[1]} eigenvalues, "
+                                 f"the model {p}")
+            centres = np.concatenate([centres, more_log])
+        out.append(MixtureLogNormalFit(centres, fit.cov, fit.shrinkage))
+    return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import os
@@ -15,13 +16,14 @@ import numpy as np
 from rmvm.batch import BatchResult, compute_spectra
 from rmvm.cache import SpectrumCache, default_cache_dir
 from rmvm.classifier import RMVMClassifier
-from rmvm.datasets import load_dataset
+from rmvm.datasets import Dataset, load_dataset
+from rmvm.evaluation.transforms import apply_transform, parse_transform
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
 from rmvm.model import COMPONENTS
 from rmvm.parallel import Backend, make_backend
 from rmvm.presets import PRESETS
-from rmvm.spectrum import spectrum_settings
+from rmvm.spectrum import Spectrum, spectrum_settings
 from rmvm.stats import EIGEN_MODELS
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
@@ -240,3 +242,52 @@ def configure_logging(level: int) -> None:
     lvl = logging.WARNING if level == 0 else logging.INFO if level == 1 else (
         logging.DEBUG if level >= 2 else logging.ERROR)
     logging.basicConfig(level=lvl, format="rmvm: %(levelname)s: %(message)s", force=True)
+
+
+def augment_args(p: argparse.ArgumentParser) -> None:
+    """``--augment-copies N`` and ``--augment NAME`` (training copies for partial meshes)."""
+    p.add_argument("--augment-copies", type=int, default=0, metavar="N",
+                   help="train also on N cut copies of every training mesh (a transform at "
+                   "seeded random strengths 1-5, see --augment), as eigenvalue-only centres "
+                   "of --eigen-model mixture: for partial test meshes (default 0)")
+    p.add_argument("--augment", default="partiality", metavar="NAME",
+                   help="transformation of the --augment-copies (default partiality)")
+
+
+def augment_copies(args: argparse.Namespace, dataset: Dataset, ok: Sequence[int]
+                   ) -> dict[str, list[Spectrum]]:
+    """``--augment-copies`` transformed copies of the usable meshes, by mesh path.
+
+    Copy ``c`` of mesh ``i`` is ``--augment`` at a strength drawn uniformly in 1..5 (seeded
+    by ``--seed``, 0 without one, one draw per copy and mesh) with transform seed
+    ``--seed + 1 + c`` (the test copies of ``--transform`` use ``--seed``); spectra go
+    through the cache.
+    """
+    if args.eigen_model != "mixture":
+        raise UsageError("--augment-copies needs --eigen-model mixture")
+    try:
+        parse_transform(f"{args.augment}:1")  # an unknown name fails before any work
+    except ValueError as exc:
+        raise UsageError(f"--augment: {exc}") from None
+    seed = int(getattr(args, "seed", 0))  # fit has no --seed: 0, as evaluate's default
+    n = len(dataset.paths)
+    levels = 5
+    draws = np.random.default_rng([seed, 7]).integers(
+        1, levels + 1, size=(max(args.augment_copies, 32), n))
+    copies: dict[str, list[Spectrum]] = {str(dataset.paths[i]): [] for i in ok}
+    ok_arr = np.asarray(ok, dtype=np.int64)
+    for c in range(args.augment_copies):
+        for k in range(1, levels + 1):
+            rows = ok_arr[draws[c, ok_arr] == k]
+            if rows.size == 0:
+                continue
+            hook = functools.partial(apply_transform, spec_or_name=f"{args.augment}:{k}",
+                                     seed=seed + 1 + c)
+            tb = load_spectra(args, [dataset.paths[i] for i in rows], settings_from_args(args),
+                              mesh_hook=hook, allow_empty=True)
+            for i, spectrum in zip(rows, tb.spectra, strict=True):
+                if spectrum is not None:
+                    copies[str(dataset.paths[i])].append(spectrum)
+    logging.getLogger("rmvm.cli").info("%d augmentation copies of %d meshes",
+                                       sum(map(len, copies.values())), len(copies))
+    return copies

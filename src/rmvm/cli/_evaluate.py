@@ -17,6 +17,8 @@ from rmvm.cli._common import (
     EXIT_ERROR,
     CommandError,
     UsageError,
+    augment_args,
+    augment_copies,
     classifier_from_args,
     confusion_table,
     exit_code_for,
@@ -32,7 +34,7 @@ from rmvm.cli._common import (
     spectrum_args,
 )
 from rmvm.datasets import Dataset, load_dataset
-from rmvm.evaluation.methods import Method, available_methods, make_method
+from rmvm.evaluation.methods import Method, RMVMMethod, available_methods, make_method
 from rmvm.evaluation.protocol import EvaluationResult, compare_test_sets, evaluate_split
 from rmvm.evaluation.retrieval import (
     cross_collection_retrieval,
@@ -74,6 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --report, on a collection with ground-truth .vts files "
                    "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
                    f"same-class pairs (default {CORRESPONDENCE_PAIRS}; 0: none)")
+    augment_args(p)
+    p.add_argument("--scores", choices=("density", "posterior"), default="density",
+                   help="what a class model ranks test meshes by for mAP: the class "
+                   "log-density (default) or the log-posterior (RMVM methods)")
     p.add_argument("--train-per-class", type=int, metavar="K",
                    help="few-shot protocol: each repeat trains on K random meshes per class "
                    "and tests the others (instead of --folds)")
@@ -189,10 +195,14 @@ def methods_from_args(args: argparse.Namespace) -> dict[str, Method]:
         if not names:
             raise CommandError("--methods is empty")
     try:
-        return {n: make_method(n, **{k: v for k, v in params.items() if k != "components"})
-                for n in dict.fromkeys(names)}
+        methods = {n: make_method(n, **{k: v for k, v in params.items() if k != "components"})
+                   for n in dict.fromkeys(names)}
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    for m in methods.values():
+        if isinstance(m, RMVMMethod):
+            m.scores = getattr(args, "scores", "density")
+    return methods
 
 
 def transform_specs(items: Sequence[str]) -> list[str]:
@@ -222,6 +232,11 @@ def _kfold(args: argparse.Namespace, methods: dict[str, Method], dataset: Datase
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
     labels = [dataset.labels[i] for i in ok]
+    if getattr(args, "augment_copies", 0) > 0:
+        copies = augment_copies(args, dataset, ok)
+        for m in methods.values():
+            if isinstance(m, RMVMMethod):
+                m.augment = copies
     test_sets: dict[str, list[Spectrum | None]] = {CLEAN: spectra}
     transformed: list[tuple[str, BatchResult]] = []
     for spec in transform_specs(args.transform):

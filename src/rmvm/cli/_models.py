@@ -11,6 +11,8 @@ import numpy as np
 from rmvm.classifier import posteriors
 from rmvm.cli._common import (
     CommandError,
+    augment_args,
+    augment_copies,
     backend_of,
     classifier_from_args,
     exit_code_for,
@@ -33,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("fit", help="learn one model per class from a labelled dataset")
     p.add_argument("dataset", help="labels.csv manifest or folder with one subfolder per class")
     p.add_argument("-o", "--output", type=Path, required=True, help="model file to write")
+    augment_args(p)
     spectrum_args(p)
     model_args(p)
     output_args(p)
@@ -62,8 +65,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
     labels = [dataset.labels[i] for i in ok]
     if len(set(labels)) < 1:
         raise CommandError(f"{args.dataset}: no mesh could be used")
+    extra = {}
+    if args.augment_copies > 0:
+        copies = augment_copies(args, dataset, ok)
+        pairs = [(c, dataset.labels[i]) for i in ok for c in copies[str(dataset.paths[i])]]
+        extra = {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
     t0 = time.perf_counter()
-    clf = classifier_from_args(args).fit([batch.spectra[i] for i in ok], labels)
+    clf = classifier_from_args(args).fit([batch.spectra[i] for i in ok], labels, **extra)
     seconds = time.perf_counter() - t0
     save_model(clf, args.output)
     summary = {"model": str(args.output), "classes": [

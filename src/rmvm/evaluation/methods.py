@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from rmvm.classifier import RMVMClassifier
+from rmvm.classifier import RMVMClassifier, log_posteriors
 from rmvm.spectrum import Spectrum
 
 
@@ -64,24 +64,52 @@ class Method(ABC):
 class RMVMMethod(Method):
     """The RMVM classifier (:class:`rmvm.classifier.RMVMClassifier`) as an evaluated method.
 
-    Scores are ``log p(M | S_c) + log prior_c``.
+    Scores are ``log p(M | S_c) + log prior_c`` (``scores="density"``), or the
+    log-posteriors ``log p(S_c | M)`` (``scores="posterior"``: the same argmax, but a
+    class model ranks test meshes by how much more likely they are under it than under
+    the other classes).
+
+    Parameters
+    ----------
+    augment : mapping of str to sequence of Spectrum, optional
+        Eigenvalue-only copies of training meshes, by the ``source`` of the mesh's
+        spectrum (e.g. cut copies for partial test meshes): whenever that mesh is in a
+        training set, its copies are passed to ``fit`` as ``extra_X`` of its class (needs
+        ``eigen_model="mixture"``).
+    scores : {"density", "posterior"}
+    **params
+        :class:`~rmvm.classifier.RMVMClassifier` parameters.
     """
 
-    def __init__(self, **params: object) -> None:
+    def __init__(self, *, augment: dict | None = None, scores: str = "density",
+                 **params: object) -> None:
+        if scores not in ("density", "posterior"):
+            raise ValueError(f"scores must be 'density' or 'posterior', got {scores!r}")
         self.params = dict(params)
+        self.augment = augment
+        self.scores = scores
         self.name = {"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
                      "eigenvectors": "rmvm-eigenvectors"}[str(params.get("components", "both"))]
 
     def get_params(self) -> dict:
-        return dict(self.params)
+        return {**self.params, "augment": self.augment, "scores": self.scores}
 
     def fit(self, spectra: Sequence[Spectrum], labels: Sequence[str]) -> RMVMMethod:
-        self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels)
+        extra = {}
+        if self.augment:
+            pairs = [(copy, lab) for s, lab in zip(spectra, labels, strict=True)
+                     for copy in self.augment.get(str(s.source), ())]
+            if pairs:
+                extra = {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
+        self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels, **extra)
         self.classes_ = self.classifier_.classes_
         return self
 
     def decision_function(self, spectra: Sequence[Spectrum]) -> np.ndarray:
-        return self.classifier_.decision_function(spectra) + self.classifier_.log_prior_
+        scores = self.classifier_.decision_function(spectra)
+        if self.scores == "posterior":
+            return log_posteriors(scores, self.classifier_.log_prior_)
+        return scores + self.classifier_.log_prior_
 
 
 #: Method name -> factory taking RMVM classifier parameters (baselines ignore those they
