@@ -224,17 +224,7 @@ class PooledLogNormalFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
-        lam = np.asarray(eigenvalues, dtype=np.float64)
-        p = self.mu.shape[0]
-        if lam.shape[-1] != p:
-            raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
-        loglam = np.log(np.maximum(lam, np.finfo(float).tiny))
-        chol = np.linalg.cholesky(self.cov)
-        diff = np.atleast_2d(loglam - self.mu)
-        z = scipy.linalg.solve_triangular(chol, diff.T, lower=True)
-        out = (-0.5 * (z**2).sum(axis=0) - np.log(np.diag(chol)).sum()
-               - 0.5 * p * np.log(2 * np.pi) - np.atleast_2d(loglam).sum(axis=1))
-        return out if lam.ndim == 2 else out[0]
+        return _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
 
 
 def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | None = None,
@@ -336,20 +326,46 @@ class MixtureLogNormalFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
-        lam = np.asarray(eigenvalues, dtype=np.float64)
-        p = self.centres.shape[1]
-        if lam.shape[-1] != p:
-            raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
-        loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
-        chol = np.linalg.cholesky(self.cov)
-        wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
-        wc = scipy.linalg.solve_triangular(chol, self.centres.T, lower=True).T  # (m, p)
-        d2 = ((wx**2).sum(axis=1)[:, None] - 2.0 * wx @ wc.T
-              + (wc**2).sum(axis=1)[None, :])
-        out = (logsumexp(-0.5 * np.maximum(d2, 0.0), axis=1)
-               - np.log(self.centres.shape[0]) - np.log(np.diag(chol)).sum()
-               - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
-        return out if lam.ndim == 2 else out[0]
+        return _kernel_logpdf(eigenvalues, self.centres, self.cov)
+
+
+#: Centres per block of :func:`_kernel_logpdf` (a block is ``n x block x p`` floats).
+_CENTRE_BLOCK = 256
+
+
+def _kernel_logpdf(eigenvalues: np.ndarray, centres: np.ndarray, cov: np.ndarray
+                   ) -> np.ndarray:
+    """``log mean_i N(log lambda; centres_i, cov) - sum_k log lambda_k``.
+
+    The density of ``lambda`` (Jacobian included) of an equal-weight mixture of
+    log-normals; one centre is the multivariate log-normal. Mahalanobis distances are
+    taken on whitened differences, in blocks of centres (no cancellation, bounded memory).
+
+    Parameters
+    ----------
+    eigenvalues : array_like, shape (p,) or (n_meshes, p)
+    centres : numpy.ndarray, shape (n_centres, p)
+    cov : numpy.ndarray, shape (p, p)
+
+    Returns
+    -------
+    float or numpy.ndarray, shape (n_meshes,)
+    """
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    p = centres.shape[1]
+    if lam.shape[-1] != p:
+        raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
+    loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
+    chol = np.linalg.cholesky(cov)
+    wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
+    wc = scipy.linalg.solve_triangular(chol, centres.T, lower=True).T  # (m, p)
+    d2 = np.empty((wx.shape[0], wc.shape[0]))
+    for start in range(0, wc.shape[0], _CENTRE_BLOCK):
+        diff = wx[:, None, :] - wc[None, start:start + _CENTRE_BLOCK, :]
+        d2[:, start:start + _CENTRE_BLOCK] = np.einsum("ijk,ijk->ij", diff, diff)
+    out = (logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0]) - np.log(np.diag(chol)).sum()
+           - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
+    return out if lam.ndim == 2 else out[0]
 
 
 def fit_mixture_lognormal(groups: Sequence[np.ndarray],
