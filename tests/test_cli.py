@@ -148,6 +148,9 @@ def test_evaluate_with_augmentation_copies_and_posterior_scores(capsys, syntheti
     assert [m.eigen.centres.shape[0] for m in load_model(model).models_] == [12, 12, 12]
     code, _, err = _run(capsys, *common, *mixture, "--augment-copies", "1", "--augment", "melt")
     assert code == EXIT_USAGE and "melt" in err
+    with pytest.raises(SystemExit) as exc:
+        main([*common, *mixture, "--augment-copies", "-2"])
+    assert exc.value.code == EXIT_USAGE and "must be 0 or more" in capsys.readouterr().err
 
 
 def test_cross_collection(capsys, synthetic_manifest, tmp_path):

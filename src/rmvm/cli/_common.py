@@ -244,9 +244,16 @@ def configure_logging(level: int) -> None:
     logging.basicConfig(level=lvl, format="rmvm: %(levelname)s: %(message)s", force=True)
 
 
+def _non_negative(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def augment_args(p: argparse.ArgumentParser) -> None:
     """``--augment-copies N`` and ``--augment NAME`` (training copies for partial meshes)."""
-    p.add_argument("--augment-copies", type=int, default=0, metavar="N",
+    p.add_argument("--augment-copies", type=_non_negative, default=0, metavar="N",
                    help="train also on N cut copies of every training mesh (a transform at "
                    "seeded random strengths 1-5, see --augment), as eigenvalue-only centres "
                    "of --eigen-model mixture: for partial test meshes (default 0)")
