@@ -189,8 +189,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
         if self.eigen_model in ("pooled", "mixture"):
-            groups = [np.stack([s.eigenvalues[: self.n_eigs]
-                                for s, lab in zip(spectra, labels, strict=True)
+            groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
             if self.eigen_model == "pooled":
                 fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
@@ -283,8 +282,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         unknown = sorted(set(more_labels) - set(self.classes_))
         if unknown:
             raise ValueError(f"extra_y has labels not in y: {unknown}")
-        return [np.stack([s.eigenvalues[: self.n_eigs]
-                          for s, lab in zip(more, more_labels, strict=True) if lab == c])
+        return [np.stack([s.eigenvalues for s, lab in zip(more, more_labels, strict=True)
+                          if lab == c])
                 if np.any(more_labels == c) else None for c in self.classes_]
 
     def matcher(self) -> Matcher:

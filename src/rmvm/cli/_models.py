@@ -27,6 +27,7 @@ from rmvm.cli._common import (
     spectrum_args,
 )
 from rmvm.datasets import load_dataset
+from rmvm.evaluation.methods import augmented_fit_params
 from rmvm.persistence import load_model, save_model
 
 
@@ -65,13 +66,11 @@ def cmd_fit(args: argparse.Namespace) -> int:
     labels = [dataset.labels[i] for i in ok]
     if len(set(labels)) < 1:
         raise CommandError(f"{args.dataset}: no mesh could be used")
-    extra = {}
-    if args.augment_copies > 0:
-        copies = augment_copies(args, dataset, ok)
-        pairs = [(c, dataset.labels[i]) for i in ok for c in copies[str(dataset.paths[i])]]
-        extra = {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
+    spectra = [batch.spectra[i] for i in ok]
+    copies = augment_copies(args, dataset, ok) if args.augment_copies > 0 else None
+    extra = augmented_fit_params(copies, spectra, labels)
     t0 = time.perf_counter()
-    clf = classifier_from_args(args).fit([batch.spectra[i] for i in ok], labels, **extra)
+    clf = classifier_from_args(args).fit(spectra, labels, **extra)
     seconds = time.perf_counter() - t0
     save_model(clf, args.output)
     summary = {"model": str(args.output), "classes": [

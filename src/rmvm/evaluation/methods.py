@@ -13,7 +13,7 @@ Adding a method: subclass :class:`Method` in a module of its own and register a 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -95,12 +95,7 @@ class RMVMMethod(Method):
         return {**self.params, "augment": self.augment, "scores": self.scores}
 
     def fit(self, spectra: Sequence[Spectrum], labels: Sequence[str]) -> RMVMMethod:
-        extra = {}
-        if self.augment:
-            pairs = [(copy, lab) for s, lab in zip(spectra, labels, strict=True)
-                     for copy in self.augment.get(str(s.source), ())]
-            if pairs:
-                extra = {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
+        extra = augmented_fit_params(self.augment, spectra, labels)
         self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels, **extra)
         self.classes_ = self.classifier_.classes_
         return self
@@ -110,6 +105,29 @@ class RMVMMethod(Method):
         if self.scores == "posterior":
             return log_posteriors(scores, self.classifier_.log_prior_)
         return scores + self.classifier_.log_prior_
+
+
+def augmented_fit_params(augment: Mapping[str, Sequence[Spectrum]] | None,
+                         spectra: Sequence[Spectrum], labels: Sequence[str]) -> dict:
+    """``extra_X`` / ``extra_y`` for :meth:`RMVMClassifier.fit` from copies of training meshes.
+
+    Parameters
+    ----------
+    augment : mapping of str to sequence of Spectrum, optional
+        Copies of meshes, by the ``source`` of the mesh's spectrum.
+    spectra, labels : sequences, length n_meshes
+        The training set; each mesh's copies get its label.
+
+    Returns
+    -------
+    dict
+        Empty when no training mesh has copies.
+    """
+    pairs = [(copy, lab) for s, lab in zip(spectra, labels, strict=True)
+             for copy in (augment or {}).get(str(s.source), ())]
+    if not pairs:
+        return {}
+    return {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
 
 
 #: Method name -> factory taking RMVM classifier parameters (baselines ignore those they
