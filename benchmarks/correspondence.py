@@ -11,7 +11,7 @@ at the identity rotation, and the best map into the strategy's view):
     python benchmarks/correspondence.py --dataset ../shared/data/faust_5k/labels.csv \\
         --pairs 20 --matchers sampled,exact --max-pairs exact=3 --out /tmp/corr
 
-``--matchers all`` (the default) runs every strategy of :data:`rmvm.matching.PAIR_MATCHERS`.
+``--matchers all`` (the default) runs every strategy of :data:`rmvm.matching.MATCHERS`.
 ``NAME+dense`` measures instead the full-resolution map at that strategy's rotation (every
 query vertex to its nearest target vertex in the aligned embedding,
 :func:`rmvm.matching.point_map`), e.g. ``--matchers sampled,sampled+dense,refined+dense``;
@@ -44,7 +44,7 @@ from rmvm.evaluation.correspondence import (
     evaluate_correspondence,
     same_class_pairs,
 )
-from rmvm.matching import PAIR_MATCHERS, make_matcher
+from rmvm.matching import MATCHERS, make_matcher
 
 SHOWN_RADII = (0.02, 0.05, 0.1, 0.25)
 REFERENCES = {"ground_truth": "ground-truth map", "random": "random map",
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("rmvm.mesh").setLevel(logging.ERROR)
     ds = load_dataset(args.dataset)
     names = [item.path.stem for item in ds]
-    strategies = (sorted(PAIR_MATCHERS) if args.matchers == "all"
+    strategies = (sorted(MATCHERS) if args.matchers == "all"
                   else [s.strip() for s in args.matchers.split(",") if s.strip()])
     caps = {}
     for item in filter(None, (c.strip() for c in args.max_pairs.split(","))):

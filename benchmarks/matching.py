@@ -1,7 +1,7 @@
 """Matching strategies against the exact dense assignment, on pairs of real meshes.
 
 For seeded random pairs of meshes of a collection (half of the same class, half of
-different classes), every strategy of ``rmvm.matching.PAIR_MATCHERS`` aligns the first mesh's
+different classes), every strategy of ``rmvm.matching.MATCHERS`` aligns the first mesh's
 eigenvectors to the second's, as scoring does (``matcher.match(view(query), view(target))``).
 Printed per strategy, medians over pairs:
 
@@ -39,7 +39,7 @@ import rmvm
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.datasets import load_dataset
-from rmvm.matching import PAIR_MATCHERS, Embedding, affinity, make_matcher
+from rmvm.matching import MATCHERS, Embedding, affinity, make_matcher
 from rmvm.model import embedding_of
 
 
@@ -88,7 +88,7 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, required=True)
     parser.add_argument("--pairs", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--strategies", default=",".join(PAIR_MATCHERS),
+    parser.add_argument("--strategies", default=",".join(MATCHERS),
                         help="space- or comma-separated strategies, each NAME or "
                         "NAME:KEY=VALUE[:KEY=VALUE] (e.g. sampled:n_samples=1000); the "
                         "exact one is always run")

@@ -376,16 +376,18 @@ def stage_real(args, report: list[str]) -> None:
     report += ["## Per-stage medians on real meshes", "",
                f"One mesh per collection (operator and eigensolve), {args.repeats} repeats; "
                "fit = `fit_class_model` on the first 9 meshes of one class (fewer where the "
-               "class is smaller; the count is in column `fit n`) with "
-               "the default `sampled` matcher, without using vertex correspondence "
+               "class is smaller; the count is in column `fit n`) with each "
+               f"matcher of `--model-matchers` ({', '.join(args.model_matchers)}; the "
+               "first is the default), without using vertex correspondence "
                "(`correspondence=False`, so FAUST registrations are matched too); "
                "score = `ClassModel.score` of the first mesh against that model, "
                "matched (`correspondence=False`). Eigensolve = `compute_spectrum` "
                "(operator + solve + sample order), "
                f"p = {N_EIGS}.", "",
                "| collection | n | load | cotangent | belkin | belkin-geodesic | "
-               "eigensolve (cotangent) | eigensolve (belkin) | fit n | fit | score |",
-               "|---|---|---|---|---|---|---|---|---|---|---|"]
+               "eigensolve (cotangent) | eigensolve (belkin) | fit n | "
+               + " | ".join(f"fit ({m}) | score ({m})" for m in args.model_matchers) + " |",
+               "|---|---|---|---|---|---|---|---|---|" + "---|---|" * len(args.model_matchers)]
     for coll, paths in real_meshes():
         r = args.repeats
         t_load, mesh = timed(lambda p=paths[0]: load_mesh(p), r)
@@ -396,16 +398,19 @@ def stage_real(args, report: list[str]) -> None:
         t_eig_b, _ = timed(lambda: rs.compute_spectrum(mesh, laplacian="belkin",
                                                         n_eigs=N_EIGS), 1)
         spectra = [spec] + [rs.compute_spectrum(load_mesh(p), n_eigs=N_EIGS) for p in paths[1:]]
-        matcher = make_matcher("sampled")
-        with threadpool_limits(1):
-            t_fit, model = timed(lambda: fit_class_model(spectra, "c", matcher,
-                                                         correspondence=False), r)
-            t_score, _ = timed(lambda: model.score(spectra[0], matcher, correspondence=False),
-                               r)
+        models = []
+        for name in args.model_matchers:
+            matcher = make_matcher(name)
+            with threadpool_limits(1):
+                t_fit, model = timed(lambda m=matcher: fit_class_model(
+                    spectra, "c", m, correspondence=False), r)
+                t_score, _ = timed(lambda m=matcher, c=model: c.score(
+                    spectra[0], m, correspondence=False), r)
+            models.append(f"{fmt_t(t_fit)} | {fmt_t(t_score)}")
         row = (f"| {coll} | {mesh.n_vertices} | {fmt_t(t_load)} | "
                + " | ".join(fmt_t(ops[k]) for k in OPERATORS)
-               + f" | {fmt_t(t_eig)} | {fmt_t(t_eig_b)} | {len(spectra)} | {fmt_t(t_fit)} | "
-               f"{fmt_t(t_score)} |")
+               + f" | {fmt_t(t_eig)} | {fmt_t(t_eig_b)} | {len(spectra)} | "
+               + " | ".join(models) + " |")
         print(row, flush=True)
         report.append(row)
     report.append("")
@@ -680,6 +685,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stages", default="real,scaling,solvers,matching")
     ap.add_argument("--quick", action="store_true", help="a smoke run of under 2 minutes")
     ap.add_argument("--exact-max", type=int, default=10_000)
+    ap.add_argument("--model-matchers", default="refined,sampled",
+                    help="matching strategies timed for class fit and score on real meshes")
     ap.add_argument("--belkin-eig-max", type=int, default=10_000,
                     help="largest n at which belkin spectra are solved")
     ap.add_argument("--legacy-geodesic-max", type=int, default=50_000,
@@ -694,6 +701,7 @@ def main(argv: list[str] | None = None) -> int:
             else args.stages
         args.exact_max = min(args.exact_max, 2000)
         args.belkin_eig_max = min(args.belkin_eig_max, 2000)
+    args.model_matchers = [m for m in args.model_matchers.split(",") if m]
     args.sizes = [int(x) for x in (args.sizes or ",".join(map(str, DEFAULT_SIZES))).split(",")]
     args.solver_sizes = [int(x) for x in (args.solver_sizes or ",".join(
         map(str, [300, 1000] + [s for s in args.sizes if s <= 50_000]))).split(",")]

@@ -79,7 +79,15 @@ def test_fit_errors(synthetic_spectra):
         RMVMClassifier(components="neither").fit(spectra, labels)
 
 
-def test_pairwise_only_strategy_is_refused_for_class_models(synthetic_spectra):
+def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     spectra, labels = synthetic_spectra
-    with pytest.raises(ValueError, match="for class models, got 'refined'"):
-        RMVMClassifier(n_eigs=10, matching="refined").fit(spectra, labels)
+    train = [i for i in range(len(labels)) if i % 4 != 3]
+    test = [i for i in range(len(labels)) if i % 4 == 3]
+    clf = RMVMClassifier(n_eigs=10, n_samples=120, matching="refined",
+                         components="eigenvectors").fit([spectra[i] for i in train],
+                                                        [labels[i] for i in train])
+    assert clf.matcher().name == "refined" and clf.matcher().n_samples == 120
+    assert all(m.centroid.n_points > 120 for m in clf.models_)
+    assert list(clf.predict([spectra[i] for i in test])) == [labels[i] for i in test]
+    with pytest.raises(ValueError, match="matching must be one of"):
+        RMVMClassifier(n_eigs=10, matching="greedy").fit(spectra, labels)

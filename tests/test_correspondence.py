@@ -346,10 +346,10 @@ def test_report_has_correspondence_curves_on_a_collection_with_ground_truth(data
     assert code == 0
     results = json.loads((report / "results.json").read_text())
     curves = results["correspondence_curves"]
-    assert set(curves) == {"sampled", "sampled+dense"}
+    assert set(curves) == {"refined", "refined+dense"}  # the default matching
     for c in curves.values():
         assert c["pairs"] == 2
         assert np.all(np.diff(c["mean_curve"]) >= 0) and 0.15 < c["auc"] <= 1.0
-    assert curves["sampled+dense"]["params"]["dense_points"] == 300
+    assert curves["refined+dense"]["params"]["dense_points"] == 300
     assert (report / "correspondence_curves.png").stat().st_size > 1000
     assert "## Correspondence quality" in (report / "summary.md").read_text()

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from helpers import bumpy_ellipsoid, permuted
 
-from rmvm.matching import SampledMatcher
+from rmvm.matching import RefinedMatcher, SampledMatcher
 from rmvm.mesh import mesh_from_arrays
 from rmvm.model import embedding_of, fit_class_model
 from rmvm.spectrum import compute_spectrum
@@ -60,6 +60,30 @@ def test_class_without_correspondence_matches_to_the_centroid():
     other = compute_spectrum(bumpy_ellipsoid(3, seed=9), n_eigs=8)
     assert model.distance(other, matcher) > 3 * model.train_distances.max()
     assert model.score(spectra[0], matcher) > model.score(other, matcher)
+
+
+def test_refined_class_model_learns_a_full_resolution_centroid():
+    base = bumpy_ellipsoid(3)
+    meshes = [permuted(_jittered(base, s), seed=10 + s)[0] for s in range(4)]
+    spectra = [compute_spectrum(m, n_eigs=8) for m in meshes]
+    matcher = RefinedMatcher(n_samples=150, n_refine=400)
+    model = fit_class_model(spectra, "a", matcher)
+    assert model.faces_digest == "" and model.converged
+    # the centroid lives on n_refine farthest-point rows, orthonormal in equal weights
+    assert model.centroid.n_points == 400
+    phi0 = model.centroid.stiefel()
+    np.testing.assert_allclose(phi0.T @ phi0, np.eye(8), atol=1e-10)
+    # training distances are the strategy's own d2, as a test mesh gets it
+    test = [model.distance(sp, matcher) for sp in spectra]
+    np.testing.assert_allclose(test, model.train_distances, rtol=1e-12)
+    assert np.all(model.train_distances < 1.0)
+    other = compute_spectrum(bumpy_ellipsoid(3, seed=9), n_eigs=8)
+    assert model.distance(other, matcher) > 3 * model.train_distances.max()
+    # the reference mesh's rows are the centroid's points: it is the closest member
+    assert np.argmin(model.train_distances) == int(np.argmin(
+        ((np.log([sp.eigenvalues for sp in spectra]) - model.eigen.mu) ** 2).sum(1)))
+    again = fit_class_model(spectra, "a", matcher)
+    np.testing.assert_array_equal(again.centroid.values, model.centroid.values)
 
 
 def test_ablations_and_single_mesh_class():

@@ -28,6 +28,16 @@ def test_round_trip_gives_identical_scores(model, synthetic_spectra, tmp_path):
         assert all(name.endswith(".npy") for name in zf.namelist())
 
 
+def test_refined_model_round_trip(synthetic_spectra, tmp_path):
+    spectra, labels = synthetic_spectra
+    model = RMVMClassifier(n_eigs=10, n_samples=100, matching="refined").fit(spectra, labels)
+    loaded = load_model(save_model(model, tmp_path / "r.rmvm"))
+    assert loaded.matcher().name == "refined"
+    assert loaded.models_[0].centroid.n_points == model.models_[0].centroid.n_points > 100
+    np.testing.assert_array_equal(loaded.decision_function(spectra[:3]),
+                                  model.decision_function(spectra[:3]))
+
+
 def _rewrite(src, dst, edit_meta=None, drop=None, replace=None):
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
         for name in zin.namelist():

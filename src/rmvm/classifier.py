@@ -50,10 +50,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Operator used when meshes are passed instead of spectra.
     n_eigs : int
         ``p``. Spectra with more eigenpairs are truncated; fewer is an error.
-    matching : {"sampled", "exact"}
-        Matching strategy (:data:`rmvm.matching.MATCHERS`).
+    matching : {"refined", "sampled", "exact"}
+        Matching strategy (:data:`rmvm.matching.MATCHERS`). ``"refined"`` (default) learns
+        each centroid on 1000 farthest-point vertices (:func:`rmvm.model.fit_class_model`);
+        ``"sampled"`` is about 2.5x faster and measured as accurate
+        (``benchmarks/SPEED.md``); ``"exact"`` is the paper's dense assignment (minutes
+        per 5k-vertex pair).
     n_samples : int
-        Points per mesh of the ``sampled`` strategy.
+        Points per mesh of the ``sampled`` strategy (and of ``refined``'s start).
     match_iter : int
         Assignment/Procrustes alternations per matching.
     components : {"both", "eigenvalues", "eigenvectors"}
@@ -104,7 +108,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self,
         laplacian: str = "cotangent",
         n_eigs: int = 20,
-        matching: str = "sampled",
+        matching: str = "refined",
         n_samples: int = 300,
         match_iter: int = 5,
         components: str = "both",
@@ -167,8 +171,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"eigen_model must be one of {EIGEN_MODELS}, "
                              f"got {self.eigen_model!r}")
         if self.matching not in MATCHERS:
-            raise ValueError(f"matching must be one of {sorted(MATCHERS)} for class models, "
-                             f"got {self.matching!r} (see rmvm.matching.PAIR_MATCHERS)")
+            raise ValueError(f"matching must be one of {sorted(MATCHERS)}, "
+                             f"got {self.matching!r}")
         spectra = self._spectra(X)
         labels = np.asarray([str(v) for v in y])
         if len(labels) != len(spectra):
@@ -292,7 +296,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
     def _matcher_params(self) -> dict:
         params: dict = {"name": self.matching, "max_iter": self.match_iter}
-        if self.matching == "sampled":
+        if self.matching in ("sampled", "refined"):
             params["n_samples"] = self.n_samples
         return params
 

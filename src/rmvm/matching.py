@@ -17,12 +17,13 @@ scale like ``1/sqrt(n)``).
 
 Strategies differ only in which rows take part (:meth:`Matcher.view`) and how the assignment
 is solved (:meth:`Matcher.assign`): ``exact`` uses every vertex with its area weight (dense
-Hungarian/Jonker-Volgenant, ``O(n^3)``: the reference), ``sampled`` (the default) uses a fixed
+Hungarian/Jonker-Volgenant, ``O(n^3)``: the reference), ``sampled`` uses a fixed
 farthest-point sample of ``n_samples`` vertices per mesh with equal weights ``1/n_samples``.
-``refined`` starts like ``sampled`` and then refines the rotation on a larger farthest-point
-sample (``n_refine`` points) by iterative closest points in the rotated spectral embedding,
-both directions (:func:`refine_rotation`): no assignment problem is solved there, so the cost
-is ``O(n_refine^2 p)`` per iteration in blocks of rows (linear memory).
+``refined`` (the default) starts like ``sampled`` and then refines the rotation on a larger
+farthest-point sample (``n_refine`` points) by iterative closest points in the rotated
+spectral embedding, both directions (:func:`refine_rotation`): no assignment problem is
+solved there, so the cost is ``O(n_refine^2 p)`` per iteration in blocks of rows (linear
+memory); its ``d^2`` is the sampled assignment's at the refined rotation.
 
 A rotation induces a pointwise map at any resolution: every query vertex goes to its nearest
 target vertex in the aligned embedding (:func:`point_map`, the usual functional-map to
@@ -285,13 +286,16 @@ class RefinedMatcher(SampledMatcher):
        nearest neighbours and Procrustes, ``refine_iter`` iterations at most);
     3. reports the pull-back pairs at the final rotation: every target row with its nearest
        query row (``target_rows = arange(n_target)``; query rows may repeat), and the
-       residual ``d^2 = sum_j w_j |f_*(i(j)) R - f_0(j)|^2 = ||X_*[i] R - X_0||_F^2`` over
-       those pairs (0 for a perfect match, never negative; it equals the
-       ``2p - 2 Tr(...)`` form for orthonormal views and a permutation; the
-       nearest-neighbour map is not one, so the scale differs from the other strategies').
+       ``d^2`` of the sampled strategy's assignment at that rotation: one exact assignment
+       between the two ``n_samples``-point views (re-orthonormalised), no further
+       alternation, ``d^2 = 2p - 2 Tr(R^T X_*^T P X_0)`` as in :class:`SampledMatcher`. So
+       ``d^2`` has the sampled strategy's scale and comes from a bijection: the residual
+       over the nearest-neighbour pairs, which are not one, separated faust_5k classes
+       worse (eigenvector-only mAP 56.1 against 61.7, benchmarks/SPEED.md).
 
-    It is a strategy for aligning two meshes (:data:`PAIR_MATCHERS`), not for class models:
-    a centroid accumulated over pull-back pairs keeps drifting.
+    A class centroid is not accumulated over these pull-back pairs (it keeps drifting):
+    :func:`rmvm.model.fit_class_model` learns it by the sampled strategy and one
+    nearest-neighbour pass.
 
     Parameters
     ----------
@@ -330,11 +334,12 @@ class RefinedMatcher(SampledMatcher):
     def match(self, query: Embedding, target: Embedding,
               init: np.ndarray | None = None) -> MatchResult:
         """Align two :meth:`view` embeddings (see the class docstring)."""
+        # The sampled strategy's views of these views are its views of the meshes.
+        sq, st = super().view(query), super().view(target)
         if init is None:
-            # The sampled strategy on the first n_samples rows (its view of this view is
-            # its view of the mesh); its rotation is then refined in the basis of the
-            # plain eigenvector values.
-            start = super().match(super().view(query), super().view(target))
+            # The sampled strategy's rotation, then refined in the basis of the plain
+            # eigenvector values.
+            start = super().match(sq, st)
             rot, n_iter, converged = start.rotation, start.n_iter, start.converged
         else:
             if target.values.shape[1] != query.values.shape[1]:
@@ -342,25 +347,24 @@ class RefinedMatcher(SampledMatcher):
                                  f"{target.values.shape[1]} eigenvectors; they must agree")
             rot, n_iter, converged = np.asarray(init, dtype=np.float64), 0, True
         rot = refine_rotation(query, target, rot, max_iter=self.refine_iter)
-        moved = query.values @ rot
-        rows = point_map(target.values, moved)
+        rows = point_map(target.values, query.values @ rot)
         cols = np.arange(target.n_points, dtype=np.int64)
-        residual = moved[rows] - target.values
-        d2 = float(np.einsum("i,ij,ij->", target.weights, residual, residual))
+        r, c = self.assign(affinity(sq.values @ rot, st.values))
+        d2 = matched_distance(sq.stiefel()[r], st.stiefel()[c], rot,
+                              np.sqrt(sq.weights[r] * st.weights[c]).sum())
         return MatchResult(rot, rows, cols, d2, n_iter, converged)
 
 
-#: Strategies for class models (classifier, CLI ``--matching``), by name.
-MATCHERS: dict[str, type[Matcher]] = {"exact": Matcher, "sampled": SampledMatcher}
-#: Every strategy for aligning two embeddings (:func:`make_matcher`, the matching and
-#: correspondence benchmarks). ``refined`` is not a class-model strategy: the centroid
-#: iteration (:func:`rmvm.model.fit_class_model`) over its nearest-neighbour pull-back
-#: pairs does not converge (measured on faust_5k: the centroid keeps moving by about 0.04
-#: per iteration after 20, where ``sampled`` converges to 1e-6 in 9).
-PAIR_MATCHERS: dict[str, type[Matcher]] = {**MATCHERS, "refined": RefinedMatcher}
+#: Every matching strategy, by name (classifier, CLI ``--matching``, :func:`make_matcher`).
+#: ``refined`` learns a class centroid by the sampled strategy's iteration and one
+#: nearest-neighbour pass (:func:`rmvm.model.fit_class_model`): iterating over its
+#: pull-back pairs does not converge (measured on faust_5k: the centroid keeps moving by
+#: about 0.04 per iteration after 20, where ``sampled`` converges to 1e-6 in 9).
+MATCHERS: dict[str, type[Matcher]] = {"exact": Matcher, "sampled": SampledMatcher,
+                                      "refined": RefinedMatcher}
 
 
-def make_matcher(name: str = "sampled", **params: object) -> Matcher:
+def make_matcher(name: str = "refined", **params: object) -> Matcher:
     """Instantiate a registered matching strategy.
 
     Raises
@@ -368,11 +372,11 @@ def make_matcher(name: str = "sampled", **params: object) -> Matcher:
     ValueError
         For an unknown name or a parameter the strategy does not take.
     """
-    if name not in PAIR_MATCHERS:
+    if name not in MATCHERS:
         raise ValueError(f"unknown matching strategy {name!r}; choose from "
-                         f"{sorted(PAIR_MATCHERS)}")
+                         f"{sorted(MATCHERS)}")
     try:
-        return PAIR_MATCHERS[name](**params)
+        return MATCHERS[name](**params)
     except TypeError as exc:
         raise ValueError(f"bad parameters for matching strategy {name!r}: {exc}") from None
 

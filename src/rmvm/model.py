@@ -15,7 +15,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rmvm.matching import Embedding, Matcher, align_identity, procrustes
+from rmvm.matching import (
+    Embedding,
+    Matcher,
+    RefinedMatcher,
+    SampledMatcher,
+    align_identity,
+    orthonormalize,
+    point_map,
+    procrustes,
+    refine_rotation,
+)
 from rmvm.spectrum import Spectrum
 from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit, fit_gamma, fit_lognormal
 
@@ -163,9 +173,13 @@ def fit_class_model(
     elif shared:
         centroid, x, n_iter, converged = _centroid_in_correspondence(spectra, ref, max_iter, tol)
         digest = spectra[0].faces_digest
+    elif isinstance(matcher, RefinedMatcher):
+        centroid, x, n_iter, converged = _centroid_by_refinement(spectra, ref, matcher,
+                                                                 max_iter, tol)
+        digest = ""
     else:
-        centroid, x, n_iter, converged = _centroid_by_matching(spectra, ref, matcher,
-                                                               max_iter, tol)
+        centroid, x, n_iter, converged, _ = _centroid_by_matching(spectra, ref, matcher,
+                                                                  max_iter, tol)
         digest = ""
     if not converged:
         logger.warning("class %r: centroid did not converge in %d iterations", label, max_iter)
@@ -203,7 +217,8 @@ def _centroid_in_correspondence(
 
 def _centroid_by_matching(
     spectra: Sequence[Spectrum], ref: int, matcher: Matcher, max_iter: int, tol: float
-) -> tuple[Embedding, np.ndarray, int, bool]:
+) -> tuple[Embedding, np.ndarray, int, bool, list[np.ndarray]]:
+    """Alternate matching every mesh to the centroid and averaging; also the rotations."""
     views = [matcher.view(embedding_of(s)) for s in spectra]
     base = views[ref]
     sqrt_w = np.sqrt(base.weights)[:, None]
@@ -225,8 +240,45 @@ def _centroid_by_matching(
         if change < tol:
             converged = True
             break
-    x = np.array([matcher.match(view, centroid, init=rot).d2
-                  for view, rot in zip(views, rotations, strict=True)])
+    final = [matcher.match(view, centroid, init=rot) for view, rot in zip(views, rotations,
+                                                                           strict=True)]
+    x = np.array([m.d2 for m in final])
+    return centroid, x, n_iter, converged, [m.rotation for m in final]
+
+
+def _centroid_by_refinement(
+    spectra: Sequence[Spectrum], ref: int, matcher: RefinedMatcher, max_iter: int, tol: float
+) -> tuple[Embedding, np.ndarray, int, bool]:
+    """The centroid of the ``refined`` strategy: sampled fit, then one pull-back pass.
+
+    1. The sampled strategy's centroid iteration (bijective assignments on ``n_samples``
+       points, which converges) gives each mesh a rotation ``R_i`` into the centroid's
+       frame.
+    2. On the refined views (the first ``n_refine`` farthest-point rows, plain values), the
+       reference mesh's rows rotated by ``R_ref`` are the centroid's points. Each mesh's
+       rotation is refined against them (:func:`rmvm.matching.refine_rotation`), and each
+       centroid point takes the mean of its nearest rotated rows of every mesh
+       (:func:`rmvm.matching.point_map`); the mean is re-orthonormalised in equal weights.
+       This is done once: iterating over nearest-neighbour pairs, which are not a
+       bijection, keeps the centroid moving (about 0.04 per pass on faust_5k).
+    3. The training distances are the strategy's own ``d^2`` of every mesh to that
+       centroid, from its correspondence-free start, as a test mesh is scored.
+    """
+    sampled = SampledMatcher(n_samples=matcher.n_samples, max_iter=matcher.max_iter)
+    _, _, n_iter, converged, rotations = _centroid_by_matching(spectra, ref, sampled,
+                                                               max_iter, tol)
+    views = [matcher.view(embedding_of(s)) for s in spectra]
+    base = views[ref]
+    points = base.values @ rotations[ref]
+    frame = Embedding(points, base.weights, base.order)
+    acc = np.zeros_like(points)
+    for view, rot in zip(views, rotations, strict=True):
+        rot = refine_rotation(view, frame, rot, max_iter=matcher.refine_iter)
+        moved = view.values @ rot
+        acc += moved[point_map(points, moved)]
+    centroid = Embedding(orthonormalize(acc / len(views), base.weights), base.weights,
+                         base.order)
+    x = np.array([matcher.match(view, centroid).d2 for view in views])
     return centroid, x, n_iter, converged
 
 

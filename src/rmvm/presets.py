@@ -14,7 +14,11 @@ term; anything given explicitly (a keyword argument, a command-line option) over
   (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma of the squared distances pooled
   over the classes, and the Gamma term at weight 0.5 (``benchmarks/weights.py``: on
   faust_5k with 3 training meshes per class, weights 0.25-0.5 scored best, by 0.07 mAP
-  over 0; a per-class Gamma at weight 1 cost up to 9 mAP there).
+  over 0; a per-class Gamma at weight 1 cost up to 9 mAP there), and the ``refined``
+  matching: the sampled strategy's rotation refined by closest points on 1000
+  farthest-point vertices, whose full-resolution assignment objective is within 1% of
+  the exact strategy's (median on faust_5k and tosca_5k pairs; the sampled strategy's
+  is 1.36% below on tosca_5k) at the same evaluation mAP (``benchmarks/SPEED.md``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from __future__ import annotations
 #: Preset name -> parameter values (names as in RMVMClassifier and the CLI).
 PRESETS: dict[str, dict[str, object]] = {
     "default": {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "pooled",
-                "gamma_model": "pooled", "vector_weight": 0.5, "matching": "sampled",
+                "gamma_model": "pooled", "vector_weight": 0.5, "matching": "refined",
                 "n_samples": 300},
     "paper": {"laplacian": "belkin", "n_eigs": 20, "eigen_model": "lognormal",
               "gamma_model": "class", "vector_weight": 1.0, "matching": "sampled",

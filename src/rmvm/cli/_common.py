@@ -102,9 +102,11 @@ def close_backend(args: argparse.Namespace) -> None:
 def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
-                   help="matching strategy (default: sampled)")
+                   help="matching strategy (preset default: "
+                   f"{PRESETS['default']['matching']}; sampled is about 2.5x faster)")
     g.add_argument("--n-samples", type=int, default=None,
-                   help="points per mesh for the sampled strategy (default 300)")
+                   help="points per mesh of the sampled strategy and of the refined "
+                   "strategy's start (default 300)")
     g.add_argument("--components", choices=COMPONENTS, default="both",
                    help="score terms: both, or one of them for ablations")
     g.add_argument("--no-correspondence", action="store_true",
