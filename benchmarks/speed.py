@@ -568,11 +568,12 @@ def stage_matching(args, sized, report: list[str]) -> None:
                f"skipped above {args.exact_max} vertices; ratio = exact / name. Registered "
                f"strategies found: {', '.join(f'`{x}`' for x in names)}. "
                "`threadpool_limits(1)`.", ""]
-    report += ["The fast strategy is `sampled` (the default): exact assignment on a fixed "
-               "farthest-point sample of 300 vertices per mesh, so its cost does not grow "
-               "with n; its accuracy against `exact` at full resolution (assignment "
-               "objective, same-vs-different separation) is measured by "
-               "`benchmarks/matching.py` (section below).", ""]
+    report += ["The fast strategies work on fixed farthest-point samples, so their cost "
+               "does not grow with n: `sampled` solves an exact assignment on 300 vertices "
+               "per mesh; `refined` (the default) starts from it and refines the rotation "
+               "by closest points on 1000 vertices. Their accuracy against `exact` at full "
+               "resolution (assignment objective, same-vs-different separation) is "
+               "measured by `benchmarks/matching.py` (section below).", ""]
     report += ["| n | exact | " + " | ".join(f"{x} | {x} ratio | {x} d2 (exact d2)"
                                              for x in others) + " |",
                "|---" * (2 + 3 * len(others)) + "|"]
@@ -620,17 +621,18 @@ def stage_evaluate(args, report: list[str]) -> None:
 
     print("== evaluate", flush=True)
     manifest = DATA / "faust_5k" / "labels.csv"
-    backends = [("--jobs 1", ["--jobs", "1"]), ("--jobs 2", ["--jobs", "2"])]
-    if _have("distributed"):
-        backends.append(("--dask-local 2", ["--dask-local", "2"]))
+    runs = args.evaluate_runs or ["--jobs 1", "--jobs 2"] + (
+        ["--dask-local 2"] if _have("distributed") else [])
+    backends = [(run, run.split()) for run in runs]
     report += ["## Whole evaluation", "",
                f"`rmvm evaluate {manifest} --cache DIR BACKEND --json` (10 folds, default "
-               "preset), run in a subprocess with a fresh cache folder per backend: cold "
+               "preset unless the row says otherwise), run in a subprocess with a fresh "
+               "cache folder per backend: cold "
                "(every spectrum computed) then warm (the same command again). `fit`/`score` "
                "are the protocol's own timers (summed over folds).", "",
                "| backend | cache | wall | fit | score | spectra from cache | mAP | accuracy |",
                "|---|---|---|---|---|---|---|---|"]
-    seen = set()
+    seen: dict[str, set] = {}
     with tempfile.TemporaryDirectory(prefix="rmvm-speed-") as tmp:
         for label, flags in backends:
             cache = Path(tmp) / label.replace(" ", "").replace("-", "")
@@ -644,14 +646,18 @@ def stage_evaluate(args, report: list[str]) -> None:
                     raise SystemExit(f"{' '.join(cmd)} failed: {done.stderr.strip()[-500:]}")
                 res = json.loads(done.stdout)
                 row = res["results"][0]
-                seen.add((round(row["map"], 10), round(row["accuracy"], 10)))
+                model = " ".join(f for f in flags if not f.isdigit()
+                                 and f not in ("--jobs", "--dask-local"))
+                seen.setdefault(model, set()).add((round(row["map"], 10),
+                                                   round(row["accuracy"], 10)))
                 line = (f"| {label} | {state} | {wall:.1f} s | {row['fit_seconds']:.1f} s | "
                         f"{row['score_seconds']:.1f} s | {res['n_cached']} of "
                         f"{res['n_meshes']} | {row['map']:.2f} | {row['accuracy']:.1f} |")
                 print(line, flush=True)
                 report.append(line)
-    report += ["", "Results identical across backends and cache states: "
-               + ("yes" if len(seen) == 1 else f"NO ({sorted(seen)})") + ".", ""]
+    same = all(len(v) == 1 for v in seen.values())
+    report += ["", "Results identical across backends and cache states (for each model "
+               "setting): " + ("yes" if same else f"NO ({seen})") + ".", ""]
 
 
 def _sections(text: str) -> tuple[str, dict[str, str]]:
@@ -685,6 +691,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stages", default="real,scaling,solvers,matching")
     ap.add_argument("--quick", action="store_true", help="a smoke run of under 2 minutes")
     ap.add_argument("--exact-max", type=int, default=10_000)
+    ap.add_argument("--evaluate-runs", default=None,
+                    help="';'-separated option sets of the evaluate stage (default: "
+                    "'--jobs 1;--jobs 2;--dask-local 2')")
     ap.add_argument("--model-matchers", default="refined,sampled",
                     help="matching strategies timed for class fit and score on real meshes")
     ap.add_argument("--belkin-eig-max", type=int, default=10_000,
@@ -702,6 +711,8 @@ def main(argv: list[str] | None = None) -> int:
         args.exact_max = min(args.exact_max, 2000)
         args.belkin_eig_max = min(args.belkin_eig_max, 2000)
     args.model_matchers = [m for m in args.model_matchers.split(",") if m]
+    args.evaluate_runs = ([r.strip() for r in args.evaluate_runs.split(";") if r.strip()]
+                          if args.evaluate_runs else None)
     args.sizes = [int(x) for x in (args.sizes or ",".join(map(str, DEFAULT_SIZES))).split(",")]
     args.solver_sizes = [int(x) for x in (args.solver_sizes or ",".join(
         map(str, [300, 1000] + [s for s in args.sizes if s <= 50_000]))).split(",")]
