@@ -13,7 +13,7 @@ from rmvm.persistence import FORMAT_VERSION, load_model, save_model
 @pytest.fixture(scope="module")
 def model(synthetic_spectra):
     spectra, labels = synthetic_spectra
-    return RMVMClassifier(n_eigs=10, n_samples=100).fit(spectra, labels)
+    return RMVMClassifier(n_eigs=10, n_samples=100, matching="sampled").fit(spectra, labels)
 
 
 def test_round_trip_gives_identical_scores(model, synthetic_spectra, tmp_path):
@@ -36,6 +36,19 @@ def test_refined_model_round_trip(synthetic_spectra, tmp_path):
     assert loaded.models_[0].centroid.n_points == model.models_[0].centroid.n_points > 100
     np.testing.assert_array_equal(loaded.decision_function(spectra[:3]),
                                   model.decision_function(spectra[:3]))
+
+
+def test_files_without_a_matching_parameter_load_as_sampled(model, tmp_path):
+    path = save_model(model, tmp_path / "m.rmvm")
+    older = tmp_path / "older.rmvm"
+
+    def drop_matching(meta):
+        meta["params"].pop("matching")
+        return meta
+
+    _rewrite(path, older, edit_meta=drop_matching)
+    assert load_model(older).matching == "sampled"
+    assert load_model(path).matching == model.matching
 
 
 def _rewrite(src, dst, edit_meta=None, drop=None, replace=None):

@@ -35,6 +35,9 @@ FORMAT_NAME = "rmvm-model"
 FORMAT_VERSION = 3
 #: What a format-1 file's classifier did for parameters it predates (the paper's plain sum).
 _V1_PARAMS = {"eigen_model": "lognormal", "gamma_model": "class", "vector_weight": 1.0}
+#: What any file without a ``matching`` parameter was fitted with (the default until
+#: ``refined`` replaced it; its centroids are the sampled strategy's 300 rows).
+_MATCHING_BEFORE_REFINED = {"matching": "sampled"}
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -106,7 +109,8 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
             f"{__version__} (reads 1..{FORMAT_VERSION}); upgrade rmvm"
         )
     try:
-        params = {**_V1_PARAMS, **meta["params"]} if version == 1 else meta["params"]
+        params = {**_MATCHING_BEFORE_REFINED, **(_V1_PARAMS if version == 1 else {}),
+                  **meta["params"]}
         clf = RMVMClassifier(**params)
         models = [_class_from_record(i, rec, arrays) for i, rec in enumerate(meta["classes"])]
         clf.models_ = models
