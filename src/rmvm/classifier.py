@@ -53,7 +53,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     matching : {"refined", "sampled", "exact"}
         Matching strategy (:data:`rmvm.matching.MATCHERS`). ``"refined"`` (default) learns
         each centroid on 1000 farthest-point vertices (:func:`rmvm.model.fit_class_model`);
-        ``"sampled"`` is about 2.5x faster and measured as accurate
+        ``"sampled"`` is about 2.2x faster over an evaluation, at the same mAP
         (``benchmarks/SPEED.md``); ``"exact"`` is the paper's dense assignment (minutes
         per 5k-vertex pair).
     n_samples : int

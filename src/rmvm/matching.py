@@ -291,7 +291,7 @@ class RefinedMatcher(SampledMatcher):
        alternation, ``d^2 = 2p - 2 Tr(R^T X_*^T P X_0)`` as in :class:`SampledMatcher`. So
        ``d^2`` has the sampled strategy's scale and comes from a bijection: the residual
        over the nearest-neighbour pairs, which are not one, separated faust_5k classes
-       worse (eigenvector-only mAP 56.1 against 61.7, benchmarks/SPEED.md).
+       worse (eigenvector-only mAP 56.1 against 61.7, benchmarks/RESULTS.md).
 
     A class centroid is not accumulated over these pull-back pairs (it keeps drifting):
     :func:`rmvm.model.fit_class_model` learns it by the sampled strategy and one
@@ -412,8 +412,14 @@ def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
         raise ValueError("point_map needs at least one target row")
     norms = np.einsum("ij,ij->i", ft, ft)
     out = np.empty(fq.shape[0], dtype=np.int64)
+    # One buffer for every block: a fresh 2 MB temporary per block is often a fresh mmap
+    # (glibc's threshold), whose page faults doubled the cost of ``refined`` matching in
+    # a process that had not allocated much before (measured: 1.9 s against 1.2 s to fit
+    # a faust_5k class).
+    buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]))
     for start in range(0, fq.shape[0], _NN_BLOCK):
-        block = fq[start:start + _NN_BLOCK] @ ft.T
+        rows = fq[start:start + _NN_BLOCK]
+        block = np.matmul(rows, ft.T, out=buffer[: rows.shape[0]])
         block *= -2.0
         block += norms[None, :]
         out[start:start + _NN_BLOCK] = block.argmin(axis=1)

@@ -18,7 +18,7 @@ term; anything given explicitly (a keyword argument, a command-line option) over
   matching: the sampled strategy's rotation refined by closest points on 1000
   farthest-point vertices, whose full-resolution assignment objective is within 1% of
   the exact strategy's (median on faust_5k and tosca_5k pairs; the sampled strategy's
-  is 1.36% below on tosca_5k) at the same evaluation mAP (``benchmarks/SPEED.md``).
+  is 1.15% below on tosca_5k) at the same evaluation mAP (``benchmarks/SPEED.md``).
 """
 
 from __future__ import annotations

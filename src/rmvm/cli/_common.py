@@ -103,7 +103,7 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (preset default: "
-                   f"{PRESETS['default']['matching']}; sampled is about 2.5x faster)")
+                   f"{PRESETS['default']['matching']}; sampled is about 2.2x faster)")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
                    "strategy's start (default 300)")
