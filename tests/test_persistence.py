@@ -31,7 +31,11 @@ def test_round_trip_gives_identical_scores(model, synthetic_spectra, tmp_path):
 def test_refined_model_round_trip(synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
     model = RMVMClassifier(n_eigs=10, n_samples=100, matching="refined").fit(spectra, labels)
-    loaded = load_model(save_model(model, tmp_path / "r.rmvm"))
+    path = save_model(model, tmp_path / "r.rmvm")
+    with zipfile.ZipFile(path) as zf:  # older readers would score it with another d2
+        meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
+        assert meta["format_version"] == FORMAT_VERSION == 4
+    loaded = load_model(path)
     assert loaded.matcher().name == "refined"
     assert loaded.models_[0].centroid.n_points == model.models_[0].centroid.n_points > 100
     np.testing.assert_array_equal(loaded.decision_function(spectra[:3]),
@@ -136,13 +140,14 @@ def test_mixture_model_round_trip_needs_format_3(synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 4 != 3]
     test = [spectra[i] for i in range(len(labels)) if i % 4 == 3]
-    clf = RMVMClassifier(n_eigs=10, n_samples=120, eigen_model="mixture").fit(
+    clf = RMVMClassifier(n_eigs=10, n_samples=120, eigen_model="mixture",
+                         matching="sampled").fit(
         [spectra[i] for i in train], [labels[i] for i in train],
         extra_X=test[:1], extra_y=[labels[3]])
     path = save_model(clf, tmp_path / "mixture.rmvm")
     with zipfile.ZipFile(path) as zf:
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == FORMAT_VERSION == 3
+        assert meta["format_version"] == 3 < FORMAT_VERSION
         assert "c0.centres.npy" in zf.namelist()
     loaded = load_model(path)
     assert [m.eigen.centres.shape[0] for m in loaded.models_] == [4, 3, 3]

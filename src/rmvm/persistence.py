@@ -32,12 +32,25 @@ FORMAT_NAME = "rmvm-model"
 #: 2: optional per-class ``cov`` (pooled eigenvalue covariance); a version-1 reader would
 #: ignore it and score with the wrong density, so it must refuse these files.
 #: 3: optional per-class ``centres`` (mixture eigenvalue model), for the same reason.
-FORMAT_VERSION = 3
+#: 4: ``matching="refined"`` class models (1000-row centroids, ``d^2`` of the sampled
+#: assignment at the refined rotation): a version-3 reader knows ``refined`` only as a
+#: pairwise strategy whose ``d^2`` was the pull-back residual, and would score the Gamma
+#: term with other distances than it was fitted on.
+FORMAT_VERSION = 4
 #: What a format-1 file's classifier did for parameters it predates (the paper's plain sum).
 _V1_PARAMS = {"eigen_model": "lognormal", "gamma_model": "class", "vector_weight": 1.0}
 #: What any file without a ``matching`` parameter was fitted with (the default until
 #: ``refined`` replaced it; its centroids are the sampled strategy's 300 rows).
 _MATCHING_BEFORE_REFINED = {"matching": "sampled"}
+
+
+def _oldest_reader(classifier: RMVMClassifier) -> int:
+    """The oldest format version whose readers score this model right (written as such)."""
+    if classifier.matching == "refined":
+        return 4
+    if any(isinstance(m.eigen, MixtureLogNormalFit) for m in classifier.models_):
+        return 3
+    return 2
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -72,10 +85,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         })
     meta = {
         "format": FORMAT_NAME, "rmvm_version": __version__,
-        # the oldest version that reads the file right: version-2 readers read every
-        # model but the mixture one
-        "format_version": (FORMAT_VERSION if any(isinstance(m.eigen, MixtureLogNormalFit)
-                                                 for m in classifier.models_) else 2),
+        "format_version": _oldest_reader(classifier),
         "params": {k: v for k, v in classifier.get_params().items()
                    if k not in EXECUTION_PARAMS},
         "spectrum_settings": classifier.spectrum_settings_,
