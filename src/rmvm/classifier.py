@@ -18,7 +18,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from rmvm.matching import MATCHERS, Matcher, make_matcher
+from rmvm.matching import MATCHERS, Matcher, SampledMatcher, make_matcher
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
@@ -296,7 +296,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
     def _matcher_params(self) -> dict:
         params: dict = {"name": self.matching, "max_iter": self.match_iter}
-        if self.matching in ("sampled", "refined"):
+        strategy = MATCHERS.get(self.matching)  # unknown names fail in make_matcher
+        if strategy is not None and issubclass(strategy, SampledMatcher):
             params["n_samples"] = self.n_samples
         return params
 

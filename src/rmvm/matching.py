@@ -356,10 +356,6 @@ class RefinedMatcher(SampledMatcher):
 
 
 #: Every matching strategy, by name (classifier, CLI ``--matching``, :func:`make_matcher`).
-#: ``refined`` learns a class centroid by the sampled strategy's iteration and one
-#: nearest-neighbour pass (:func:`rmvm.model.fit_class_model`): iterating over its
-#: pull-back pairs does not converge (measured on faust_5k: the centroid keeps moving by
-#: about 0.04 per iteration after 20, where ``sampled`` converges to 1e-6 in 9).
 MATCHERS: dict[str, type[Matcher]] = {"exact": Matcher, "sampled": SampledMatcher,
                                       "refined": RefinedMatcher}
 

@@ -260,7 +260,8 @@ def _centroid_by_refinement(
        centroid point takes the mean of its nearest rotated rows of every mesh
        (:func:`rmvm.matching.point_map`); the mean is re-orthonormalised in equal weights.
        This is done once: iterating over nearest-neighbour pairs, which are not a
-       bijection, keeps the centroid moving (about 0.04 per pass on faust_5k).
+       bijection, keeps the centroid moving (on faust_5k about 0.04, Frobenius, per pass
+       after 20 passes, where the sampled iteration converges to 1e-6 in 9).
     3. The training distances are the strategy's own ``d^2`` of every mesh to that
        centroid, from its correspondence-free start, as a test mesh is scored.
     """
