@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import platformdirs
 
-from rmvm import __version__
 from rmvm._json import jsonable
 from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm._version import __version__
 from rmvm.laplacian import implementation_version
 from rmvm.mesh import Mesh
 from rmvm.spectrum import Spectrum

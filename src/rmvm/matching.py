@@ -119,6 +119,9 @@ class Matcher:
     """
 
     name = "exact"
+    #: Whether the pairs of :meth:`match` cover every vertex (no separate full-resolution
+    #: map is needed to evaluate the correspondence).
+    full_resolution = True
 
     def __init__(self, max_iter: int = 5) -> None:
         self.max_iter = int(max_iter)
@@ -250,6 +253,7 @@ class SampledMatcher(Matcher):
     """
 
     name = "sampled"
+    full_resolution = False
 
     def __init__(self, n_samples: int = 300, max_iter: int = 5) -> None:
         super().__init__(max_iter=max_iter)

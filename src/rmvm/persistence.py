@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rmvm import __version__
 from rmvm._errors import ModelFileError
 from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm._version import __version__
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
 from rmvm.model import ClassModel

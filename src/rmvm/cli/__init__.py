@@ -27,8 +27,8 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 
-from rmvm import __version__
 from rmvm._errors import RMVMError
+from rmvm._version import __version__
 from rmvm.cli import _check, _evaluate, _info, _models, _spectrum
 from rmvm.cli._common import (
     EXIT_ERROR,

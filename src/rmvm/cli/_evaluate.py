@@ -363,7 +363,7 @@ def _correspondence_curves(args: argparse.Namespace, dataset: Dataset,
     curves = [evaluate_correspondence(dataset, matcher, n_pairs=args.correspondence_pairs,
                                       seed=args.seed, n_eigs=clf.n_eigs, spectra=spectra,
                                       references=("random",), dense=dense)
-              for dense in ((False,) if clf.matching == "exact" else (False, True))]
+              for dense in ((False,) if matcher.full_resolution else (False, True))]
     logger.info("correspondence curves: %d pairs in %.1f s", len(curves[0].pairs),
                 time.perf_counter() - t0)
     return curves

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from rmvm import __version__
+from rmvm._version import __version__
 from rmvm.cache import default_cache_dir
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.cli._common import EXIT_OK, out, out_json, output_args

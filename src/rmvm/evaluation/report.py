@@ -1169,7 +1169,7 @@ def write_report(
 
 def _version() -> str:
     try:
-        from rmvm import __version__
+        from rmvm._version import __version__
     except ImportError:  # pragma: no cover
         return "unknown"
     return str(__version__)
