@@ -379,8 +379,7 @@ def fit_mixture_lognormal(groups: Sequence[np.ndarray],
     variation of the clean training meshes); ``extra`` spectra (e.g. cut copies of the
     training meshes, for partial test meshes) only add centres. A mixture can follow a
     class whose spectra fall in several clusters (where a cut lands), which one Gaussian
-    cannot: on faust_5k with partial test meshes (partiality:4), 16 cut copies per training
-    mesh give mAP 75 against 32 (benchmarks/partiality.py).
+    cannot (measured on partial test meshes in ``benchmarks/RESULTS.md``, "Partial meshes").
 
     Parameters
     ----------

@@ -10,10 +10,10 @@ Operators (:data:`OPERATORS`):
 ``"belkin"``
     Belkin-Sun-Wang heat-kernel operator, Euclidean distances (the paper's choice).
 ``"belkin-geodesic"``
-    The same kernel restricted to pairs that are close *along the surface* (radius-limited
-    edge-graph Dijkstra), evaluated on their chord length: parts that touch in space are
-    not coupled (see :mod:`rmvm.laplacian.belkin_geodesic` for why the kernel does not use
-    the edge-graph distance itself).
+    The same kernel over distances measured *along the surface* (radius-limited edge-graph
+    Dijkstra, with a moment calibration of the zig-zag bias; or, with
+    ``distance="chord"``, the chord lengths of the surface-near pairs): parts that touch in
+    space are not coupled (see :mod:`rmvm.laplacian.belkin_geodesic`).
 ``"cotangent"``
     Cotangent / P1-FEM stiffness with lumped mass.
 """

@@ -142,8 +142,7 @@ def _sorted_pairs(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     -------
     rows, cols : numpy.ndarray, shape (n_pairs,), int64
         Sorted by ``(rows, cols)``: a counting sort by row and a short sort per row (the
-        CSR conversion), about 3x faster than ``np.sort`` of ``rows * n + cols`` keys at
-        4M pairs.
+        CSR conversion), which is cheaper than ``np.sort`` of ``rows * n + cols`` keys.
     """
     pairs = np.asarray(pairs).reshape(-1, 2)
     lo, hi = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
@@ -157,9 +156,9 @@ def _pair_sq_dist(vertices: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> n
     """Squared Euclidean distances ``|p_i - p_j|^2`` of vertex pairs.
 
     Gathers one coordinate at a time from contiguous copies (no ``(n_pairs, 3)``
-    temporaries; about 3x faster than ``einsum("ij,ij->i", d, d)`` on the differences at
-    6M pairs). Sums ``(dx^2 + dy^2) + dz^2``, so it may differ from that ``einsum`` (whose
-    summation order is numpy's choice) in the last bit.
+    temporaries, unlike ``einsum("ij,ij->i", d, d)`` on the differences). Sums
+    ``(dx^2 + dy^2) + dz^2``, so it may differ from that ``einsum`` (whose summation order
+    is numpy's choice) in the last bit.
 
     Parameters
     ----------
@@ -214,11 +213,10 @@ def belkin_laplacian(
 
     Accuracy: the operator approximates ``-Delta`` with a bias of order ``t lambda^2``, not
     only a discretization error. On the unit sphere its continuum (Funk-Hecke) eigenvalues
-    are ``lambda - t lambda (lambda - 2) / 2 + O(t^2)`` with ``lambda = l (l + 1)``. With the
-    default ``t`` the measured relative errors for ``l = 1, 2, 3`` are -0.3%, -1.4%, -3.1% on
-    ``icosphere(4)`` (2562 vertices, almost all of it this continuum bias) and -0.2%, -0.4%,
-    -0.9% on ``icosphere(5)``; halving ``h`` reduces the bias about fourfold, as long as the
-    kernel still covers enough vertices.
+    are ``lambda - t lambda (lambda - 2) / 2 + O(t^2)`` with ``lambda = l (l + 1)``: the
+    eigenvalues come out low, increasingly with ``l``, and halving ``h`` reduces the bias
+    about fourfold as long as the kernel still covers enough vertices
+    (``tests/test_laplacian.py`` bounds it on icospheres).
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -9,26 +9,21 @@ invariant to isometric deformation, which the Euclidean kernel is not (METHOD.md
 ``distance="graph"`` (default, METHOD.md's statement)
     ``d_ij`` is the radius-limited edge-graph (Dijkstra) distance, cut at ``rho * h``
     (``h = 2 sqrt(t)``). Paths restricted to mesh edges zig-zag and overestimate the
-    geodesic by a direction-dependent factor ``c`` (between 1 and ``2/sqrt(3) ~ 1.155`` on an
-    equilateral grid, mean ~1.09 over the kernel support of an icosphere). The kernel's
-    second moment is then ``c^-4`` times the one the ``1 / (4 pi t^2)`` normalisation
-    assumes: uncalibrated, the unit-sphere eigenvalues came out ~28% low at 642, 2562 and
-    10242 vertices alike (no convergence). So the stiffness is multiplied by a *moment
-    calibration* measured on the mesh itself (:func:`_moment_calibration`, reported as
-    ``params["calibration"]``: ~1.38 on icospheres at the default t): the error on
-    ``icosphere(4)`` drops to 3.8% at the default t and 1.25% at ``t = (0.5 edge)^2``, and
-    converges (1.8% / 0.7% at ``icosphere(5)``). On faust_5k (eigenvalue model, 10-fold,
-    cotangent 98.5) it gives mAP 96.5, against 96.2 uncalibrated and 84.6 for the chord
-    variant below (measured with ``rmvm evaluate --components eigenvalues``).
+    geodesic by a direction-dependent factor ``c`` (between 1 and ``2/sqrt(3)`` on an
+    equilateral grid). The kernel's second moment is then ``c^-4`` times the one the
+    ``1 / (4 pi t^2)`` normalisation assumes, a bias that does not vanish under refinement.
+    So the stiffness is multiplied by a *moment calibration* measured on the mesh itself
+    (:func:`_moment_calibration`, reported as ``params["calibration"]``), after which the
+    unit-sphere eigenvalues converge (``tests/test_laplacian.py`` bounds the error;
+    ``docs/method.md`` §1.5 gives the reasoning, ``benchmarks/RESULTS.md`` the accuracy of
+    each variant).
 
 ``distance="chord"``
     The edge graph only decides *which* pairs are coupled (graph distance at most
     ``rho * h * 2 / sqrt(3)``, so the zig-zag does not drop pairs inside the Euclidean
     radius), and the kernel is evaluated on their Euclidean distance, cut at ``rho * h``.
     Without contacts this is the ``"belkin"`` operator up to a few pairs near the cut-off
-    (on icospheres at most 1.7% of the pairs, all beyond ``0.98 rho h``, eigenvalues within
-    2e-4 of ``"belkin"``; on the 5k-vertex FAUST mesh ``tr_reg_000`` ~4% of the pairs have
-    edge-path/chord ratios between 1.155 and 1.5, all beyond ``0.77 rho h``).
+    (those whose edge path is much longer than their chord).
 """
 
 from __future__ import annotations
@@ -151,7 +146,7 @@ def _moment_calibration(vertices: np.ndarray, rows: np.ndarray, cols: np.ndarray
 
     The ``1 / (4 pi t^2)`` normalisation is exact when ``sum_j a_j K_ij |p_i - p_j|^2``
     equals its continuum value ``16 pi t^2``; with edge-graph distances inside ``K`` it is
-    ``c^-4`` times smaller (``c`` the zig-zag factor), which is the whole ~28% sphere bias.
+    ``c^-4`` times smaller (``c`` the zig-zag factor), which is the whole sphere bias.
     The stiffness is multiplied by ``16 pi t^2`` over the area-weighted mean of that sum, a
     single number per mesh measured on the mesh itself.
     """
@@ -174,8 +169,9 @@ def belkin_geodesic_laplacian(
     """Belkin-Sun-Wang mesh Laplacian whose kernel only couples surface-near pairs.
 
     Pairs within edge-graph distance ``rho * h * 2 / sqrt(3)`` are candidates; the kernel
-    ``exp(-|p_i - p_j|^2 / 4t)`` is evaluated on their Euclidean distance and cut at
-    ``rho * h`` (see the module docstring for why the edge-graph distance itself is not used).
+    ``exp(-d_ij^2 / 4t)`` is evaluated on their edge-graph distance (``distance="graph"``,
+    calibrated) or on their Euclidean distance (``distance="chord"``), cut at ``rho * h``
+    (see the module docstring).
 
     Parameters
     ----------
@@ -192,8 +188,8 @@ def belkin_geodesic_laplacian(
     distance : {"graph", "chord"}
         ``"graph"`` (default): the kernel is evaluated on the edge-graph distance itself, cut
         at ``rho * h`` (METHOD.md's statement), and the stiffness is multiplied by the
-        moment calibration of :func:`_moment_calibration` (``params["calibration"]``, about
-        1.38 on icospheres and 1.3-1.4 on FAUST), which removes the zig-zag bias.
+        moment calibration of :func:`_moment_calibration` (``params["calibration"]``),
+        which removes the zig-zag bias.
         ``"chord"``: pairs chosen by edge-graph distance ``<= rho h 2/sqrt(3)``, kernel on
         their Euclidean distance (no calibration needed).
 
@@ -202,8 +198,9 @@ def belkin_geodesic_laplacian(
     LaplacianResult
         ``stiffness`` ``S`` (``n x n`` CSR, symmetric PSD, zero row sums, non-positive
         off-diagonal), ``mass`` (lumped vertex areas), ``name="belkin-geodesic"`` and
-        ``params={"t": t, "rho": rho, "h": h, "graph_limit": rho * h * 2 / sqrt(3)}`` with
-        the resolved floats.
+        ``params={"t": t, "rho": rho, "h": h, "graph_limit": rho * h * 2 / sqrt(3),
+        "distance": distance, "calibration": c}`` with the resolved floats (``c = 1`` for
+        ``"chord"``).
 
     Notes
     -----
