@@ -21,11 +21,10 @@ from rmvm.evaluation.correspondence import (
     match_vertices,
     read_vts,
     same_class_pairs,
-    view_vertices,
 )
 from rmvm.matching import (
     Embedding,
-    Matcher,
+    ExactMatcher,
     RefinedMatcher,
     SampledMatcher,
     point_map,
@@ -236,22 +235,28 @@ def test_same_class_pairs_seeded_and_within_class():
 def test_view_vertices_by_strategy(synthetic_spectra):
     spectrum = synthetic_spectra[0][0]
     emb = embedding_of(spectrum)
-    exact, sampled = Matcher(), SampledMatcher(n_samples=50)
-    np.testing.assert_array_equal(view_vertices(exact, spectrum, exact.view(emb)),
-                                  np.arange(spectrum.n_vertices))
-    np.testing.assert_array_equal(view_vertices(sampled, spectrum, sampled.view(emb)),
-                                  spectrum.sample[:50])
+    exact, sampled = ExactMatcher(), SampledMatcher(n_samples=50)
+    refined = RefinedMatcher(n_samples=20, n_refine=60)
+    np.testing.assert_array_equal(exact.view(emb).vertices, np.arange(spectrum.n_vertices))
+    np.testing.assert_array_equal(sampled.view(emb).vertices, spectrum.sample[:50])
+    np.testing.assert_array_equal(refined.view(emb).vertices, spectrum.sample[:60])
+    # a custom view's own vertex ids are used as they are (no guessing from row counts)
+    other = synthetic_spectra[0][1]
 
     class Custom(SampledMatcher):
-        def view_vertices(self, spec):
-            return spec.sample[:50][::-1]
+        def view(self, embedding):
+            v = super().view(embedding)
+            return Embedding(v.values[::-1], v.weights, v.order, v.vertices[::-1])
 
     custom = Custom(n_samples=50)
-    np.testing.assert_array_equal(view_vertices(custom, spectrum, custom.view(emb)),
-                                  spectrum.sample[:50][::-1])
-    bad = Embedding(np.zeros((spectrum.sample.size + 1, 2)), np.ones(1), np.arange(1))
-    with pytest.raises(ValueError, match="cannot tell"):
-        view_vertices(sampled, spectrum, bad)
+    np.testing.assert_array_equal(custom.view(emb).vertices, spectrum.sample[:50][::-1])
+    q, t, _ = match_vertices(custom, spectrum, other)
+    res = custom.match(custom.view(emb), custom.view(embedding_of(other)))
+    np.testing.assert_array_equal(q, spectrum.sample[:50][::-1][res.query_rows])
+    np.testing.assert_array_equal(t, other.sample[:50][::-1][res.target_rows])
+    with pytest.raises(ValueError, match="one vertex id per row"):
+        Embedding(np.zeros((spectrum.sample.size + 1, 2)), np.ones(1), np.arange(1),
+                  spectrum.sample)
 
 
 def test_match_vertices_returns_vertex_ids(synthetic_spectra):

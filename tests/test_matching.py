@@ -3,13 +3,17 @@ import pytest
 from helpers import bumpy_ellipsoid, permuted
 
 from rmvm.matching import (
+    MATCHERS,
+    CentroidFit,
     Embedding,
+    ExactMatcher,
     Matcher,
     RefinedMatcher,
     SampledMatcher,
     align_identity,
     initial_signs,
     make_matcher,
+    matcher_params,
     point_map,
     procrustes,
     refine_rotation,
@@ -35,7 +39,7 @@ def pair():
 
 def test_exact_matching_recovers_permutation_and_signs(pair):
     emb, emb2, perm, flips = pair
-    result = Matcher(max_iter=5).match(emb2, emb)
+    result = ExactMatcher(max_iter=5).match(emb2, emb)
     # query row i (vertex perm[i] of the original) must map to original vertex perm[i]
     correct = np.mean(result.target_rows == perm[result.query_rows])
     assert correct >= 0.99
@@ -138,7 +142,7 @@ def test_rectangular_normalisation_gives_zero_for_a_subsampled_copy(pair):
     small = Embedding(emb.values[keep], np.full(keep.size, 1.0 / keep.size),
                       np.arange(keep.size))
     big = Embedding(emb.values, np.full(emb.n_points, 1.0 / emb.n_points), emb.order)
-    res = Matcher().match(small, big)
+    res = ExactMatcher().match(small, big)
     assert res.d2 < 0.01
     np.testing.assert_array_equal(res.target_rows, keep[res.query_rows])
     np.testing.assert_allclose(res.rotation, np.eye(10), atol=1e-6)
@@ -191,3 +195,66 @@ def test_make_matcher_errors():
         make_matcher("exact", n_samples=3)
     with pytest.raises(ValueError, match="at least 2"):
         SampledMatcher(n_samples=1)
+
+
+def test_every_strategy_is_a_matcher_of_its_own_class():
+    for name, strategy in MATCHERS.items():
+        m = make_matcher(name)
+        assert isinstance(m, Matcher) and type(m) is strategy and m.name == name
+        assert set(m.params()) == set(strategy.parameter_names())
+    assert ExactMatcher.full_resolution and not SampledMatcher.full_resolution
+    assert not RefinedMatcher.full_resolution
+    # composition, not prefix inheritance: the refined strategy holds its sampled start
+    assert not issubclass(RefinedMatcher, SampledMatcher)
+    r = RefinedMatcher(n_samples=40, n_refine=80, max_iter=3)
+    assert isinstance(r.start, SampledMatcher)
+    assert (r.start.n_samples, r.start.max_iter) == (r.n_samples, r.max_iter) == (40, 3)
+    with pytest.raises(TypeError):
+        Matcher()  # abstract
+
+
+def test_make_matcher_passes_only_declared_parameters():
+    assert ExactMatcher.parameter_names() == ("max_iter",)
+    assert SampledMatcher.parameter_names() == ("n_samples", "max_iter")
+    assert RefinedMatcher.parameter_names() == ("n_samples", "n_refine", "refine_iter",
+                                                "max_iter")
+    every = {"max_iter": 4, "n_samples": 60, "n_refine": 120, "refine_iter": 2}
+    assert matcher_params("exact", every) == {"max_iter": 4}
+    assert matcher_params("sampled", every) == {"max_iter": 4, "n_samples": 60}
+    assert matcher_params("refined", every) == every
+    assert make_matcher("refined", **matcher_params("refined", every)).params() == every
+    with pytest.raises(ValueError, match="unknown matching strategy"):
+        matcher_params("fast", every)
+    with pytest.raises(ValueError, match=r"bad parameters.*\['n_refine'\]"):
+        make_matcher("sampled", n_samples=60, n_refine=120)
+
+
+def test_views_carry_the_vertex_of_each_row():
+    spec = compute_spectrum(bumpy_ellipsoid(3), n_eigs=6)
+    emb = embedding_of(spec)
+    np.testing.assert_array_equal(emb.vertices, np.arange(spec.n_vertices))
+    assert emb.vertices.dtype == np.int64
+    assert ExactMatcher().view(emb).vertices is emb.vertices
+    sampled = SampledMatcher(n_samples=50).view(emb)
+    np.testing.assert_array_equal(sampled.vertices, spec.sample[:50])
+    refined = RefinedMatcher(n_samples=50, n_refine=120)
+    view = refined.view(emb)
+    np.testing.assert_array_equal(view.vertices, spec.sample[:120])
+    # the start's view of the refined view is the sampled view of the mesh
+    np.testing.assert_array_equal(refined.start.view(view).vertices, spec.sample[:50])
+    np.testing.assert_array_equal(refined.start.view(view).values, sampled.values)
+    with pytest.raises(ValueError, match="one vertex id per row"):
+        Embedding(emb.values, emb.weights, emb.order, np.arange(3))
+
+
+def test_fit_centroid_of_each_strategy(pair):
+    emb, emb2, _, _ = pair
+    for m in (SampledMatcher(n_samples=80), RefinedMatcher(n_samples=60, n_refine=150)):
+        views = [m.view(emb), m.view(emb2)]
+        fit = m.fit_centroid(views, 1, max_iter=10, tol=1e-8)
+        assert isinstance(fit, CentroidFit) and fit.converged
+        assert fit.distances.shape == (2,) and np.all(fit.distances < 1e-3)
+        assert len(fit.rotations) == 2 and fit.rotations[0].shape == (10, 10)
+        # the centroid lives on the reference view's rows and keeps their vertex ids
+        np.testing.assert_array_equal(fit.centroid.vertices, views[1].vertices)
+        np.testing.assert_array_equal(fit.centroid.order, views[1].order)

@@ -104,3 +104,25 @@ def test_embedding_of_spectrum_is_mass_weighted():
     spec = compute_spectrum(bumpy_ellipsoid(2), n_eigs=5)
     emb = embedding_of(spec)
     np.testing.assert_allclose(emb.stiefel(), spec.stiefel())
+
+
+def test_fit_class_model_asks_the_strategy_for_its_centroid():
+    """No strategy test in the model: any Matcher's fit_centroid learns the centroid."""
+    base = bumpy_ellipsoid(2)
+    meshes = [permuted(_jittered(base, s), seed=10 + s)[0] for s in range(3)]
+    spectra = [compute_spectrum(m, n_eigs=6) for m in meshes]
+    calls = []
+
+    class Recording(SampledMatcher):
+        def fit_centroid(self, views, ref, *, max_iter, tol):
+            calls.append((len(views), ref, max_iter, tol))
+            return super().fit_centroid(views, ref, max_iter=max_iter, tol=tol)
+
+    model = fit_class_model(spectra, "a", Recording(40), max_iter=7, tol=1e-5)
+    assert calls == [(3, calls[0][1], 7, 1e-5)]
+    expected = SampledMatcher(40).fit_centroid(
+        [SampledMatcher(40).view(embedding_of(s)) for s in spectra], calls[0][1],
+        max_iter=7, tol=1e-5)
+    np.testing.assert_array_equal(model.centroid.values, expected.centroid.values)
+    np.testing.assert_array_equal(model.train_distances, expected.distances)
+    np.testing.assert_array_equal(model.centroid.vertices, spectra[calls[0][1]].sample[:40])

@@ -34,24 +34,49 @@ def test_refined_model_round_trip(synthetic_spectra, tmp_path):
     path = save_model(model, tmp_path / "r.rmvm")
     with zipfile.ZipFile(path) as zf:  # older readers would score it with another d2
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == FORMAT_VERSION == 4
+        assert meta["format_version"] == FORMAT_VERSION == 5
     loaded = load_model(path)
     assert loaded.matcher().name == "refined"
     assert loaded.models_[0].centroid.n_points == model.models_[0].centroid.n_points > 100
+    for a, b in zip(loaded.models_, model.models_, strict=True):
+        np.testing.assert_array_equal(a.centroid.vertices, b.centroid.vertices)
     np.testing.assert_array_equal(loaded.decision_function(spectra[:3]),
                                   model.decision_function(spectra[:3]))
 
 
-def test_files_without_a_matching_parameter_load_as_sampled(model, tmp_path):
+REFIT = "written by another rmvm version; refit the model with this one \\(rmvm fit"
+
+
+def test_refine_parameters_reach_the_matcher_and_round_trip(synthetic_spectra, tmp_path):
+    spectra, labels = synthetic_spectra
+    clf = RMVMClassifier(n_eigs=10, n_samples=60, n_refine=150, refine_iter=3)
+    assert clf.matcher().params() == {"max_iter": 5, "n_samples": 60, "n_refine": 150,
+                                      "refine_iter": 3}
+    clf.fit(spectra[:6], labels[:6])
+    # the centroids live on n_refine rows, the training spectra's farthest-point vertices
+    assert clf.models_[0].centroid.n_points == 150
+    path = save_model(clf, tmp_path / "r.rmvm")
+    loaded = load_model(path)
+    assert (loaded.n_refine, loaded.refine_iter) == (150, 3)
+    assert loaded.matcher().params() == clf.matcher().params()
+    np.testing.assert_array_equal(loaded.decision_function(spectra[:2]),
+                                  clf.decision_function(spectra[:2]))
+
+
+def test_files_of_an_older_format_are_refused(model, tmp_path):
+    """Files of older formats (here: one without a ``matching`` parameter, format 4 or
+    older) are refused with a message to refit; the current one loads."""
     path = save_model(model, tmp_path / "m.rmvm")
     older = tmp_path / "older.rmvm"
 
     def drop_matching(meta):
         meta["params"].pop("matching")
+        meta["format_version"] = 4
         return meta
 
     _rewrite(path, older, edit_meta=drop_matching)
-    assert load_model(older).matching == "sampled"
+    with pytest.raises(ModelFileError, match=f"older.rmvm: model format version 4 .*{REFIT}"):
+        load_model(older)
     assert load_model(path).matching == model.matching
 
 
@@ -87,6 +112,18 @@ def test_bad_files_give_clear_errors(model, tmp_path):
     newer = FORMAT_VERSION + 1
     with pytest.raises(ModelFileError, match=f"format version {newer} is not supported"):
         load_model(future)
+    with pytest.raises(ModelFileError, match=REFIT):
+        load_model(future)
+    garbage = tmp_path / "garbage.rmvm"
+    garbage.write_bytes(b"not a model at all\n" * 20)
+    with pytest.raises(ModelFileError, match="garbage.rmvm: not a readable rmvm model "
+                       r"\(not an .npz archive") as info:
+        load_model(garbage)
+    assert "pickle" not in str(info.value)
+    bad_ids = tmp_path / "bad_ids.rmvm"
+    _rewrite(good, bad_ids, replace={"c0.vertices.npy": -np.ones(100, dtype=np.int64)})
+    with pytest.raises(ModelFileError, match="vertex ids"):
+        load_model(bad_ids)
     other = tmp_path / "other.rmvm"
     _rewrite(good, other, edit_meta=lambda m: {**m, "format": "something"})
     with pytest.raises(ModelFileError, match="not an rmvm model file"):
@@ -110,8 +147,9 @@ def test_save_requires_a_fitted_model(tmp_path):
         save_model(RMVMClassifier(), tmp_path / "x.rmvm")
 
 
-def test_version_1_files_still_load_with_the_per_class_model(synthetic_spectra, tmp_path):
-    """Files written before the pooled model (format 1: no ``cov``, no new parameters)."""
+def test_version_1_to_4_files_are_refused_with_a_message_to_refit(synthetic_spectra, tmp_path):
+    """Files written before the pooled model (format 1: no ``cov``, no new parameters) are
+    refused with a message to refit (0.x reads its current format only)."""
     spectra, labels = synthetic_spectra
     old = RMVMClassifier(n_eigs=10, n_samples=100, eigen_model="lognormal",
                          gamma_model="class", vector_weight=1.0).fit(spectra, labels)
@@ -121,22 +159,26 @@ def test_version_1_files_still_load_with_the_per_class_model(synthetic_spectra, 
     _rewrite(new_file, legacy, edit_meta=lambda m: {
         **m, "format_version": 1,
         "params": {k: v for k, v in m["params"].items() if k not in drop_new}})
-    loaded = load_model(legacy)  # scored as then, whatever the new defaults are
-    assert (loaded.eigen_model, loaded.gamma_model, loaded.vector_weight) == (
-        "lognormal", "class", 1.0)
-    np.testing.assert_array_equal(loaded.decision_function(spectra),
+    with pytest.raises(ModelFileError, match=f"v1.rmvm: model format version 1 .*{REFIT}"):
+        load_model(legacy)
+    for version in (2, 3, 4, "5", True):
+        stale = tmp_path / "stale.rmvm"
+        _rewrite(new_file, stale, edit_meta=lambda m, v=version: {**m, "format_version": v})
+        with pytest.raises(ModelFileError, match=REFIT):
+            load_model(stale)
+    np.testing.assert_array_equal(load_model(new_file).decision_function(spectra),
                                   old.decision_function(spectra))
 
 
-def test_pooled_model_files_need_format_2(model, tmp_path):
+def test_pooled_model_files_hold_the_covariance(model, tmp_path):
     path = save_model(model, tmp_path / "pooled.rmvm")
     with zipfile.ZipFile(path) as zf:
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == 2 < FORMAT_VERSION
+        assert meta["format_version"] == FORMAT_VERSION  # one format for every model
         assert "c0.cov.npy" in zf.namelist()
 
 
-def test_mixture_model_round_trip_needs_format_3(synthetic_spectra, tmp_path):
+def test_mixture_model_round_trip(synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 4 != 3]
     test = [spectra[i] for i in range(len(labels)) if i % 4 == 3]
@@ -147,7 +189,7 @@ def test_mixture_model_round_trip_needs_format_3(synthetic_spectra, tmp_path):
     path = save_model(clf, tmp_path / "mixture.rmvm")
     with zipfile.ZipFile(path) as zf:
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == 3 < FORMAT_VERSION
+        assert meta["format_version"] == FORMAT_VERSION
         assert "c0.centres.npy" in zf.namelist()
     loaded = load_model(path)
     assert [m.eigen.centres.shape[0] for m in loaded.models_] == [4, 3, 3]

@@ -51,12 +51,15 @@ def read_npz(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     FileNotFoundError
         When the file does not exist.
     ValueError
-        With the reason, when it is not such a file (not a zip, truncated, no metadata,
-        metadata not JSON, an array that would need pickle).
+        With the reason, when it is not such a file (not a zip archive, truncated, no
+        metadata, metadata not JSON, an array that would need pickle).
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
+    if not zipfile.is_zipfile(path):
+        # np.load would try other formats, and its message for those suggests allow_pickle
+        raise ValueError("not an .npz archive (not a zip file, or truncated)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}

@@ -18,7 +18,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
-from rmvm.matching import MATCHERS, Matcher, SampledMatcher, make_matcher
+from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
@@ -60,6 +60,11 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Points per mesh of the ``sampled`` strategy (and of ``refined``'s start).
     match_iter : int
         Assignment/Procrustes alternations per matching.
+    n_refine : int
+        Points of the ``refined`` strategy's closest-point refinement (at least
+        ``n_samples``).
+    refine_iter : int
+        Closest-point iterations of the ``refined`` strategy.
     components : {"both", "eigenvalues", "eigenvectors"}
         Score terms used (``"eigenvalues"`` / ``"eigenvectors"`` for ablations).
     correspondence : bool
@@ -111,6 +116,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         matching: str = "refined",
         n_samples: int = 300,
         match_iter: int = 5,
+        n_refine: int = 1000,
+        refine_iter: int = 10,
         components: str = "both",
         correspondence: bool = True,
         fit_iter: int = 20,
@@ -128,6 +135,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.matching = matching
         self.n_samples = n_samples
         self.match_iter = match_iter
+        self.n_refine = n_refine
+        self.refine_iter = refine_iter
         self.components = components
         self.correspondence = correspondence
         self.fit_iter = fit_iter
@@ -295,11 +304,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return make_matcher(**self._matcher_params())
 
     def _matcher_params(self) -> dict:
-        params: dict = {"name": self.matching, "max_iter": self.match_iter}
-        strategy = MATCHERS.get(self.matching)  # unknown names fail in make_matcher
-        if strategy is not None and issubclass(strategy, SampledMatcher):
-            params["n_samples"] = self.n_samples
-        return params
+        """``make_matcher`` arguments: the strategy's name and the parameters it declares."""
+        candidates = {"max_iter": self.match_iter, "n_samples": self.n_samples,
+                      "n_refine": self.n_refine, "refine_iter": self.refine_iter}
+        return {"name": self.matching, **matcher_params(self.matching, candidates)}
 
     def _backend(self) -> Backend:
         """The given backend (left open), or one made from ``n_jobs`` (closed after use)."""

@@ -15,17 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rmvm.matching import (
-    Embedding,
-    Matcher,
-    RefinedMatcher,
-    SampledMatcher,
-    align_identity,
-    orthonormalize,
-    point_map,
-    procrustes,
-    refine_rotation,
-)
+from rmvm.matching import Embedding, Matcher, align_identity, polar, procrustes
 from rmvm.spectrum import Spectrum
 from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit, fit_gamma, fit_lognormal
 
@@ -45,7 +35,7 @@ class ClassModel:
     centroid : Embedding
         The eigenvector centroid ``Phi_0``: ``centroid.stiefel()`` has orthonormal columns,
         shape (n_points, p); its rows are points of the reference mesh (all vertices, or
-        the matcher's sample).
+        the matcher's sample; ``centroid.vertices`` are their vertex ids).
     faces_digest : str
         Triangulation of the centroid's rows when the class was learnt in vertex
         correspondence (then a test mesh with the same digest is aligned row by row);
@@ -117,7 +107,10 @@ class ClassModel:
 
 
 def embedding_of(spectrum: Spectrum) -> Embedding:
-    """The :class:`Embedding` of a spectrum: eigenvector values, vertex areas, sample order."""
+    """The :class:`Embedding` of a spectrum: eigenvector values, vertex areas, sample order.
+
+    Its ``vertices`` are ``arange(n_vertices)`` (every row is its own vertex).
+    """
     return Embedding(spectrum.eigenvectors, spectrum.mass, spectrum.sample)
 
 
@@ -140,7 +133,9 @@ def fit_class_model(
         At least one, all with the same ``p``.
     label : str
     matcher : Matcher
-        Used when the meshes are not in vertex correspondence.
+        Used when the meshes are not in vertex correspondence: the centroid is
+        ``matcher.fit_centroid`` of the meshes' views
+        (:meth:`rmvm.matching.Matcher.fit_centroid`).
     correspondence : bool
         When true and all meshes share one triangulation (same ``faces_digest``), rows are
         used as corresponding points directly (``P_i = I``); else each mesh is matched to
@@ -173,13 +168,10 @@ def fit_class_model(
     elif shared:
         centroid, x, n_iter, converged = _centroid_in_correspondence(spectra, ref, max_iter, tol)
         digest = spectra[0].faces_digest
-    elif isinstance(matcher, RefinedMatcher):
-        centroid, x, n_iter, converged = _centroid_by_refinement(spectra, ref, matcher,
-                                                                 max_iter, tol)
-        digest = ""
     else:
-        centroid, x, n_iter, converged, _ = _centroid_by_matching(spectra, ref, matcher,
-                                                                  max_iter, tol)
+        fit = matcher.fit_centroid([matcher.view(embedding_of(s)) for s in spectra], ref,
+                                   max_iter=max_iter, tol=tol)
+        centroid, x, n_iter, converged = fit.centroid, fit.distances, fit.n_iter, fit.converged
         digest = ""
     if not converged:
         logger.warning("class %r: centroid did not converge in %d iterations", label, max_iter)
@@ -198,11 +190,11 @@ def _centroid_in_correspondence(
             for phi in phis]
     p = phis[0].shape[1]
     rots = [np.eye(p) for _ in phis]
-    phi0 = _polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+    phi0 = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
     converged, n_iter = False, 0
     for n_iter in range(1, max_iter + 1):
         rots = [procrustes(phi.T @ phi0) for phi in phis]
-        new = _polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+        new = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
         if change < tol:
@@ -213,80 +205,6 @@ def _centroid_in_correspondence(
     weights = np.mean([s.mass for s in spectra], axis=0)
     centroid = Embedding(phi0 / np.sqrt(weights)[:, None], weights, spectra[ref].sample)
     return centroid, x, n_iter, converged
-
-
-def _centroid_by_matching(
-    spectra: Sequence[Spectrum], ref: int, matcher: Matcher, max_iter: int, tol: float
-) -> tuple[Embedding, np.ndarray, int, bool, list[np.ndarray]]:
-    """Alternate matching every mesh to the centroid and averaging; also the rotations."""
-    views = [matcher.view(embedding_of(s)) for s in spectra]
-    base = views[ref]
-    sqrt_w = np.sqrt(base.weights)[:, None]
-    phi0 = base.stiefel()
-    centroid = base
-    rotations: list[np.ndarray | None] = [None] * len(views)
-    converged, n_iter = False, 0
-    for n_iter in range(1, max_iter + 1):
-        acc = np.zeros_like(phi0)
-        for i, view in enumerate(views):
-            # After the first round the centroid moves little: start from the last rotation.
-            m = matcher.match(view, centroid, init=rotations[i])
-            rotations[i] = m.rotation
-            acc[m.target_rows] += view.stiefel()[m.query_rows] @ m.rotation
-        new = _polar(acc)
-        change = float(np.linalg.norm(new - phi0))
-        phi0 = new
-        centroid = Embedding(phi0 / sqrt_w, base.weights, base.order)
-        if change < tol:
-            converged = True
-            break
-    final = [matcher.match(view, centroid, init=rot) for view, rot in zip(views, rotations,
-                                                                           strict=True)]
-    x = np.array([m.d2 for m in final])
-    return centroid, x, n_iter, converged, [m.rotation for m in final]
-
-
-def _centroid_by_refinement(
-    spectra: Sequence[Spectrum], ref: int, matcher: RefinedMatcher, max_iter: int, tol: float
-) -> tuple[Embedding, np.ndarray, int, bool]:
-    """The centroid of the ``refined`` strategy: sampled fit, then one pull-back pass.
-
-    1. The sampled strategy's centroid iteration (bijective assignments on ``n_samples``
-       points, which converges) gives each mesh a rotation ``R_i`` into the centroid's
-       frame.
-    2. On the refined views (the first ``n_refine`` farthest-point rows, plain values), the
-       reference mesh's rows rotated by ``R_ref`` are the centroid's points. Each mesh's
-       rotation is refined against them (:func:`rmvm.matching.refine_rotation`), and each
-       centroid point takes the mean of its nearest rotated rows of every mesh
-       (:func:`rmvm.matching.point_map`); the mean is re-orthonormalised in equal weights.
-       This is done once: iterating over nearest-neighbour pairs, which are not a
-       bijection, keeps the centroid moving (on faust_5k about 0.04, Frobenius, per pass
-       after 20 passes, where the sampled iteration converges to 1e-6 in 9).
-    3. The training distances are the strategy's own ``d^2`` of every mesh to that
-       centroid, from its correspondence-free start, as a test mesh is scored.
-    """
-    sampled = SampledMatcher(n_samples=matcher.n_samples, max_iter=matcher.max_iter)
-    _, _, n_iter, converged, rotations = _centroid_by_matching(spectra, ref, sampled,
-                                                               max_iter, tol)
-    views = [matcher.view(embedding_of(s)) for s in spectra]
-    base = views[ref]
-    points = base.values @ rotations[ref]
-    frame = Embedding(points, base.weights, base.order)
-    acc = np.zeros_like(points)
-    for view, rot in zip(views, rotations, strict=True):
-        rot = refine_rotation(view, frame, rot, max_iter=matcher.refine_iter)
-        moved = view.values @ rot
-        acc += moved[point_map(points, moved)]
-    centroid = Embedding(orthonormalize(acc / len(views), base.weights), base.weights,
-                         base.order)
-    x = np.array([matcher.match(view, centroid).d2 for view in views])
-    return centroid, x, n_iter, converged
-
-
-def _polar(m: np.ndarray) -> np.ndarray:
-    """Orthogonal-polar factor ``U V^T`` of ``m = U L V^T`` (nearest orthonormal columns)."""
-    u, _, vt = np.linalg.svd(m, full_matrices=False)
-    return u @ vt
 
 
 def _check_components(components: str) -> None:

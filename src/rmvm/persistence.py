@@ -1,12 +1,12 @@
 """Saving and loading fitted classifiers without pickle.
 
 A model file is an ``.npz`` container (:mod:`rmvm._npzio`) holding, per class ``i``, the
-arrays ``c{i}.values``, ``c{i}.weights``, ``c{i}.order`` (the centroid), ``c{i}.mu``,
-``c{i}.sigma`` (log-normal model) and ``c{i}.train_distances``, plus one JSON record: the
-format name and version, the package version that wrote it, the estimator parameters, the
-spectrum settings, and per class its label, Gamma parameters and fitting diagnostics.
-Loading checks every piece and raises :class:`rmvm.ModelFileError` naming the file and
-what is wrong.
+arrays ``c{i}.values``, ``c{i}.weights``, ``c{i}.order``, ``c{i}.vertices`` (the centroid),
+``c{i}.mu``, ``c{i}.sigma`` (log-normal model) and ``c{i}.train_distances``, plus one JSON
+record: the format name and version (:data:`FORMAT_VERSION`, the only one read), the package
+version that wrote it, the estimator parameters, the spectrum settings, and per class its
+label, Gamma parameters and fitting diagnostics. Loading checks every piece and raises
+:class:`rmvm.ModelFileError` naming the file and what is wrong.
 """
 
 from __future__ import annotations
@@ -28,29 +28,10 @@ from rmvm.stats import GammaFit, LogNormalFit, MixtureLogNormalFit, PooledLogNor
 logger = logging.getLogger(__name__)
 
 FORMAT_NAME = "rmvm-model"
-#: Bumped on any incompatible change of the layout; readers refuse newer versions.
-#: 2: optional per-class ``cov`` (pooled eigenvalue covariance); a version-1 reader would
-#: ignore it and score with the wrong density, so it must refuse these files.
-#: 3: optional per-class ``centres`` (mixture eigenvalue model), for the same reason.
-#: 4: ``matching="refined"`` class models (1000-row centroids, ``d^2`` of the sampled
-#: assignment at the refined rotation): a version-3 reader knows ``refined`` only as a
-#: pairwise strategy whose ``d^2`` was the pull-back residual, and would score the Gamma
-#: term with other distances than it was fitted on.
-FORMAT_VERSION = 4
-#: What a format-1 file's classifier did for parameters it predates (the paper's plain sum).
-_V1_PARAMS = {"eigen_model": "lognormal", "gamma_model": "class", "vector_weight": 1.0}
-#: What any file without a ``matching`` parameter was fitted with (the default until
-#: ``refined`` replaced it; its centroids are the sampled strategy's 300 rows).
-_MATCHING_BEFORE_REFINED = {"matching": "sampled"}
-
-
-def _oldest_reader(classifier: RMVMClassifier) -> int:
-    """The oldest format version whose readers score this model right (written as such)."""
-    if classifier.matching == "refined":
-        return 4
-    if any(isinstance(m.eigen, MixtureLogNormalFit) for m in classifier.models_):
-        return 3
-    return 2
+#: The one format this version reads and writes; a file of any other version is refused
+#: (0.x keeps no readers of older layouts: refit the model). 5: per-class ``vertices``
+#: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
+FORMAT_VERSION = 5
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -68,6 +49,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         arrays[f"c{i}.values"] = m.centroid.values
         arrays[f"c{i}.weights"] = m.centroid.weights
         arrays[f"c{i}.order"] = m.centroid.order
+        arrays[f"c{i}.vertices"] = m.centroid.vertices
         arrays[f"c{i}.mu"] = m.eigen.mu
         arrays[f"c{i}.sigma"] = m.eigen.sigma
         if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit):
@@ -85,7 +67,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         })
     meta = {
         "format": FORMAT_NAME, "rmvm_version": __version__,
-        "format_version": _oldest_reader(classifier),
+        "format_version": FORMAT_VERSION,
         "params": {k: v for k, v in classifier.get_params().items()
                    if k not in EXECUTION_PARAMS},
         "spectrum_settings": classifier.spectrum_settings_,
@@ -100,8 +82,8 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
     Raises
     ------
     ModelFileError
-        Missing, truncated, corrupt or tampered file, another format, or a format version
-        newer than this package reads.
+        Missing, truncated, corrupt or tampered file, another format, or another format
+        version than :data:`FORMAT_VERSION` (a file written by another rmvm version: refit).
     """
     where = str(path)
     try:
@@ -113,15 +95,14 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
     if meta.get("format") != FORMAT_NAME:
         raise ModelFileError(f"{where}: not an rmvm model file (format {meta.get('format')!r})")
     version = meta.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
+    if version != FORMAT_VERSION or isinstance(version, bool):
         raise ModelFileError(
             f"{where}: model format version {version!r} is not supported by rmvm "
-            f"{__version__} (reads 1..{FORMAT_VERSION}); upgrade rmvm"
+            f"{__version__} (it reads format {FORMAT_VERSION} only): the file was written by "
+            f"another rmvm version; refit the model with this one (rmvm fit ...)"
         )
     try:
-        params = {**_MATCHING_BEFORE_REFINED, **(_V1_PARAMS if version == 1 else {}),
-                  **meta["params"]}
-        clf = RMVMClassifier(**params)
+        clf = RMVMClassifier(**meta["params"])
         models = [_class_from_record(i, rec, arrays) for i, rec in enumerate(meta["classes"])]
         clf.models_ = models
         clf.classes_ = np.array([m.label for m in models])
@@ -139,6 +120,7 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
 def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> ClassModel:
     get = lambda name: arrays[f"c{i}.{name}"]  # noqa: E731
     values, weights, order = get("values"), get("weights"), get("order")
+    vertices = get("vertices")
     mu, sigma = get("mu"), get("sigma")
     p = mu.shape[0]
     if values.ndim != 2 or weights.shape != (values.shape[0],) or sigma.shape != (p,):
@@ -147,6 +129,10 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
         raise ValueError(f"class {i}: centroid has {values.shape[1]} columns, model {p}")
     if order.size and (order.min() < 0 or order.max() >= values.shape[0]):
         raise ValueError(f"class {i}: sample order out of range")
+    if vertices.shape != (values.shape[0],) or vertices.dtype.kind not in "iu" \
+            or (vertices.size and vertices.min() < 0):
+        raise ValueError(f"class {i}: centroid vertex ids are not {values.shape[0]} "
+                         "non-negative integers")
     for name, arr in (("values", values), ("weights", weights), ("mu", mu), ("sigma", sigma)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"class {i}: non-finite {name}")
@@ -176,7 +162,7 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
     return ClassModel(
         label=str(rec["label"]),
         centroid=Embedding(values.astype(np.float64), weights.astype(np.float64),
-                           order.astype(np.int64)),
+                           order.astype(np.int64), vertices.astype(np.int64)),
         faces_digest=str(rec["faces_digest"]),
         eigen=eigen,
         gamma=GammaFit(shape, scale, int(rec["gamma_n"]), int(rec["gamma_steps"])),

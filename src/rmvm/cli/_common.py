@@ -107,6 +107,11 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
                    "strategy's start (default 300)")
+    g.add_argument("--n-refine", type=int, default=None,
+                   help="points of the refined strategy's closest-point refinement "
+                   "(default 1000)")
+    g.add_argument("--refine-iter", type=int, default=None,
+                   help="closest-point iterations of the refined strategy (default 10)")
     g.add_argument("--components", choices=COMPONENTS, default="both",
                    help="score terms: both, or one of them for ablations")
     g.add_argument("--no-correspondence", action="store_true",
@@ -160,12 +165,16 @@ def settings_from_args(args: argparse.Namespace) -> dict:
 
 
 def classifier_from_args(args: argparse.Namespace) -> RMVMClassifier:
+    # --n-refine / --refine-iter: the classifier's defaults unless given (or set by a preset)
+    refine = {k: getattr(args, k) for k in ("n_refine", "refine_iter")
+              if getattr(args, k) is not None}
     return RMVMClassifier(
         laplacian=args.laplacian, n_eigs=args.n_eigs, matching=args.matching,
         n_samples=args.n_samples, components=args.components,
         correspondence=not args.no_correspondence, eigen_model=args.eigen_model,
         shrinkage=args.shrinkage, gamma_model=args.gamma_model,
         vector_weight=args.vector_weight, backend=backend_of(args),
+        **refine,
     )
 
 

@@ -34,10 +34,9 @@ Conventions
   matcher.view(embedding_of(t)))``), and errors are measured on the target. The matching
   aligns eigenvectors only, so what is measured is how well the sign/rotation found by the
   matching turns the two spectral embeddings into a point-to-point map.
-- **View rows to vertices**: a view with as many rows as the mesh has vertices is taken to
-  be the mesh itself (``exact``); a smaller view of ``k`` rows is taken to be the
-  farthest-point prefix ``spectrum.sample[:k]`` (``sampled``). A strategy can override this
-  by defining ``view_vertices(spectrum) -> (k,) int64`` on the matcher.
+- **View rows to vertices**: every view carries the mesh vertex of each of its rows
+  (:attr:`rmvm.matching.Embedding.vertices`: all vertices for ``exact``, the farthest-point
+  prefix ``spectrum.sample[:k]`` for ``sampled`` and ``refined``).
 """
 
 from __future__ import annotations
@@ -78,7 +77,6 @@ __all__ = [
     "match_vertices",
     "read_vts",
     "same_class_pairs",
-    "view_vertices",
 ]
 
 logger = logging.getLogger(__name__)
@@ -502,32 +500,6 @@ def curve_auc(curve: np.ndarray, radii: np.ndarray = DEFAULT_RADII) -> float:
 # ----------------------------------------------------------------------------- matching
 
 
-def view_vertices(matcher: Matcher, spectrum: Spectrum, view: Embedding) -> np.ndarray:
-    """Vertex of the mesh behind each row of ``matcher.view(embedding_of(spectrum))``.
-
-    Uses ``matcher.view_vertices(spectrum)`` when the strategy defines it; otherwise a view
-    with one row per vertex is the identity (``exact``) and a view of ``k < n`` rows is the
-    farthest-point prefix ``spectrum.sample[:k]`` (``sampled``).
-
-    Returns
-    -------
-    numpy.ndarray, shape (view.n_points,), int64
-    """
-    custom = getattr(matcher, "view_vertices", None)
-    if callable(custom):
-        ids = np.asarray(custom(spectrum), dtype=np.int64)
-    elif view.n_points == spectrum.n_vertices:
-        ids = np.arange(spectrum.n_vertices, dtype=np.int64)
-    elif view.n_points <= spectrum.sample.shape[0]:
-        ids = np.asarray(spectrum.sample[: view.n_points], dtype=np.int64)
-    else:
-        raise ValueError(f"cannot tell which vertices the {view.n_points} rows of the "
-                         f"{matcher.name!r} view are; define view_vertices on the matcher")
-    if ids.shape != (view.n_points,):
-        raise ValueError(f"view_vertices gave {ids.shape[0]} ids for {view.n_points} rows")
-    return ids
-
-
 def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
                    start: str = "matcher", dense: bool = False,
                    dense_points: int | None = None, n_eigs: int | None = None,
@@ -596,15 +568,14 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
     if np.unique(rows).size != rows.size:
         rows = np.arange(qv.n_points, dtype=np.int64)
         cols = point_map(qv.values @ rot, tv.values)
-    return (view_vertices(matcher, query, qv)[rows],
-            view_vertices(matcher, target, tv)[cols], d2)
+    return qv.vertices[rows], tv.vertices[cols], d2
 
 
 def _sample_view(spectrum: Spectrum) -> Embedding:
     """The stored farthest-point sample of a spectrum, vertex areas renormalised to sum 1."""
     idx = np.asarray(spectrum.sample, dtype=np.int64)
     w = spectrum.mass[idx]
-    return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size))
+    return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
 
 
 # ----------------------------------------------------------------------------- dataset runs
@@ -897,7 +868,7 @@ def _evaluate_pair(matcher: Matcher, qi: int, ti: int, label: str, sq: Spectrum,
             correspondence_errors(iq, it, gq.rows, gt.rows, graph)[1], radii)
     if "view_oracle" in references:
         target_ids = (np.arange(st.n_vertices, dtype=np.int64) if dense else
-                      view_vertices(matcher, st, matcher.view(embedding_of(st))))
+                      matcher.view(embedding_of(st)).vertices)
         to_view = geodesic_distances(graph, target_ids, min_only=True)
         q_ok, t_ok = _partner_pairs(gq.rows, gt.rows)
         keep = np.isin(q_ok, evaluated)

@@ -1,0 +1,316 @@
+"""The matching-strategy interface, and the alternating algorithm the strategies share.
+
+:class:`Matcher` is what the model, the classifier and the evaluation use: a strategy says
+which rows of an embedding take part (:meth:`Matcher.view`), how two views are aligned
+(:meth:`Matcher.match`) and how a class centroid is learnt from the views of its meshes
+(:meth:`Matcher.fit_centroid`).
+
+The shared pieces (METHOD.md section 4), used by the ``exact`` and ``sampled`` strategies
+as they are and by ``refined`` through its sampled start:
+
+- :func:`alternate`: from a start, alternate the assignment ``P`` maximising
+  ``Tr(W^T P)`` (on the affinities of :func:`rmvm.matching.affinity`) and the Procrustes
+  rotation, until the assignment stops changing;
+- :func:`correspondence_free_start`: the start without correspondence (coarse sign search,
+  then eigenvectors added in steps);
+- :func:`fit_centroid_by_matching`: the centroid iteration, every mesh matched to the
+  current centroid and the matched rows averaged.
+"""
+
+from __future__ import annotations
+
+import inspect
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
+from rmvm.matching.linalg import (
+    affinity,
+    initial_signs,
+    matched_distance,
+    polar,
+    procrustes,
+)
+
+#: Points (farthest-point prefix) and eigenvectors of the coarse sign search.
+COARSE_POINTS = 64
+COARSE_EIGS = 6
+#: Number of least-certain signs among the coarse eigenvectors searched exhaustively.
+SIGN_SEARCH = 4
+
+#: An assignment solver: affinities (m, n) -> matched (rows, cols), int64.
+Assign = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+class Matcher(ABC):
+    """A matching strategy: which rows take part, how two views align, how a centroid is learnt.
+
+    Instances are stateless and cheap; their parameters are plain attributes named as the
+    arguments of ``__init__`` (:meth:`parameter_names`), which is how the classifier and
+    :func:`rmvm.matching.make_matcher` know what to pass.
+
+    Attributes
+    ----------
+    name : str
+        Registry name (:data:`rmvm.matching.MATCHERS`).
+    full_resolution : bool
+        Whether the pairs of :meth:`match` cover every vertex (no separate full-resolution
+        map is needed to evaluate the correspondence).
+    """
+
+    name: str = ""
+    full_resolution: bool = False
+
+    @classmethod
+    def parameter_names(cls) -> tuple[str, ...]:
+        """The parameters ``__init__`` declares, in order (those :meth:`params` reports)."""
+        sig = inspect.signature(cls.__init__)
+        return tuple(n for n, p in sig.parameters.items() if n != "self"
+                     and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+    @abstractmethod
+    def params(self) -> dict:
+        """Parameters that define the strategy (JSON-serialisable)."""
+
+    @abstractmethod
+    def view(self, embedding: Embedding) -> Embedding:
+        """The rows of ``embedding`` that take part in matching.
+
+        Parameters
+        ----------
+        embedding : Embedding
+            A full spectrum's embedding (:func:`rmvm.model.embedding_of`) or a centroid.
+
+        Returns
+        -------
+        Embedding
+            Its ``vertices`` are ``embedding.vertices`` of the rows kept.
+        """
+
+    @abstractmethod
+    def match(self, query: Embedding, target: Embedding,
+              init: np.ndarray | None = None) -> MatchResult:
+        """Align ``query`` to ``target``; both should come from :meth:`view`.
+
+        Parameters
+        ----------
+        query, target : Embedding
+            With the same number of columns ``p``.
+        init : numpy.ndarray, shape (p, p), optional
+            Starting rotation (e.g. the previous one, when the target moved a little);
+            skips the correspondence-free start.
+
+        Returns
+        -------
+        MatchResult
+        """
+
+    @abstractmethod
+    def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
+                     tol: float) -> CentroidFit:
+        """Learn a class centroid from the views of its meshes (not in correspondence).
+
+        Parameters
+        ----------
+        views : sequence of Embedding, length n_meshes
+            ``self.view`` of each mesh's embedding, all with the same ``p``.
+        ref : int
+            The reference mesh, whose view rows the centroid starts from and lives on.
+        max_iter, tol : int, float
+            Alternation cap, and the change of the centroid (Frobenius norm) that stops it.
+
+        Returns
+        -------
+        CentroidFit
+        """
+
+    def assign(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and columns of the assignment maximising ``sum W[rows, cols]``.
+
+        Dense Hungarian/Jonker-Volgenant (``scipy.optimize.linear_sum_assignment``).
+
+        Parameters
+        ----------
+        w : numpy.ndarray, shape (m, n)
+            Affinities (:func:`rmvm.matching.affinity`); rectangular allowed
+            (``min(m, n)`` pairs).
+
+        Returns
+        -------
+        rows, cols : numpy.ndarray, shape (min(m, n),), int64
+        """
+        rows, cols = linear_sum_assignment(w, maximize=True)
+        return rows.astype(np.int64), cols.astype(np.int64)
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.params().items())
+        return f"{type(self).__name__}({args})"
+
+
+def alternate(query: Embedding, target: Embedding, assign: Assign, *, max_iter: int,
+              init: np.ndarray | None = None) -> MatchResult:
+    """Alternating assignment and Procrustes between two embeddings (METHOD.md section 4).
+
+    1. ``W = X_* R X_0^T``;
+    2. ``P`` = the (partial) permutation maximising ``Tr(W^T P)``, ``assign`` on
+       ``-|f_* R - f_0|^2`` (:func:`rmvm.matching.affinity`);
+    3. ``R`` = the orthogonal Procrustes solution of ``X_*^T P X_0``;
+
+    until the assignment stops changing or after ``max_iter`` alternations, from ``init``
+    or from :func:`correspondence_free_start`. The squared distance is
+    ``d^2 = 2p - 2 Tr(R^T X_*^T P X_0) / sum_matched sqrt(w_* w_0)``
+    (:func:`rmvm.matching.matched_distance`).
+
+    Parameters
+    ----------
+    query, target : Embedding
+        With the same number of columns ``p``; rows in farthest-point order first
+        (``order``) are used by the correspondence-free start.
+    assign : callable
+        Assignment solver (e.g. :meth:`Matcher.assign`).
+    max_iter : int
+    init : numpy.ndarray, shape (p, p), optional
+        Starting rotation; skips the correspondence-free start.
+
+    Returns
+    -------
+    MatchResult
+    """
+    p = query.values.shape[1]
+    if target.values.shape[1] != p:
+        raise ValueError(
+            f"embeddings have {p} and {target.values.shape[1]} eigenvectors; they must agree"
+        )
+    fq, ft = query.values, target.values
+    if init is None:
+        rot, rows, cols = correspondence_free_start(query, target, assign)
+    else:
+        rot = np.asarray(init, dtype=np.float64)
+        rows, cols = assign(affinity(fq @ rot, ft))
+    xq, xt = query.stiefel(), target.stiefel()
+    converged, n_iter = False, 0
+    for n_iter in range(1, max_iter + 1):
+        rot = procrustes(xq[rows].T @ xt[cols])
+        new_rows, new_cols = assign(affinity(fq @ rot, ft))
+        same = np.array_equal(new_rows, rows) and np.array_equal(new_cols, cols)
+        rows, cols = new_rows, new_cols
+        if same:
+            converged = True
+            break
+    rot = procrustes(xq[rows].T @ xt[cols])
+    d2 = matched_distance(xq[rows], xt[cols], rot,
+                          np.sqrt(query.weights[rows] * target.weights[cols]).sum())
+    return MatchResult(rot, rows, cols, d2, n_iter, converged)
+
+
+def correspondence_free_start(query: Embedding, target: Embedding, assign: Assign
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Correspondence-free start: coarse sign search, then eigenvectors added in steps.
+
+    1. On the first :data:`COARSE_POINTS` points of each farthest-point order and the
+       first :data:`COARSE_EIGS` eigenvectors, try every sign pattern of the
+       :data:`SIGN_SEARCH` columns whose value distributions decide their sign least
+       clearly (the others take the sign of :func:`rmvm.matching.initial_signs`: column
+       ``k`` of the query is flipped when the quantile function of ``-phi_k`` is closer
+       to the target's than that of ``phi_k``), a few alternations each, and keep the one
+       of best assignment objective.
+    2. Extend the rotation to more eigenvectors in steps, each time by Procrustes on
+       the current assignment over all points (a new column's sign and mixing then
+       follow from the correspondence found so far), and re-assign.
+
+    Returns
+    -------
+    rotation : numpy.ndarray, shape (p, p)
+    rows, cols : numpy.ndarray, shape (n_matched,), int64
+        The assignment the rotation gives on all points.
+    """
+    p = query.values.shape[1]
+    fq, ft = query.values, target.values
+    k0 = min(COARSE_EIGS, p)
+    cq = query.order[:COARSE_POINTS]
+    ct = target.order[:COARSE_POINTS]
+    signs, confidence = initial_signs(query, target, confidence=True)
+    doubtful = np.argsort(confidence[:k0])[: min(SIGN_SEARCH, k0)]
+    best = (-np.inf, None)
+    for pattern in range(2 ** doubtful.size):
+        trial = signs[:k0].copy()
+        for bit, col in enumerate(doubtful):
+            if pattern >> bit & 1:
+                trial[col] = -trial[col]
+        rot = np.diag(trial)
+        for _ in range(3):
+            r, c = assign(affinity(fq[cq, :k0] @ rot, ft[ct, :k0]))
+            rot = procrustes(fq[cq[r], :k0].T @ ft[ct[c], :k0])
+        objective = affinity(fq[cq[r], :k0] @ rot, ft[ct[c], :k0]).trace()
+        if objective > best[0]:
+            best = (objective, rot)
+    rot = best[1]
+    rows, cols = assign(affinity(fq[:, :k0] @ rot, ft[:, :k0]))
+    xq, xt = query.stiefel(), target.stiefel()
+    for k in _steps(k0, p)[1:]:
+        rot = procrustes(xq[rows, :k].T @ xt[cols, :k])
+        rows, cols = assign(affinity(fq[:, :k] @ rot, ft[:, :k]))
+    if rot.shape[0] < p:
+        rot = procrustes(xq[rows].T @ xt[cols])
+    return rot, rows, cols
+
+
+def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: int, *,
+                             max_iter: int, tol: float) -> CentroidFit:
+    """Alternate matching every view to the centroid and averaging (METHOD.md section 3).
+
+    The centroid starts as the reference view; each round matches every view to it
+    (``matcher.match``, from the view's last rotation after the first round: the centroid
+    then moves little) and sets ``Phi_0 = polar(sum_i P_i^T X_i R_i)`` on the reference
+    view's rows, until ``Phi_0`` moves less than ``tol`` (Frobenius). The distances are
+    each view's final ``d^2`` to the centroid, matched from its last rotation.
+
+    Parameters
+    ----------
+    matcher : Matcher
+        Whose :meth:`Matcher.match` aligns a view to the centroid (target rows: the
+        centroid's).
+    views : sequence of Embedding, length n_meshes
+    ref : int
+    max_iter, tol : int, float
+
+    Returns
+    -------
+    CentroidFit
+        The centroid keeps the reference view's weights, order and vertices.
+    """
+    base = views[ref]
+    sqrt_w = np.sqrt(base.weights)[:, None]
+    phi0 = base.stiefel()
+    centroid = base
+    rotations: list[np.ndarray | None] = [None] * len(views)
+    converged, n_iter = False, 0
+    for n_iter in range(1, max_iter + 1):
+        acc = np.zeros_like(phi0)
+        for i, view in enumerate(views):
+            # After the first round the centroid moves little: start from the last rotation.
+            m = matcher.match(view, centroid, init=rotations[i])
+            rotations[i] = m.rotation
+            acc[m.target_rows] += view.stiefel()[m.query_rows] @ m.rotation
+        new = polar(acc)
+        change = float(np.linalg.norm(new - phi0))
+        phi0 = new
+        centroid = Embedding(phi0 / sqrt_w, base.weights, base.order, base.vertices)
+        if change < tol:
+            converged = True
+            break
+    final = [matcher.match(view, centroid, init=rot) for view, rot in zip(views, rotations,
+                                                                           strict=True)]
+    x = np.array([m.d2 for m in final])
+    return CentroidFit(centroid, x, n_iter, converged, tuple(m.rotation for m in final))
+
+
+def _steps(k0: int, p: int) -> list[int]:
+    """Eigenvector counts of the progressive start: ``k0``, then about x1.5 up to ``p``."""
+    out = [k0]
+    while out[-1] < p:
+        out.append(min(p, max(out[-1] + 1, int(round(out[-1] * 1.5)))))
+    return out

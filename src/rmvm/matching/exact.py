@@ -1,0 +1,47 @@
+"""The ``exact`` strategy: every vertex with its area weight, dense assignment (the reference)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from rmvm.matching.base import Matcher, alternate, fit_centroid_by_matching
+from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
+
+
+class ExactMatcher(Matcher):
+    """Alternating assignment and Procrustes on the full embeddings (METHOD.md section 4).
+
+    Every vertex takes part with its area weight; the assignment is a dense
+    Hungarian/Jonker-Volgenant problem (``O(n^3)``: minutes per 5k-vertex pair), the
+    paper's matching and the reference of the others (:func:`rmvm.matching.base.alternate`
+    from :func:`rmvm.matching.base.correspondence_free_start`). The centroid is learnt by
+    :func:`rmvm.matching.base.fit_centroid_by_matching`.
+
+    Parameters
+    ----------
+    max_iter : int
+        Maximum number of assignment/Procrustes alternations.
+    """
+
+    name = "exact"
+    full_resolution = True
+
+    def __init__(self, max_iter: int = 5) -> None:
+        self.max_iter = int(max_iter)
+
+    def params(self) -> dict:
+        return {"max_iter": self.max_iter}
+
+    def view(self, embedding: Embedding) -> Embedding:
+        """Every row: the embedding itself."""
+        return embedding
+
+    def match(self, query: Embedding, target: Embedding,
+              init: np.ndarray | None = None) -> MatchResult:
+        return alternate(query, target, self.assign, max_iter=self.max_iter, init=init)
+
+    def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
+                     tol: float) -> CentroidFit:
+        return fit_centroid_by_matching(self, views, ref, max_iter=max_iter, tol=tol)

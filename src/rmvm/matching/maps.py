@@ -1,0 +1,139 @@
+"""Pointwise maps from a rotation: nearest neighbours, closest-point refinement, ZoomOut."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rmvm.matching.embedding import Embedding
+from rmvm.matching.linalg import procrustes
+
+#: Rows per block of :func:`point_map` (a block of distances is ``_NN_BLOCK x n`` floats).
+_NN_BLOCK = 256
+
+
+def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
+    """Nearest row of ``ft`` for every row of ``fq`` (Euclidean), exact, in linear memory.
+
+    Brute force in blocks of :data:`_NN_BLOCK` rows (BLAS products): in ``p = 20``
+    dimensions a k-d tree prunes little (benchmarks/SPEED.md), and the memory is
+    ``O((m + n) p + _NN_BLOCK n)``. Ties go to the lowest index.
+
+    Parameters
+    ----------
+    fq : numpy.ndarray, shape (m, p)
+        Query points (e.g. query eigenvector values already rotated, ``F_* R``).
+    ft : numpy.ndarray, shape (n, p)
+
+    Returns
+    -------
+    numpy.ndarray, shape (m,), int64
+        Row of ``ft`` nearest to each row of ``fq``.
+    """
+    fq = np.asarray(fq, dtype=np.float64)
+    ft = np.asarray(ft, dtype=np.float64)
+    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
+        raise ValueError(f"point_map needs two (rows, p) arrays with the same p; got "
+                         f"{fq.shape} and {ft.shape}")
+    if ft.shape[0] == 0:
+        raise ValueError("point_map needs at least one target row")
+    norms = np.einsum("ij,ij->i", ft, ft)
+    out = np.empty(fq.shape[0], dtype=np.int64)
+    # One buffer for every block: a fresh 2 MB temporary per block is often a fresh mmap
+    # (glibc's threshold), whose page faults doubled the cost of ``refined`` matching in
+    # a process that had not allocated much before (measured: 1.9 s against 1.2 s to fit
+    # a faust_5k class).
+    buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]))
+    for start in range(0, fq.shape[0], _NN_BLOCK):
+        rows = fq[start:start + _NN_BLOCK]
+        block = np.matmul(rows, ft.T, out=buffer[: rows.shape[0]])
+        block *= -2.0
+        block += norms[None, :]
+        out[start:start + _NN_BLOCK] = block.argmin(axis=1)
+    return out
+
+
+def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *,
+                    max_iter: int = 10) -> np.ndarray:
+    """Iterative closest points in the spectral embedding, both directions.
+
+    Each iteration maps every query row to its nearest target row and every target row to
+    its nearest query row at the current rotation (:func:`point_map` on ``F_* R`` and
+    ``F_0``), then solves Procrustes on the union of the two pair sets in Stiefel rows:
+    ``R = polar(X_*[i]^T X_0[j] + ...)``. It stops when the rotation stops changing
+    (``1e-10``) or after ``max_iter`` iterations. Using both directions keeps one side
+    from collapsing onto a few points of the other (a one-sided closest-point map is not a
+    bijection).
+
+    Parameters
+    ----------
+    query, target : Embedding
+        With the same ``p``; any point counts and weights.
+    rotation : numpy.ndarray, shape (p, p)
+        Start, in the convention ``W = X_* R X_0^T``.
+    max_iter : int
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, p)
+        The refined orthogonal rotation.
+    """
+    rot = np.asarray(rotation, dtype=np.float64)
+    fq, ft = query.values, target.values
+    xq, xt = query.stiefel(), target.stiefel()
+    for _ in range(max_iter):
+        moved = fq @ rot
+        to_target = point_map(moved, ft)
+        to_query = point_map(ft, moved)
+        new = procrustes(xq.T @ xt[to_target] + xq[to_query].T @ xt)
+        done = bool(np.abs(new - rot).max() < 1e-10)
+        rot = new
+        if done:
+            break
+    return rot
+
+
+def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
+                 step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Spectral upsampling of the map a rotation induces (ZoomOut, Melzi et al. 2019).
+
+    Starting from the nearest-neighbour map at ``rotation`` on the first ``k = p`` columns,
+    repeat with ``k`` grown by ``step`` up to all ``K`` columns of the embeddings: the
+    orthogonal ``k x k`` map that best carries the query's first ``k`` eigenvectors onto
+    the target's through the current point map (Procrustes, weighted by the query's point
+    weights: ``C = polar(F_*^T W F_0[T])``), then the nearest-neighbour map at ``C``
+    (:func:`point_map`). Each step costs one nearest-neighbour search; memory is linear.
+    The map only refines within the basin it starts in: a left/right mirrored start stays
+    mirrored.
+
+    Parameters
+    ----------
+    query, target : Embedding
+        Full-resolution embeddings with ``K >= p`` columns each (spectra computed with
+        more eigenpairs than the matching used).
+    rotation : numpy.ndarray, shape (p, p)
+        The matching's rotation on the first ``p`` columns (``W = X_* R X_0^T``).
+    step : int
+        Columns added per step.
+
+    Returns
+    -------
+    rotation : numpy.ndarray, shape (K, K)
+        The last orthogonal map.
+    mapping : numpy.ndarray, shape (n_query,), int64
+        Target row of every query row.
+    """
+    rot = np.asarray(rotation, dtype=np.float64)
+    p, big = rot.shape[0], query.values.shape[1]
+    if target.values.shape[1] != big or big < p:
+        raise ValueError(f"upsample_map needs embeddings with the same K >= p = {p} columns; "
+                         f"got {big} and {target.values.shape[1]}")
+    if step < 1:
+        raise ValueError(f"step must be at least 1, got {step}")
+    fq, ft, w = query.values, target.values, query.weights
+    mapping = point_map(fq[:, :p] @ rot, ft[:, :p])
+    k = p
+    while k < big:
+        k = min(big, k + step)
+        rot = procrustes(fq[:, :k].T @ (w[:, None] * ft[mapping, :k]))
+        mapping = point_map(fq[:, :k] @ rot, ft[:, :k])
+    return rot, mapping
