@@ -91,3 +91,30 @@ def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     assert list(clf.predict([spectra[i] for i in test])) == [labels[i] for i in test]
     with pytest.raises(ValueError, match="matching must be one of"):
         RMVMClassifier(n_eigs=10, matching="greedy").fit(spectra, labels)
+
+
+def test_refine_parameters_from_the_command_line(tmp_path):
+    from rmvm.cli import build_parser
+    from rmvm.cli._common import apply_preset, classifier_from_args, close_backend
+
+    for extra, expected in (([], (1000, 10)),
+                            (["--n-refine", "400", "--refine-iter", "4"], (400, 4))):
+        args = build_parser().parse_args(["fit", str(tmp_path), "-o", str(tmp_path / "m"),
+                                          *extra])
+        apply_preset(args)
+        clf = classifier_from_args(args)
+        close_backend(args)
+        assert (clf.n_refine, clf.refine_iter) == expected
+        assert clf.matcher().params()["n_refine"] == expected[0]
+        assert clf.matcher().params()["refine_iter"] == expected[1]
+
+
+def test_evaluated_rmvm_method_forwards_the_refine_parameters():
+    from rmvm.evaluation.methods import make_method
+
+    method = make_method("rmvm", n_eigs=10, n_refine=400, refine_iter=4)
+    copy = method.clone()
+    clf = RMVMClassifier(**{k: v for k, v in copy.get_params().items()
+                            if k not in ("augment", "scores")})
+    assert clf.matcher().params() == {"max_iter": 5, "n_samples": 300, "n_refine": 400,
+                                      "refine_iter": 4}
