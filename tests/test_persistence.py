@@ -117,7 +117,7 @@ def test_bad_files_give_clear_errors(model, tmp_path):
     garbage = tmp_path / "garbage.rmvm"
     garbage.write_bytes(b"not a model at all\n" * 20)
     with pytest.raises(ModelFileError, match="garbage.rmvm: not a readable rmvm model "
-                       r"\(not an .npz archive") as info:
+                       r"\(not an .npz archive: not a zip file") as info:
         load_model(garbage)
     assert "pickle" not in str(info.value)
     bad_ids = tmp_path / "bad_ids.rmvm"
@@ -161,7 +161,7 @@ def test_version_1_to_4_files_are_refused_with_a_message_to_refit(synthetic_spec
         "params": {k: v for k, v in m["params"].items() if k not in drop_new}})
     with pytest.raises(ModelFileError, match=f"v1.rmvm: model format version 1 .*{REFIT}"):
         load_model(legacy)
-    for version in (2, 3, 4, "5", True):
+    for version in (2, 3, 4, "5", 5.0, True, None):
         stale = tmp_path / "stale.rmvm"
         _rewrite(new_file, stale, edit_meta=lambda m, v=version: {**m, "format_version": v})
         with pytest.raises(ModelFileError, match=REFIT):

@@ -59,7 +59,7 @@ def read_npz(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
         raise FileNotFoundError(f"{path}: no such file")
     if not zipfile.is_zipfile(path):
         # np.load would try other formats, and its message for those suggests allow_pickle
-        raise ValueError("not an .npz archive (not a zip file, or truncated)")
+        raise ValueError("not an .npz archive: not a zip file, or truncated")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}

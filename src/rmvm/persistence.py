@@ -95,7 +95,7 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
     if meta.get("format") != FORMAT_NAME:
         raise ModelFileError(f"{where}: not an rmvm model file (format {meta.get('format')!r})")
     version = meta.get("format_version")
-    if version != FORMAT_VERSION or isinstance(version, bool):
+    if type(version) is not int or version != FORMAT_VERSION:
         raise ModelFileError(
             f"{where}: model format version {version!r} is not supported by rmvm "
             f"{__version__} (it reads format {FORMAT_VERSION} only): the file was written by "
