@@ -51,8 +51,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     n_eigs : int
         ``p``. Spectra with more eigenpairs are truncated; fewer is an error.
     matching : {"refined", "sampled", "exact"}
-        Matching strategy (:data:`rmvm.matching.MATCHERS`). ``"refined"`` (default) learns
-        each centroid on 1000 farthest-point vertices (:func:`rmvm.model.fit_class_model`);
+        Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
+        it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
+        farthest-point vertices (:meth:`rmvm.matching.RefinedMatcher.fit_centroid`);
         ``"sampled"`` is about 2.2x faster over an evaluation, at the same mAP
         (``benchmarks/SPEED.md``); ``"exact"`` is the paper's dense assignment (minutes
         per 5k-vertex pair).
