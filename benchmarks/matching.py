@@ -126,19 +126,20 @@ def main() -> None:
             key = f"{dataset.paths[i].name}|{dataset.paths[j].name}|p={args.n_eigs}"
             for name in names:
                 r = rows[name]
-                if name == "exact" and key in known and (args.no_objective
-                                                         or "J" in known[key]):
+                matcher = strategy(name)
+                # Full-resolution (dense) results take minutes per pair: cached by pair.
+                dense = matcher.full_resolution
+                if dense and key in known and (args.no_objective or "J" in known[key]):
                     seconds, d2 = known[key]["t"], known[key]["d2"]
                     objective = known[key].get("J")
                 else:
-                    matcher = strategy(name)
                     q, t = matcher.view(full_q), matcher.view(full_t)
                     start = time.perf_counter()
                     result = matcher.match(q, t)
                     seconds, d2 = time.perf_counter() - start, result.d2
                     objective = (None if args.no_objective
                                  else full_objective(full_q, full_t, result.rotation))
-                    if name == "exact" and args.exact_cache is not None:
+                    if dense and args.exact_cache is not None:
                         known[key] = {"t": seconds, "d2": d2, "J": objective}
                         args.exact_cache.write_text(json.dumps(known, indent=1))
                 r["t"].append(seconds)

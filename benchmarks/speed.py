@@ -585,12 +585,12 @@ def stage_matching(args, sized, report: list[str]) -> None:
         res = {}
         with threadpool_limits(1):
             for name in names:
-                if name == "exact" and nv > args.exact_max:
+                m = make_matcher(name)
+                if m.full_resolution and nv > args.exact_max:  # dense: O(n^3)
                     res[name] = (None, None)
                     continue
-                m = make_matcher(name)
                 q, t = m.view(embedding_of(spectra[0])), m.view(embedding_of(spectra[1]))
-                rr = 1 if name == "exact" and nv > 5000 else r
+                rr = 1 if m.full_resolution and nv > 5000 else r
                 try:
                     tt, out = timed(lambda m=m, q=q, t=t: m.match(q, t), rr)
                     res[name] = (tt, out.d2)
