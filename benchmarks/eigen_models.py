@@ -59,7 +59,7 @@ def main() -> None:
     ps = [int(v) for v in args.ps.split(",")]
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-eig-")))
-    batch = compute_spectra(dataset.paths, n_eigs=max(ps), cache=cache, jobs=2)
+    batch = compute_spectra(dataset.paths, n_eigs=max(ps), cache=cache, n_jobs=2)
     lam = np.stack([batch.spectra[i].eigenvalues for i in batch.ok])
     y = np.asarray([dataset.labels[i] for i in batch.ok])
     print(f"# python {' '.join(sys.argv)}")

@@ -108,7 +108,7 @@ def main() -> None:
     needed = sorted({i for p in pairs for i in p[:2]})
     cache_dir = args.cache or Path(tempfile.mkdtemp(prefix="rmvm-bench-"))
     batch = compute_spectra([dataset.paths[i] for i in needed], n_eigs=args.n_eigs,
-                            cache=SpectrumCache(cache_dir), jobs=2)
+                            cache=SpectrumCache(cache_dir), n_jobs=2)
     spectra = dict(zip(needed, batch.spectra, strict=True))
     names = ["exact"] + [n for n in args.strategies.replace(",", " ").split()
                          if n and n != "exact"]

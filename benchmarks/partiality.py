@@ -109,7 +109,7 @@ class Data:
         self.workers = args.workers
         self.cut_cache = SpectrumCache(args.cache)
         clean = compute_spectra(self.paths, n_eigs=self.n_eigs, cache=SpectrumCache(),
-                                jobs=self.workers)
+                                n_jobs=self.workers)
         if clean.failures:
             raise SystemExit(f"clean spectra failed: {clean.failures}")
         self.clean = clean.spectra
@@ -125,7 +125,7 @@ class Data:
         key = (seed, strength)
         if key not in self._spectra:
             batch = compute_spectra(self.paths, n_eigs=self.n_eigs, cache=self.cut_cache,
-                                    jobs=self.workers, mesh_hook=self._hook(seed, strength))
+                                    n_jobs=self.workers, mesh_hook=self._hook(seed, strength))
             if batch.failures:
                 raise SystemExit(f"cut spectra failed: {batch.failures}")
             self._spectra[key] = batch.spectra
@@ -140,7 +140,7 @@ class Data:
         todo = [int(i) for i in rows if int(i) not in have]
         if todo:
             batch = compute_spectra([self.paths[i] for i in todo], n_eigs=self.n_eigs,
-                                    cache=self.cut_cache, jobs=self.workers,
+                                    cache=self.cut_cache, n_jobs=self.workers,
                                     mesh_hook=self._hook(seed, strength))
             if batch.failures:
                 raise SystemExit(f"cut spectra failed: {batch.failures}")

@@ -50,7 +50,7 @@ def main() -> None:
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-weights-")))
     batch = compute_spectra(dataset.paths, laplacian=args.laplacian, n_eigs=args.n_eigs,
-                            cache=cache, jobs=args.jobs)
+                            cache=cache, n_jobs=args.jobs)
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
     labels = np.asarray([dataset.labels[i] for i in ok])

@@ -1,10 +1,17 @@
+import hashlib
+import json
+
 import numpy as np
 import pytest
+from helpers import bumpy_ellipsoid
 
+import rmvm.cache
+from rmvm._version import __version__
 from rmvm.batch import compute_spectra
-from rmvm.cache import SpectrumCache, spectrum_key
+from rmvm.cache import SPECTRUM_VERSION, SpectrumCache, spectrum_key
+from rmvm.laplacian import implementation_version
 from rmvm.mesh import load_mesh
-from rmvm.spectrum import spectrum_settings
+from rmvm.spectrum import SpectrumSettings
 
 
 @pytest.fixture()
@@ -43,7 +50,7 @@ def test_second_run_hits_the_cache_with_identical_results(files, tmp_path):
 def test_parallel_equals_serial(files, tmp_path):
     good = [files[0], files[2], files[3]]
     serial = compute_spectra(good, n_eigs=8)
-    parallel = compute_spectra(good, n_eigs=8, jobs=2)
+    parallel = compute_spectra(good, n_eigs=8, n_jobs=2)
     for a, b in zip(serial.spectra, parallel.spectra, strict=True):
         np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
         np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
@@ -51,13 +58,46 @@ def test_parallel_equals_serial(files, tmp_path):
 
 def test_key_depends_on_content_and_settings(files):
     mesh = load_mesh(files[0])
-    s = spectrum_settings("cotangent", 8)
-    k = spectrum_key(mesh, s, 1000)
-    assert k == spectrum_key(load_mesh(files[0]), s, 1000)
-    assert k != spectrum_key(mesh, spectrum_settings("belkin", 8), 1000)
-    assert k != spectrum_key(mesh, spectrum_settings("belkin", 8, {"t": 1e-3}), 1000)
-    assert k != spectrum_key(mesh, s, 500)
-    assert k != spectrum_key(load_mesh(files[2]), s, 1000)
+    s = SpectrumSettings("cotangent", 8)
+    k = spectrum_key(mesh, s)
+    assert k == spectrum_key(load_mesh(files[0]), s)
+    assert k != spectrum_key(mesh, SpectrumSettings("belkin", 8))
+    assert k != spectrum_key(mesh, SpectrumSettings("belkin", 8, {"t": 1e-3}))
+    assert k != spectrum_key(mesh, s.replace(sample_size=500))
+    assert k != spectrum_key(load_mesh(files[2]), s)
+
+
+#: Keys computed by the code before SpectrumSettings (``spectrum_key(mesh,
+#: spectrum_settings(...), sample_size)``) for ``bumpy_ellipsoid(1)``, with the package,
+#: operator and pipeline versions pinned as in ``test_keys_are_those_of_the_old_code``.
+OLD_KEYS = [
+    (SpectrumSettings(),
+     "7d8f6f79edd25304ecb31cacda386587083144d251935c7fd2644b3ac58ea358"),
+    (SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, sample_size=500),
+     "d709bdb03710bd08d0770b451a06254d3007f12849390e9226715bbf156b9f7c"),
+    (SpectrumSettings("belkin-geodesic", 6, {"rho": 2, "distance": "graph"}, False),
+     "0a9640c02c7b4f3fad1229706a75db8b64ae211565896a660d24a6863a9d438b"),
+]
+
+
+def test_keys_are_those_of_the_old_code(monkeypatch):
+    """A cache written before SpectrumSettings still hits: same record, same hash."""
+    mesh = bumpy_ellipsoid(1)
+    assert mesh.digest() == "0870602817d6b7277d30d930a03db106aa595a4505c2b2a843883a7524f76e5e"
+    # today's versions: the record the old code hashed, spelled out
+    for settings, _ in OLD_KEYS:
+        record = {"mesh": mesh.digest(), "settings": settings.as_dict(),
+                  "sample_size": settings.sample_size, "version": __version__,
+                  "operator_version": implementation_version(settings.laplacian),
+                  "spectrum_version": SPECTRUM_VERSION}
+        expected = hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+        assert spectrum_key(mesh, settings) == expected
+    # pinned versions: the hashes the old code gave
+    monkeypatch.setattr(rmvm.cache, "__version__", "pinned")
+    monkeypatch.setattr(rmvm.cache, "SPECTRUM_VERSION", 2)
+    monkeypatch.setattr(rmvm.cache, "implementation_version", lambda name: f"op-{name}")
+    for settings, key in OLD_KEYS:
+        assert spectrum_key(mesh, settings) == key
 
 
 def test_corrupt_entry_is_recomputed(files, tmp_path):

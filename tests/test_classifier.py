@@ -91,3 +91,65 @@ def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     assert list(clf.predict([spectra[i] for i in test])) == [labels[i] for i in test]
     with pytest.raises(ValueError, match="matching must be one of"):
         RMVMClassifier(n_eigs=10, matching="greedy").fit(spectra, labels)
+
+
+@pytest.fixture(scope="module")
+def belkin_spectra():
+    """6 spectra of 2 classes by the Belkin operator (t = 0.002 on the unit-area mesh), p = 20."""
+    from rmvm.mesh import mesh_from_arrays
+    from rmvm.spectrum import SpectrumSettings, compute_spectrum
+    from rmvm.synthetic import make_collection
+
+    settings = SpectrumSettings("belkin", 20, {"t": 0.002})
+    shapes = make_collection(n_classes=2, n_poses=3, seed=0, n_vertices=(300, 400))
+    spectra = [compute_spectrum(mesh_from_arrays(s.vertices, s.faces,
+                                                 source=f"{s.label}/{s.pose}"), settings)
+               for s in shapes]
+    return spectra, [s.label for s in shapes], settings
+
+
+def test_refuses_training_spectra_of_another_operator(belkin_spectra):
+    """The default classifier (cotangent) used to write a model saying cotangent next to
+    belkin ``spectrum_settings_``; it must refuse them, naming the spectrum and both."""
+    spectra, labels, _ = belkin_spectra
+    with pytest.raises(ValueError, match=r"training spectrum 0 \(class-0/0\) was computed "
+                       r"with settings \{'laplacian': 'belkin'.*the classifier's are "
+                       r"\{'laplacian': 'cotangent'"):
+        RMVMClassifier().fit(spectra, labels)
+    with pytest.raises(ValueError, match=r"training spectrum 0 .*'laplacian_params': \{\}"):
+        RMVMClassifier(laplacian="belkin", n_eigs=8).fit(spectra, labels)  # t differs
+    with pytest.raises(ValueError, match=r"'laplacian_params': \{'t': 0.003\}"):
+        RMVMClassifier(laplacian="belkin", n_eigs=8,
+                       laplacian_params={"t": 0.003}).fit(spectra, labels)
+    unnormalised = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.sample,
+                            dict(s.settings, normalize=False), s.faces_digest, s.source)
+                    for s in spectra]
+    with pytest.raises(ValueError, match=r"training spectrum 0 .*'normalize': False"):
+        RMVMClassifier(laplacian="belkin", n_eigs=8,
+                       laplacian_params={"t": 0.002}).fit(unnormalised, labels)
+    mixed = spectra[:5] + [unnormalised[5]]
+    with pytest.raises(ValueError, match=r"training spectrum 5 \(class-1/2\)"):
+        RMVMClassifier(laplacian="belkin", n_eigs=8,
+                       laplacian_params={"t": 0.002}).fit(mixed, labels)
+
+
+def test_fits_spectra_of_its_own_settings_and_records_them(belkin_spectra):
+    spectra, labels, settings = belkin_spectra
+    clf = RMVMClassifier(laplacian="belkin", n_eigs=6, laplacian_params={"t": 0.002},
+                         matching="sampled", n_samples=80).fit(spectra, labels)
+    assert clf.spectrum_settings() == settings.replace(n_eigs=6)  # more eigenpairs: cut
+    assert clf.spectrum_settings_ == dict(spectra[0].settings, n_eigs=6)
+    assert list(clf.predict(spectra)) == labels
+    assert clone(clf).get_params()["laplacian_params"] == {"t": 0.002}
+
+
+def test_spectrum_settings_of_the_parameters():
+    from rmvm.spectrum import SpectrumSettings
+
+    assert RMVMClassifier().spectrum_settings() == SpectrumSettings()
+    clf = RMVMClassifier(laplacian="belkin-geodesic", n_eigs=12,
+                         laplacian_params={"distance": "graph", "rho": 2.0})
+    assert clf.spectrum_settings() == SpectrumSettings("belkin-geodesic", 12,
+                                                       {"rho": 2.0, "distance": "graph"})
+    with pytest.raises(ValueError, match="unknown Laplacian operator 'fem'"):
+        RMVMClassifier(laplacian="fem").spectrum_settings()

@@ -150,3 +150,11 @@ def test_classifier_mixture_uses_extra_spectra_as_centres_only(synthetic_spectra
                                                              extra_y=["nope"])
     with pytest.raises(ValueError, match="both extra_X and extra_y"):
         RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(xs, ys, extra_X=xs[:1])
+    other = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.sample,
+                     dict(s.settings, laplacian="belkin"), s.faces_digest, s.source)
+             for s in xs[:1]]
+    with pytest.raises(ValueError, match="extra spectra were computed with other settings"):
+        RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(xs, ys, extra_X=other,
+                                                             extra_y=ys[:1])
+    with pytest.raises(ValueError, match=r"training spectrum 0 \(class-0/0\)"):
+        RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(other + xs[1:], ys)

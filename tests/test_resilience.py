@@ -24,7 +24,7 @@ from rmvm.batch import compute_spectra
 from rmvm.cache import SPECTRUM_VERSION, SpectrumCache, spectrum_key
 from rmvm.laplacian import IMPLEMENTATION_VERSION, implementation_version
 from rmvm.mesh import load_mesh
-from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, spectrum_settings
+from rmvm.spectrum import SpectrumSettings
 from rmvm.synthetic import write_collection
 
 N_EIGS = 12
@@ -93,8 +93,8 @@ def collection(tmp_path_factory):
     manifest = write_collection(root / "meshes", n_classes=3, n_poses=4, seed=7,
                                 n_vertices=(1500, 2000))
     paths = sorted(manifest.parent.glob("*/*.off"))
-    settings = spectrum_settings("cotangent", N_EIGS)
-    keys = [spectrum_key(load_mesh(p), settings, DEFAULT_SAMPLE_SIZE) for p in paths]
+    settings = SpectrumSettings("cotangent", N_EIGS)
+    keys = [spectrum_key(load_mesh(p), settings) for p in paths]
     assert len(paths) == 12 and len(set(keys)) == 12
     return root, paths, keys
 
@@ -241,22 +241,22 @@ def test_ctrl_c_exits_130_with_one_line_and_keeps_finished_entries(collection, r
 def test_operator_and_spectrum_versions_are_part_of_the_key(collection, monkeypatch):
     _, paths, _ = collection
     mesh = load_mesh(paths[0])
-    cot, belkin = spectrum_settings("cotangent", N_EIGS), spectrum_settings("belkin", N_EIGS)
-    k_cot, k_belkin = spectrum_key(mesh, cot, 1000), spectrum_key(mesh, belkin, 1000)
+    cot, belkin = SpectrumSettings("cotangent", N_EIGS), SpectrumSettings("belkin", N_EIGS)
+    k_cot, k_belkin = spectrum_key(mesh, cot), spectrum_key(mesh, belkin)
     assert implementation_version("belkin-geodesic") == IMPLEMENTATION_VERSION["belkin-geodesic"]
     with pytest.raises(ValueError, match="unknown Laplacian operator 'nope'"):
         implementation_version("nope")
 
     monkeypatch.setitem(IMPLEMENTATION_VERSION, "cotangent",
                         IMPLEMENTATION_VERSION["cotangent"] + 1)
-    assert spectrum_key(mesh, cot, 1000) != k_cot
-    assert spectrum_key(mesh, belkin, 1000) == k_belkin  # other operators keep their entries
+    assert spectrum_key(mesh, cot) != k_cot
+    assert spectrum_key(mesh, belkin) == k_belkin  # other operators keep their entries
     monkeypatch.undo()
-    assert spectrum_key(mesh, cot, 1000) == k_cot
+    assert spectrum_key(mesh, cot) == k_cot
 
     monkeypatch.setattr(rmvm.cache, "SPECTRUM_VERSION", SPECTRUM_VERSION + 1)
-    assert spectrum_key(mesh, cot, 1000) != k_cot
-    assert spectrum_key(mesh, belkin, 1000) != k_belkin
+    assert spectrum_key(mesh, cot) != k_cot
+    assert spectrum_key(mesh, belkin) != k_belkin
 
 
 def test_a_version_bump_is_a_cache_miss_not_a_stale_hit(collection, tmp_path, monkeypatch):

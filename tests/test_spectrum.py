@@ -6,6 +6,7 @@ from helpers import bumpy_ellipsoid, permuted
 from rmvm._errors import SpectrumError
 from rmvm.mesh import mesh_from_arrays
 from rmvm.spectrum import (
+    SpectrumSettings,
     apply_sign_rule,
     compute_spectrum,
     farthest_point_order,
@@ -117,3 +118,61 @@ def test_truncated(bumpy):
     np.testing.assert_array_equal(t.eigenvectors, spec.eigenvectors[:, :5])
     with pytest.raises(ValueError):
         spec.truncated(9)
+
+
+def test_settings_defaults_and_recorded_dict():
+    s = SpectrumSettings()
+    assert (s.laplacian, s.n_eigs, s.laplacian_params, s.normalize, s.sample_size) == (
+        "cotangent", 20, (), True, 1000)
+    # exactly the dictionary recorded before SpectrumSettings (spectra, models, cache keys)
+    assert s.as_dict() == {"laplacian": "cotangent", "laplacian_params": {}, "n_eigs": 20,
+                           "normalize": True}
+    assert list(s.as_dict()) == ["laplacian", "laplacian_params", "n_eigs", "normalize"]
+    b = SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, normalize=False)
+    assert b.laplacian_params == (("rho", 3.0), ("t", 1e-3))
+    assert b.as_dict() == {"laplacian": "belkin", "laplacian_params": {"rho": 3.0, "t": 1e-3},
+                           "n_eigs": 8, "normalize": False}
+    assert list(b.as_dict()["laplacian_params"]) == ["rho", "t"]
+
+
+def test_settings_are_immutable_hashable_and_round_trip():
+    a = SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0})
+    b = SpectrumSettings("belkin", 8, [("rho", 3.0), ("t", 1e-3)])
+    assert a == b and hash(a) == hash(b) and len({a, b}) == 1
+    assert a != a.replace(sample_size=500) and a.replace(n_eigs=9).n_eigs == 9
+    with pytest.raises(AttributeError):
+        a.n_eigs = 3
+    assert SpectrumSettings.from_dict(a.as_dict()) == a
+    assert SpectrumSettings.from_dict(a.as_dict(), sample_size=7).sample_size == 7
+    assert SpectrumSettings(n_eigs=np.int64(5)).n_eigs == 5
+    assert type(SpectrumSettings(n_eigs=np.int64(5)).n_eigs) is int
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"n_eigs": 0}, "n_eigs must be at least 1, got 0"),
+    ({"n_eigs": 2.5}, "n_eigs must be an integer"),
+    ({"sample_size": 0}, "sample_size must be at least 1, got 0"),
+    ({"laplacian": "fem"}, "unknown Laplacian operator 'fem'; valid names: 'belkin'"),
+    ({"laplacian_params": 3}, "laplacian_params must be a mapping"),
+])
+def test_settings_validation(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SpectrumSettings(**kwargs)
+    with pytest.raises(ValueError, match=message):
+        SpectrumSettings().replace(**kwargs)
+
+
+def test_compute_spectrum_takes_settings_or_overrides(bumpy):
+    settings = SpectrumSettings(n_eigs=6, sample_size=50)
+    a = compute_spectrum(bumpy, settings)
+    b = compute_spectrum(bumpy, n_eigs=6, sample_size=50)
+    c = compute_spectrum(bumpy, SpectrumSettings(n_eigs=9), n_eigs=6, sample_size=50)
+    for other in (b, c):
+        np.testing.assert_array_equal(other.eigenvalues, a.eigenvalues)
+        np.testing.assert_array_equal(other.eigenvectors, a.eigenvectors)
+        np.testing.assert_array_equal(other.sample, a.sample)
+    assert a.settings == settings.as_dict() and a.sample.shape == (50,)
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        compute_spectrum(bumpy, n_eig=6)
+    with pytest.raises(TypeError, match="SpectrumSettings"):
+        compute_spectrum(bumpy, settings.as_dict())

@@ -17,7 +17,7 @@ from rmvm._errors import RMVMError
 from rmvm.cache import SpectrumCache, spectrum_key
 from rmvm.mesh import Mesh, load_mesh
 from rmvm.parallel import Backend, using
-from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, Spectrum, compute_spectrum, spectrum_settings
+from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, resolve_settings
 
 logger = logging.getLogger(__name__)
 
@@ -48,56 +48,56 @@ class BatchResult:
 
 def compute_spectra(
     paths: Sequence[str | os.PathLike],
+    settings: SpectrumSettings | None = None,
     *,
-    laplacian: str = "cotangent",
-    n_eigs: int = 20,
-    laplacian_params: dict | None = None,
-    normalize: bool = True,
     cache: SpectrumCache | None = None,
-    jobs: int = 1,
+    n_jobs: int = 1,
     progress: bool = False,
     components: str = "largest",
-    sample_size: int = DEFAULT_SAMPLE_SIZE,
     mesh_hook: Callable[[Mesh], Mesh] | None = None,
     backend: Backend | None = None,
+    **overrides: object,
 ) -> BatchResult:
     """Load each file and compute (or fetch from ``cache``) its spectrum.
 
     Parameters
     ----------
     paths : sequence of path-like
-    laplacian, n_eigs, laplacian_params, normalize
-        As :func:`rmvm.spectrum.compute_spectrum`.
+    settings : SpectrumSettings, optional
+        Operator, ``p``, operator parameters, normalisation and sample length of every
+        spectrum; default ``SpectrumSettings()``.
     cache : SpectrumCache, optional
         Look-ups and stores; ``None`` computes everything.
-    jobs : int
+    n_jobs : int
         Worker processes (``1``: in this process) when ``backend`` is not given. Results do
         not depend on it.
     progress : bool
         Show a progress bar on standard error.
     components : {"largest", "refuse", "all"}
         Passed to :func:`rmvm.mesh.load_mesh`.
-    sample_size : int
-        Length of the farthest-point order stored.
     mesh_hook : callable, optional
         Applied to each loaded mesh before its spectrum is computed (e.g. a seeded
         transformation, ``functools.partial(apply_transform, spec="noise:2")``); must be
-        picklable when ``jobs > 1``. The cache key is taken from the mesh it returns.
+        picklable when ``n_jobs > 1``. The cache key is taken from the mesh it returns.
     backend : rmvm.parallel.Backend, optional
-        Where the per-mesh tasks run (left open); overrides ``jobs``. Workers read the
+        Where the per-mesh tasks run (left open); overrides ``n_jobs``. Workers read the
         files from their paths and use the cache folder, so both must be reachable from
         every worker (a shared file system for a cluster).
+    **overrides
+        Fields of :class:`~rmvm.spectrum.SpectrumSettings` replacing those of ``settings``,
+        as in :func:`rmvm.spectrum.compute_spectrum`: ``compute_spectra(paths, n_eigs=8)``
+        is ``compute_spectra(paths, SpectrumSettings(n_eigs=8))``.
 
     Returns
     -------
     BatchResult
     """
-    settings = spectrum_settings(laplacian, n_eigs, laplacian_params, normalize)
-    job = {"settings": settings, "components": components, "sample_size": sample_size,
+    settings = resolve_settings(settings, overrides)
+    job = {"settings": settings, "components": components,
            "cache_dir": str(cache.directory) if cache is not None else None,
            "mesh_hook": mesh_hook}
     result = BatchResult(spectra=[None] * len(paths))
-    with using(backend, jobs) as runner:
+    with using(backend, n_jobs) as runner:
         outcomes = runner.map(_one, [(str(p), job) for p in paths], desc="spectra",
                               progress=progress, unit="mesh")
     for i, outcome in enumerate(outcomes):
@@ -123,21 +123,16 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
     """Worker: ``("ok", spectrum, from_cache)`` or ``("error", "path: reason", False)``."""
     settings = job["settings"]
     try:
-        mesh = load_mesh(path, components=job["components"],
-                         min_vertices=settings["n_eigs"] + 2)
+        mesh = load_mesh(path, components=job["components"], min_vertices=settings.n_eigs + 2)
         if job["mesh_hook"] is not None:
             mesh = job["mesh_hook"](mesh)
         cache = SpectrumCache(job["cache_dir"]) if job["cache_dir"] else None
-        key = spectrum_key(mesh, settings, job["sample_size"]) if cache else ""
+        key = spectrum_key(mesh, settings) if cache else ""
         if cache is not None:
             hit = cache.get(key)
             if hit is not None:  # same content may sit under another name
                 return "ok", dataclasses.replace(hit, source=mesh.source), True
-        spec = compute_spectrum(
-            mesh, laplacian=settings["laplacian"], n_eigs=settings["n_eigs"],
-            laplacian_params=settings["laplacian_params"], normalize=settings["normalize"],
-            sample_size=job["sample_size"],
-        )
+        spec = compute_spectrum(mesh, settings)
         if cache is not None:
             cache.put(key, spec)
         return "ok", spec, False

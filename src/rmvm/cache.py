@@ -27,7 +27,7 @@ from rmvm._npzio import read_npz, write_npz_atomic
 from rmvm._version import __version__
 from rmvm.laplacian import implementation_version
 from rmvm.mesh import Mesh
-from rmvm.spectrum import Spectrum
+from rmvm.spectrum import Spectrum, SpectrumSettings
 
 logger = logging.getLogger(__name__)
 
@@ -45,32 +45,25 @@ def default_cache_dir() -> Path:
     return Path(env) if env else Path(platformdirs.user_cache_dir("rmvm")) / "spectra"
 
 
-def spectrum_key(mesh: Mesh, settings: dict, sample_size: int) -> str:
+def spectrum_key(mesh: Mesh, settings: SpectrumSettings) -> str:
     """Cache key of the spectrum of ``mesh`` computed with ``settings``.
 
     Parameters
     ----------
     mesh : Mesh
         The mesh whose content is hashed.
-    settings : dict
-        As :func:`rmvm.spectrum.spectrum_settings` returns; ``settings["laplacian"]`` must
-        name an operator of :data:`rmvm.laplacian.OPERATORS`.
-    sample_size : int
-        Length of the stored farthest-point order.
+    settings : SpectrumSettings
+        Its recorded dictionary (:meth:`~rmvm.spectrum.SpectrumSettings.as_dict`) and its
+        ``sample_size`` are hashed.
 
     Returns
     -------
     str
         64 hexadecimal digits.
-
-    Raises
-    ------
-    ValueError
-        For an unknown operator name.
     """
-    record = {"mesh": mesh.digest(), "settings": settings, "sample_size": int(sample_size),
-              "version": __version__,
-              "operator_version": implementation_version(settings["laplacian"]),
+    record = {"mesh": mesh.digest(), "settings": settings.as_dict(),
+              "sample_size": settings.sample_size, "version": __version__,
+              "operator_version": implementation_version(settings.laplacian),
               "spectrum_version": SPECTRUM_VERSION}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 

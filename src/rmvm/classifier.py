@@ -1,8 +1,10 @@
 """``RMVMClassifier``: the scikit-learn style estimator over spectra, and retrieval.
 
 The estimator works on :class:`rmvm.spectrum.Spectrum` objects. Meshes (``rmvm.mesh.Mesh``)
-are accepted too and turned into spectra with the estimator's ``laplacian`` and ``n_eigs``;
-for collections, compute spectra once (``rmvm.batch.compute_spectra``, cached) and pass those.
+are accepted too and turned into spectra with the estimator's own settings
+(:meth:`RMVMClassifier.spectrum_settings`: ``laplacian``, ``laplacian_params``, ``n_eigs``);
+for collections, compute spectra once (``rmvm.batch.compute_spectra(paths,
+clf.spectrum_settings(), cache=...)``) and pass those.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from rmvm.matching import MATCHERS, Matcher, SampledMatcher, make_matcher
 from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
-from rmvm.spectrum import Spectrum, compute_spectrum, first_eigenpairs
+from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
 from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_mixture_lognormal, fit_pooled_lognormal
 
 logger = logging.getLogger(__name__)
@@ -47,9 +49,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     Parameters
     ----------
     laplacian : {"cotangent", "belkin", "belkin-geodesic"}
-        Operator used when meshes are passed instead of spectra.
+        Operator of the spectra: :meth:`fit` refuses spectra computed with another, and
+        meshes passed instead of spectra are solved with it.
     n_eigs : int
         ``p``. Spectra with more eigenpairs are truncated; fewer is an error.
+    laplacian_params : dict, optional
+        Operator parameters of the spectra (``t``, ``rho``, ``distance`` of the Belkin
+        operators, as ``rmvm ... --t --rho --kernel-distance`` give them); ``None``: the
+        operator's defaults. Checked by :meth:`fit` like ``laplacian``.
     matching : {"refined", "sampled", "exact"}
         Matching strategy (:data:`rmvm.matching.MATCHERS`). ``"refined"`` (default) learns
         each centroid on 1000 farthest-point vertices (:func:`rmvm.model.fit_class_model`);
@@ -100,14 +107,17 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     models_ : list of ClassModel
         In the order of ``classes_``.
     spectrum_settings_ : dict
-        The settings of the training spectra; ``predict`` refuses other settings.
+        The settings of the training spectra (:meth:`SpectrumSettings.as_dict
+        <rmvm.spectrum.SpectrumSettings.as_dict>` of :meth:`spectrum_settings`);
+        ``predict`` refuses other settings.
     log_prior_ : numpy.ndarray, shape (n_classes,)
     """
 
     def __init__(
         self,
-        laplacian: str = "cotangent",
-        n_eigs: int = 20,
+        laplacian: str = SpectrumSettings.laplacian,
+        n_eigs: int = SpectrumSettings.n_eigs,
+        laplacian_params: dict | None = None,
         matching: str = "refined",
         n_samples: int = 300,
         match_iter: int = 5,
@@ -125,6 +135,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     ) -> None:
         self.laplacian = laplacian
         self.n_eigs = n_eigs
+        self.laplacian_params = laplacian_params
         self.matching = matching
         self.n_samples = n_samples
         self.match_iter = match_iter
@@ -160,7 +171,15 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Returns
         -------
         self
+
+        Raises
+        ------
+        ValueError
+            For invalid parameters, or training spectra computed with another operator,
+            other operator parameters or another normalisation than
+            :meth:`spectrum_settings` (the first such spectrum is named).
         """
+        own = self.spectrum_settings()  # invalid laplacian / n_eigs fail here
         if self.components not in COMPONENTS:
             raise ValueError(f"components must be one of {COMPONENTS}, got {self.components!r}")
         if self.priors not in ("uniform", "empirical"):
@@ -174,17 +193,15 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"matching must be one of {sorted(MATCHERS)}, "
                              f"got {self.matching!r}")
         spectra = self._spectra(X)
+        _check_training_settings(spectra, own)
         labels = np.asarray([str(v) for v in y])
         if len(labels) != len(spectra):
             raise ValueError(f"X has {len(spectra)} meshes but y has {len(labels)} labels")
         if len(spectra) == 0:
             raise ValueError("cannot fit on an empty collection")
-        settings = [_settings_key(s) for s in spectra]
-        if len(set(settings)) != 1:
-            raise ValueError("training spectra were computed with different settings")
-        self.spectrum_settings_ = dict(spectra[0].settings, n_eigs=int(self.n_eigs))
+        self.spectrum_settings_ = own.as_dict()  # every training spectrum's (checked above)
         self.classes_ = np.unique(labels)
-        extra = self._extra_eigenvalues(extra_X, extra_y, settings[0])
+        extra = self._extra_eigenvalues(extra_X, extra_y, _settings_key_of(own.as_dict()))
         params = self._matcher_params()
         tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
                   str(label), params, self.correspondence, self.fit_iter, self.min_sigma,
@@ -266,6 +283,23 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return np.argsort(-scores, kind="stable").astype(np.int64), scores
 
     # -- helpers -------------------------------------------------------------------------
+    def spectrum_settings(self) -> SpectrumSettings:
+        """The settings of the spectra this classifier is fitted on.
+
+        ``laplacian``, ``laplacian_params`` and ``n_eigs`` of these parameters, the
+        :class:`~rmvm.spectrum.SpectrumSettings` defaults for the rest: compute the
+        training spectra with it (``compute_spectra(paths, clf.spectrum_settings())``).
+        Training spectra may have more eigenpairs (they are truncated), nothing else may
+        differ.
+
+        Raises
+        ------
+        ValueError
+            For an unknown operator or ``n_eigs < 1``.
+        """
+        return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
+                                laplacian_params=self.laplacian_params or {})
+
     def _extra_eigenvalues(self, extra_X, extra_y, settings_key: str
                            ) -> list[np.ndarray | None] | None:
         """Eigenvalues of the extra spectra per class (``None`` when there are none)."""
@@ -324,7 +358,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         out = []
         for i, item in enumerate(X):
             if isinstance(item, Mesh):
-                item = compute_spectrum(item, laplacian=self.laplacian, n_eigs=self.n_eigs)
+                item = compute_spectrum(item, self.spectrum_settings())
             if not isinstance(item, Spectrum):
                 raise TypeError(f"item {i} of X is a {type(item).__name__}, "
                                 "expected a Spectrum or a Mesh")
@@ -340,6 +374,25 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
 def _settings_key_of(settings: dict) -> str:
     return json.dumps(settings, sort_keys=True)
+
+
+def _check_training_settings(spectra: Sequence[Spectrum], own: SpectrumSettings) -> None:
+    """Refuse training spectra (already cut to ``own.n_eigs``) of other settings than ``own``.
+
+    Raises
+    ------
+    ValueError
+        Naming the first such spectrum's source, its settings and the classifier's.
+    """
+    expected = _settings_key_of(own.as_dict())
+    for i, spectrum in enumerate(spectra):
+        if _settings_key(spectrum) != expected:
+            raise ValueError(
+                f"training spectrum {i} ({spectrum.source or 'spectrum'}) was computed with "
+                f"settings {spectrum.settings}, the classifier's are {own.as_dict()}; give "
+                "the classifier the spectra's laplacian and laplacian_params (or compute "
+                "the spectra with RMVMClassifier.spectrum_settings())"
+            )
 
 
 def _settings_key(spectrum: Spectrum) -> str:

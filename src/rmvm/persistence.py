@@ -87,7 +87,9 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         "format": FORMAT_NAME, "rmvm_version": __version__,
         "format_version": _oldest_reader(classifier),
         "params": {k: v for k, v in classifier.get_params().items()
-                   if k not in EXECUTION_PARAMS},
+                   if k not in EXECUTION_PARAMS
+                   # unset, it is left out: files stay readable by readers that predate it
+                   and not (k == "laplacian_params" and v is None)},
         "spectrum_settings": classifier.spectrum_settings_,
         "log_prior": [float(v) for v in classifier.log_prior_], "classes": classes,
     }

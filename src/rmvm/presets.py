@@ -1,7 +1,12 @@
 """Named sets of choices: the paper's, and the best measured one (the default).
 
-A preset fixes the operator, ``p``, the eigenvalue model and the weight of the eigenvector
-term; anything given explicitly (a keyword argument, a command-line option) overrides it.
+A preset is a set of :class:`~rmvm.classifier.RMVMClassifier` parameter values over the
+classifier's defaults (its signature; the spectrum ones are
+:class:`~rmvm.spectrum.SpectrumSettings`'s); anything given explicitly (a keyword argument,
+a command-line option) overrides it. :func:`preset_params` applies one::
+
+    clf = RMVMClassifier(**preset_params("paper", n_eigs=30))
+    spectra = compute_spectra(paths, clf.spectrum_settings(), cache=SpectrumCache())
 
 - ``paper``: what Gasparetto & Torsello describe (METHOD.md): the Belkin–Sun–Wang
   heat-kernel operator with the authors' ``t = mean_edge^2`` and ``rho = 3``, ``p = 20``,
@@ -9,33 +14,34 @@ term; anything given explicitly (a keyword argument, a command-line option) over
   log-normal log-densities. Matching is the sampled strategy: the paper's dense assignment
   over every vertex (``matching="exact"``) takes minutes per 5k-vertex pair here and
   measured no better (``benchmarks/SPEED.md``).
-- ``default``: the best measured choices (``benchmarks/RESULTS.md``): the cotangent
-  operator, ``p = 20``, the pooled, shrunk covariance of the log-eigenvalues
-  (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma of the squared distances pooled
-  over the classes, and the Gamma term at weight 0.5 (``benchmarks/weights.py``: on
-  faust_5k with 3 training meshes per class, weights 0.25-0.5 scored best, by 0.07 mAP
-  over 0; a per-class Gamma at weight 1 cost up to 9 mAP there), and the ``refined``
-  matching: the sampled strategy's rotation refined by closest points on 1000
-  farthest-point vertices, whose full-resolution assignment objective is within 1% of
-  the exact strategy's (median on faust_5k and tosca_5k pairs; the sampled strategy's
-  is 1.15% below on tosca_5k) at the same evaluation mAP (``benchmarks/SPEED.md``).
+- ``default``: the classifier's defaults, which are the best measured choices
+  (``benchmarks/RESULTS.md``): the cotangent operator, ``p = 20``, the pooled, shrunk
+  covariance of the log-eigenvalues (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma
+  of the squared distances pooled over the classes, and the Gamma term at weight 0.5
+  (``benchmarks/weights.py``: on faust_5k with 3 training meshes per class, weights
+  0.25-0.5 scored best, by 0.07 mAP over 0; a per-class Gamma at weight 1 cost up to 9
+  mAP there), and the ``refined`` matching: the sampled strategy's rotation refined by
+  closest points on 1000 farthest-point vertices, whose full-resolution assignment
+  objective is within 1% of the exact strategy's (median on faust_5k and tosca_5k pairs;
+  the sampled strategy's is 1.15% below on tosca_5k) at the same evaluation mAP
+  (``benchmarks/SPEED.md``).
 """
 
 from __future__ import annotations
 
-#: Preset name -> parameter values (names as in RMVMClassifier and the CLI).
+from rmvm.classifier import RMVMClassifier
+
+#: Preset name -> the parameter values it sets over the classifier's defaults (names as in
+#: RMVMClassifier and the CLI). ``default`` sets none: it is the defaults.
 PRESETS: dict[str, dict[str, object]] = {
-    "default": {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "pooled",
-                "gamma_model": "pooled", "vector_weight": 0.5, "matching": "refined",
-                "n_samples": 300},
-    "paper": {"laplacian": "belkin", "n_eigs": 20, "eigen_model": "lognormal",
-              "gamma_model": "class", "vector_weight": 1.0, "matching": "sampled",
-              "n_samples": 300},
+    "default": {},
+    "paper": {"laplacian": "belkin", "eigen_model": "lognormal", "gamma_model": "class",
+              "vector_weight": 1.0, "matching": "sampled"},
 }
 
 
 def preset(name: str) -> dict[str, object]:
-    """The parameter values of a preset (a copy).
+    """The parameter values a preset sets over the classifier's defaults (a copy).
 
     Raises
     ------
@@ -45,3 +51,35 @@ def preset(name: str) -> dict[str, object]:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose from {sorted(PRESETS)}")
     return dict(PRESETS[name])
+
+
+def preset_params(name: str = "default", **explicit: object) -> dict[str, object]:
+    """Every :class:`~rmvm.classifier.RMVMClassifier` parameter under a preset.
+
+    The classifier's defaults, the preset's values over them, the ``explicit`` values over
+    those (``None`` included: it is a value, e.g. ``shrinkage=None`` for Ledoit-Wolf).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`PRESETS`.
+    **explicit
+        Classifier parameters that override the preset.
+
+    Returns
+    -------
+    dict
+        Parameter name -> value, for ``RMVMClassifier(**params)``; its spectra are
+        computed with ``RMVMClassifier(**params).spectrum_settings()``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset, or a name that is not a classifier parameter.
+    """
+    values = preset(name)
+    params = RMVMClassifier().get_params()
+    unknown = sorted(set(explicit) - set(params))
+    if unknown:
+        raise ValueError(f"not RMVMClassifier parameters: {', '.join(unknown)}")
+    return {**params, **values, **explicit}

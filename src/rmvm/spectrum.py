@@ -38,7 +38,10 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import operator
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,17 +51,11 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from rmvm._errors import SpectrumError
-from rmvm.laplacian import compute_laplacian
+from rmvm.laplacian import OPERATORS, compute_laplacian
 from rmvm.mesh import Mesh
 
 logger = logging.getLogger(__name__)
 
-#: Default number of non-trivial eigenpairs.
-DEFAULT_N_EIGS = 20
-#: Default operator: the one measured best on FAUST (METHOD.md section 1).
-DEFAULT_LAPLACIAN = "cotangent"
-#: Length of the stored farthest-point order (enough for any sampled matching).
-DEFAULT_SAMPLE_SIZE = 1000
 #: Meshes up to this size are solved densely when the sparse solver fails or is pointless.
 DENSE_LIMIT = 3000
 #: Fill-reducing ordering of the symmetric-mode SuperLU factorisation of ``S - sigma A``
@@ -90,8 +87,9 @@ class Spectrum:
     sample : numpy.ndarray, shape (n_sample,), int64
         Farthest-point order of the vertices (a prefix of it is a spread-out sample).
     settings : dict
-        How it was computed: ``laplacian``, ``laplacian_params``, ``n_eigs``, ``normalize``.
-        Two spectra are comparable only if their settings are equal.
+        How it was computed: ``laplacian``, ``laplacian_params``, ``n_eigs``, ``normalize``
+        (:meth:`SpectrumSettings.as_dict`). Two spectra are comparable only if their
+        settings are equal.
     faces_digest : str
         Digest of the triangulation; equal digests mean vertex correspondence.
     source : str or None
@@ -148,31 +146,140 @@ def first_eigenpairs(spectrum: Spectrum, n_eigs: int, where: str) -> Spectrum:
     return spectrum if spectrum.n_eigs == n_eigs else spectrum.truncated(n_eigs)
 
 
-def spectrum_settings(
-    laplacian: str = DEFAULT_LAPLACIAN,
-    n_eigs: int = DEFAULT_N_EIGS,
-    laplacian_params: dict | None = None,
-    normalize: bool = True,
-) -> dict:
-    """The canonical settings dictionary recorded in every :class:`Spectrum` and model."""
-    if n_eigs < 1:
-        raise ValueError(f"n_eigs must be at least 1, got {n_eigs}")
-    return {
-        "laplacian": str(laplacian),
-        "laplacian_params": dict(sorted((laplacian_params or {}).items())),
-        "n_eigs": int(n_eigs),
-        "normalize": bool(normalize),
-    }
+@dataclass(frozen=True)
+class SpectrumSettings:
+    """How spectra are computed: the one place where the spectrum defaults live.
+
+    Immutable and hashable; two spectra are comparable only if they were computed with
+    equal settings (``sample_size`` aside: it is the length of the stored sample order,
+    not a property of the eigenpairs).
+
+    Parameters
+    ----------
+    laplacian : {"cotangent", "belkin", "belkin-geodesic"}
+        Operator (:data:`rmvm.laplacian.OPERATORS`); default ``"cotangent"``, the one
+        measured best on FAUST (METHOD.md section 1).
+    n_eigs : int
+        ``p``, the number of non-trivial eigenpairs kept (at least 1; default 20).
+    laplacian_params : mapping or iterable of (name, value) pairs
+        Operator parameters (``t``, ``rho``, ``distance`` for the Belkin operators), in the
+        units of the normalised mesh when ``normalize`` is true. Stored as a tuple of
+        ``(name, value)`` pairs sorted by name, values as given; default none (the
+        operator's own defaults).
+    normalize : bool
+        Centre the mesh and scale it to unit area first (default).
+    sample_size : int
+        Length of the farthest-point order stored in ``Spectrum.sample`` (at least 1;
+        default 1000, enough for any sampled matching).
+
+    Raises
+    ------
+    ValueError
+        For an unknown operator, ``n_eigs < 1``, ``sample_size < 1`` or a non-integer
+        count.
+    """
+
+    laplacian: str = "cotangent"
+    n_eigs: int = 20
+    laplacian_params: tuple[tuple[str, object], ...] = ()
+    normalize: bool = True
+    sample_size: int = 1000
+
+    def __post_init__(self) -> None:
+        if self.laplacian not in OPERATORS:
+            valid = ", ".join(repr(k) for k in OPERATORS)
+            raise ValueError(f"unknown Laplacian operator {self.laplacian!r}; valid names: "
+                             f"{valid}")
+        params = self.laplacian_params
+        items = params.items() if isinstance(params, Mapping) else (params or ())
+        try:
+            pairs = tuple(sorted(dict(items).items()))
+        except (TypeError, ValueError):
+            raise ValueError(f"laplacian_params must be a mapping of parameter names to "
+                             f"values, got {params!r}") from None
+        if not all(isinstance(k, str) for k, _ in pairs):
+            raise ValueError(f"laplacian_params names must be strings, got {params!r}")
+        object.__setattr__(self, "laplacian", str(self.laplacian))
+        object.__setattr__(self, "laplacian_params", pairs)
+        object.__setattr__(self, "n_eigs", _count("n_eigs", self.n_eigs))
+        object.__setattr__(self, "normalize", bool(self.normalize))
+        object.__setattr__(self, "sample_size", _count("sample_size", self.sample_size))
+
+    def as_dict(self) -> dict:
+        """The settings dictionary recorded in every :class:`Spectrum`, model and cache key.
+
+        Returns
+        -------
+        dict
+            ``{"laplacian": str, "laplacian_params": dict (sorted by name), "n_eigs": int,
+            "normalize": bool}``; ``sample_size`` is not part of it.
+        """
+        return {
+            "laplacian": self.laplacian,
+            "laplacian_params": dict(self.laplacian_params),
+            "n_eigs": self.n_eigs,
+            "normalize": self.normalize,
+        }
+
+    @classmethod
+    def from_dict(cls, settings: Mapping, **overrides: object) -> SpectrumSettings:
+        """The settings a recorded dictionary (:meth:`as_dict`, ``Spectrum.settings``,
+        a model's ``spectrum_settings_``) describes, with ``overrides`` replacing fields
+        (e.g. ``sample_size``, which the dictionary does not record).
+
+        Raises
+        ------
+        KeyError
+            When a recorded key (``laplacian``, ``laplacian_params``, ``n_eigs``,
+            ``normalize``) is missing.
+        ValueError
+            As the constructor.
+        """
+        fields = {k: settings[k] for k in ("laplacian", "laplacian_params", "n_eigs",
+                                           "normalize")}
+        return cls(**{**fields, **overrides})
+
+    def replace(self, **changes: object) -> SpectrumSettings:
+        """A copy with ``changes`` (field names of this class) replaced, validated again."""
+        return dataclasses.replace(self, **changes)
+
+
+def _count(name: str, value: object) -> int:
+    """``value`` as an int of at least 1, or a ``ValueError`` naming ``name``."""
+    try:
+        count = operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer, got {value!r}") from None
+    if count < 1:
+        raise ValueError(f"{name} must be at least 1, got {count}")
+    return int(count)
+
+
+def resolve_settings(settings: SpectrumSettings | None, overrides: Mapping[str, object]
+                     ) -> SpectrumSettings:
+    """``settings`` (default: ``SpectrumSettings()``) with ``overrides`` replaced.
+
+    The one rule of :func:`compute_spectrum` and :func:`rmvm.batch.compute_spectra`:
+    ``f(x, n_eigs=8)`` is ``f(x, SpectrumSettings(n_eigs=8))`` and
+    ``f(x, s, n_eigs=8)`` is ``f(x, s.replace(n_eigs=8))``.
+
+    Raises
+    ------
+    TypeError
+        For an override that is not a field of :class:`SpectrumSettings`, or ``settings``
+        of another type.
+    ValueError
+        As :class:`SpectrumSettings`.
+    """
+    if settings is None:
+        settings = SpectrumSettings()
+    elif not isinstance(settings, SpectrumSettings):
+        raise TypeError(f"settings must be a SpectrumSettings, got {type(settings).__name__}")
+    return settings.replace(**overrides) if overrides else settings
 
 
 def compute_spectrum(
-    mesh: Mesh,
-    *,
-    laplacian: str = DEFAULT_LAPLACIAN,
-    n_eigs: int = DEFAULT_N_EIGS,
-    laplacian_params: dict | None = None,
-    normalize: bool = True,
-    sample_size: int = DEFAULT_SAMPLE_SIZE,
+    mesh: Mesh, settings: SpectrumSettings | None = None, **overrides: object
 ) -> Spectrum:
     """Compute the spectrum of a mesh.
 
@@ -180,28 +287,28 @@ def compute_spectrum(
     ----------
     mesh : Mesh
         A validated mesh (see :func:`rmvm.mesh.load_mesh`).
-    laplacian : {"cotangent", "belkin", "belkin-geodesic"}
-        Operator; see :mod:`rmvm.laplacian`.
-    n_eigs : int
-        ``p``, the number of non-trivial eigenpairs kept.
-    laplacian_params : dict, optional
-        Operator parameters (``t``, ``rho`` for the Belkin operators), in the units of the
-        normalised mesh when ``normalize`` is true.
-    normalize : bool
-        Centre the mesh and scale it to unit area first (default).
-    sample_size : int
-        Length of the farthest-point order stored in ``Spectrum.sample``.
+    settings : SpectrumSettings, optional
+        Operator, ``p``, operator parameters, normalisation, sample length; default
+        ``SpectrumSettings()``.
+    **overrides
+        Fields of :class:`SpectrumSettings` replacing those of ``settings``
+        (:func:`resolve_settings`): ``compute_spectrum(mesh, n_eigs=8)`` is
+        ``compute_spectrum(mesh, SpectrumSettings(n_eigs=8))``.
 
     Returns
     -------
     Spectrum
+        Its ``settings`` is ``settings.as_dict()``.
 
     Raises
     ------
     SpectrumError
         When the mesh is too small for ``n_eigs`` or no solver produced a valid spectrum.
+    ValueError
+        For invalid settings (:class:`SpectrumSettings`).
     """
-    settings = spectrum_settings(laplacian, n_eigs, laplacian_params, normalize)
+    settings = resolve_settings(settings, overrides)
+    n_eigs = settings.n_eigs
     where = mesh.source or "<array>"
     n = mesh.n_vertices
     if n < n_eigs + 2:
@@ -209,8 +316,9 @@ def compute_spectrum(
             f"{where}: has {n} vertices, a spectrum of {n_eigs} eigenpairs needs at least "
             f"{n_eigs + 2}"
         )
-    vertices = normalized_vertices(mesh) if normalize else np.asarray(mesh.vertices)
-    op = compute_laplacian(laplacian, vertices, mesh.faces, **settings["laplacian_params"])
+    vertices = normalized_vertices(mesh) if settings.normalize else np.asarray(mesh.vertices)
+    op = compute_laplacian(settings.laplacian, vertices, mesh.faces,
+                           **dict(settings.laplacian_params))
     evals, evecs, info = _solve(op.stiffness, op.mass, n_eigs + 1, where)
     info["operator_params"] = op.params
     lam0 = float(evals[0])
@@ -230,8 +338,8 @@ def compute_spectrum(
         eigenvalues=evals,
         eigenvectors=np.ascontiguousarray(evecs),
         mass=np.asarray(op.mass, dtype=np.float64),
-        sample=farthest_point_order(vertices, min(sample_size, n)),
-        settings=settings,
+        sample=farthest_point_order(vertices, min(settings.sample_size, n)),
+        settings=settings.as_dict(),
         faces_digest=mesh.faces_digest(),
         source=mesh.source,
         info={**info, "lambda0": lam0},

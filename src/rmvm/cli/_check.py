@@ -40,6 +40,7 @@ from rmvm.cli._common import (
     show_progress,
 )
 from rmvm.diagnosis import MeshReport, diagnose
+from rmvm.spectrum import SpectrumSettings
 
 # summary keys: report attribute whose non-zero value marks the problem
 _PROBLEM_KINDS = (
@@ -67,8 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "spectrum can be computed. Exit code 3 when some mesh is not usable.",
     )
     p.add_argument("inputs", nargs="+", help="mesh files, a labels.csv manifest or a class folder")
-    p.add_argument("-p", "--n-eigs", type=int, default=20,
-                   help="eigenpairs of the spectrum that is tried (default 20)")
+    p.add_argument("-p", "--n-eigs", type=int, default=SpectrumSettings.n_eigs,
+                   help="eigenpairs of the spectrum that is tried (default "
+                   f"{SpectrumSettings.n_eigs})")
     p.add_argument("--no-spectrum", action="store_true",
                    help="do not try the eigensolve (only reading and loading)")
     output_args(p)

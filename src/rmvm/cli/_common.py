@@ -15,18 +15,21 @@ import numpy as np
 
 from rmvm.batch import BatchResult, compute_spectra
 from rmvm.cache import SpectrumCache, default_cache_dir
-from rmvm.classifier import RMVMClassifier
+from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.transforms import apply_transform, parse_transform
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
 from rmvm.model import COMPONENTS
 from rmvm.parallel import Backend, make_backend
-from rmvm.presets import PRESETS
-from rmvm.spectrum import Spectrum, spectrum_settings
+from rmvm.presets import PRESETS, preset_params
+from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.stats import EIGEN_MODELS
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
+
+#: The classifier's defaults (the ``default`` preset), for the help texts.
+_DEFAULTS = preset_params()
 
 
 class CommandError(Exception):
@@ -46,10 +49,10 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
                        "Torsello's) or 'default' (the best measured)")
         g.add_argument("--laplacian", choices=sorted(OPERATORS), default=None,
                        help="discrete Laplace-Beltrami operator (preset default: "
-                       f"{PRESETS['default']['laplacian']}; paper: belkin)")
+                       f"{_DEFAULTS['laplacian']}; paper: {PRESETS['paper']['laplacian']})")
         g.add_argument("-p", "--n-eigs", type=int, default=None,
                        help="number of non-trivial eigenpairs (preset default: "
-                       f"{PRESETS['default']['n_eigs']})")
+                       f"{_DEFAULTS['n_eigs']})")
         g.add_argument("--t", type=float, help="Belkin kernel parameter t (default: squared "
                        "mean edge length of the unit-area mesh)")
         g.add_argument("--rho", type=float, help="Belkin truncation radius in units of "
@@ -103,7 +106,7 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (preset default: "
-                   f"{PRESETS['default']['matching']}; sampled is about 2.2x faster)")
+                   f"{_DEFAULTS['matching']}; sampled is about 2.2x faster)")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
                    "strategy's start (default 300)")
@@ -114,15 +117,15 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--eigen-model", choices=EIGEN_MODELS, default=None,
                    help="eigenvalue model: per-class log-normals (the paper's) or class "
                    "means with a pooled, shrunk covariance (preset default: "
-                   f"{PRESETS['default']['eigen_model']})")
+                   f"{_DEFAULTS['eigen_model']})")
     g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "
-                   f"{PRESETS['default']['gamma_model']})")
+                   f"{_DEFAULTS['gamma_model']})")
     g.add_argument("--vector-weight", type=float, default=None,
                    help="weight of the eigenvector (Gamma) term against the eigenvalue "
                    "term (1: the paper's plain sum; preset default: "
-                   f"{PRESETS['default']['vector_weight']:g})")
+                   f"{_DEFAULTS['vector_weight']:g})")
     g.add_argument("--shrinkage", type=float,
                    help="pooled covariance shrinkage in [0, 1] (default: Ledoit-Wolf)")
 
@@ -141,32 +144,49 @@ def output_args(p: argparse.ArgumentParser) -> None:
 
 
 def apply_preset(args: argparse.Namespace) -> None:
-    """Fill every option left unset (``None``) from ``--preset`` (``default`` if absent)."""
-    values = PRESETS[getattr(args, "preset", None) or "default"]
+    """Fill every option left unset (``None``) that names a classifier parameter from
+    ``--preset`` (``default`` if absent) by :func:`rmvm.presets.preset_params`."""
+    values = preset_params(getattr(args, "preset", None) or "default",
+                           **_explicit_params(args))
     for key, value in values.items():
         if hasattr(args, key) and getattr(args, key) is None:
             setattr(args, key, value)
 
 
-def settings_from_args(args: argparse.Namespace) -> dict:
-    params = {k: getattr(args, k) for k in ("t", "rho", "distance")
-              if getattr(args, k, None) is not None}
-    if params and args.laplacian == "cotangent":
+def _explicit_params(args: argparse.Namespace) -> dict:
+    """The classifier parameters given explicitly: options of those names that are set."""
+    return {k: v for k, v in vars(args).items()
+            if k in _DEFAULTS and k not in EXECUTION_PARAMS and v is not None}
+
+
+def _classifier_params(args: argparse.Namespace) -> dict:
+    """:func:`rmvm.presets.preset_params` of ``--preset`` under the options that are set;
+    ``--t``, ``--rho``, ``--kernel-distance`` are the ``laplacian_params``."""
+    explicit = _explicit_params(args)
+    if "no_correspondence" in vars(args):
+        explicit["correspondence"] = not args.no_correspondence
+    operator = {k: getattr(args, k) for k in ("t", "rho", "distance")
+                if getattr(args, k, None) is not None}
+    if operator:
+        explicit["laplacian_params"] = operator
+    params = preset_params(getattr(args, "preset", None) or "default", **explicit)
+    if operator and params["laplacian"] == "cotangent":
         raise CommandError("--t, --rho and --kernel-distance apply to the belkin operators, "
                            "not cotangent")
-    if "distance" in params and args.laplacian != "belkin-geodesic":
+    if "distance" in operator and params["laplacian"] != "belkin-geodesic":
         raise CommandError("--kernel-distance applies to belkin-geodesic only")
-    return spectrum_settings(args.laplacian, args.n_eigs, params)
+    return params
+
+
+def settings_from_args(args: argparse.Namespace) -> SpectrumSettings:
+    """The spectrum settings of the classifier the options describe."""
+    return RMVMClassifier(**_classifier_params(args)).spectrum_settings()
 
 
 def classifier_from_args(args: argparse.Namespace) -> RMVMClassifier:
-    return RMVMClassifier(
-        laplacian=args.laplacian, n_eigs=args.n_eigs, matching=args.matching,
-        n_samples=args.n_samples, components=args.components,
-        correspondence=not args.no_correspondence, eigen_model=args.eigen_model,
-        shrinkage=args.shrinkage, gamma_model=args.gamma_model,
-        vector_weight=args.vector_weight, backend=backend_of(args),
-    )
+    """The classifier the options describe (``--preset`` under the options given), on
+    :func:`backend_of`."""
+    return RMVMClassifier(**{**_classifier_params(args), "backend": backend_of(args)})
 
 
 def resolve_inputs(items: Sequence[str]) -> tuple[list[Path], list[str] | None]:
@@ -177,7 +197,7 @@ def resolve_inputs(items: Sequence[str]) -> tuple[list[Path], list[str] | None]:
     return [Path(p) for p in items], None
 
 
-def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict, *,
+def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: SpectrumSettings, *,
                  mesh_hook=None, allow_empty: bool = False) -> BatchResult:
     """Spectra of ``paths`` with the cache, ``--jobs`` and ``--strict`` of ``args``.
 
@@ -185,12 +205,8 @@ def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict
     so is a batch where nothing succeeded (unless ``allow_empty``).
     """
     cache = None if args.no_cache else SpectrumCache(args.cache)
-    batch = compute_spectra(
-        paths, laplacian=settings["laplacian"], n_eigs=settings["n_eigs"],
-        laplacian_params=settings["laplacian_params"], normalize=settings["normalize"],
-        cache=cache, progress=show_progress(args), mesh_hook=mesh_hook,
-        backend=backend_of(args),
-    )
+    batch = compute_spectra(paths, settings, cache=cache, progress=show_progress(args),
+                            mesh_hook=mesh_hook, backend=backend_of(args))
     if batch.failures:
         for i in sorted(batch.failures):
             sys.stderr.write(f"rmvm: failed: {batch.failures[i]}\n")

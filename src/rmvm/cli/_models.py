@@ -29,6 +29,7 @@ from rmvm.cli._common import (
 from rmvm.datasets import load_dataset
 from rmvm.evaluation.methods import augmented_fit_params
 from rmvm.persistence import load_model, save_model
+from rmvm.spectrum import SpectrumSettings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -94,7 +95,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
 def cmd_predict(args: argparse.Namespace) -> int:
     clf = load_model(args.model).set_params(backend=backend_of(args))
     paths, labels = resolve_inputs(args.inputs)
-    batch = load_spectra(args, paths, clf.spectrum_settings_)
+    batch = load_spectra(args, paths, SpectrumSettings.from_dict(clf.spectrum_settings_))
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
     scores = clf.decision_function(spectra) if spectra else np.zeros((0, len(clf.classes_)))
@@ -125,7 +126,7 @@ def cmd_retrieve(args: argparse.Namespace) -> int:
         raise CommandError(f"unknown class {args.label!r}; the model has "
                            f"{', '.join(map(str, clf.classes_))}")
     paths, labels = resolve_inputs(args.inputs)
-    batch = load_spectra(args, paths, clf.spectrum_settings_)
+    batch = load_spectra(args, paths, SpectrumSettings.from_dict(clf.spectrum_settings_))
     ok = batch.ok
     order, scores = clf.rank([batch.spectra[i] for i in ok], args.label)
     if args.top > 0:

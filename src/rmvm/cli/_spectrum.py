@@ -43,7 +43,7 @@ def cmd_spectrum(args: argparse.Namespace) -> int:
     if args.out is not None:
         write_npz_atomic(args.out, {"eigenvalues": np.array([r["eigenvalues"] for r in rows])},
                          {"paths": [r["path"] for r in rows],
-                          "settings": settings_from_args(args)})
+                          "settings": settings_from_args(args).as_dict()})
     if args.json:
         out_json({"spectra": rows, "failures": failure_rows(batch, paths),
                      "n_cached": batch.n_cached})

@@ -812,7 +812,7 @@ def evaluate_correspondence(
     dense = dense or upsample is not None
     if spectra is None:
         batch = compute_spectra(paths, laplacian=laplacian, n_eigs=upsample or n_eigs,
-                                cache=cache, jobs=jobs)
+                                cache=cache, n_jobs=jobs)
         if batch.failures:
             raise DatasetError("; ".join(batch.failures[i] for i in sorted(batch.failures)))
         found = batch.spectra
