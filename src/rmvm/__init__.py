@@ -19,11 +19,12 @@ from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation import evaluate
 from rmvm.mesh import Mesh, load_mesh, mesh_from_arrays
 from rmvm.persistence import load_model, save_model
-from rmvm.spectrum import Spectrum, compute_spectrum
+from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum
 
 __all__ = [
     "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError", "RMVMClassifier",
-    "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "compute_spectra",
+    "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
+    "compute_spectra",
     "compute_spectrum", "evaluate", "load_dataset", "load_mesh", "load_model",
     "mesh_from_arrays", "save_model", "__version__",
 ]
