@@ -45,6 +45,12 @@ def test_second_run_hits_the_cache_with_identical_results(files, tmp_path):
     # any other setting is another entry
     third = compute_spectra(good, n_eigs=9, cache=cache)
     assert third.n_cached == 0
+    # a settings object and keyword overrides are the same settings
+    assert compute_spectra(good, SpectrumSettings(n_eigs=8), cache=cache).n_cached == 2
+    assert compute_spectra(good, SpectrumSettings(n_eigs=9), n_eigs=8, cache=cache).n_cached == 2
+    assert compute_spectra(good, n_eigs=8, sample_size=500, cache=cache).n_cached == 0
+    with pytest.raises(TypeError, match="jobs"):
+        compute_spectra(good, n_eigs=8, jobs=2)  # renamed n_jobs
 
 
 def test_parallel_equals_serial(files, tmp_path):
