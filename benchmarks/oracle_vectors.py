@@ -69,7 +69,7 @@ from rmvm.evaluation.correspondence import load_ground_truth
 from rmvm.evaluation.methods import RMVMMethod
 from rmvm.evaluation.protocol import EvaluationResult, compare, kfold_splits
 from rmvm.matching import align_identity, make_matcher, orthonormalize
-from rmvm.mesh import load_mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of
 from rmvm.spectrum import Spectrum, first_eigenpairs
 

@@ -64,7 +64,8 @@ from rmvm.geometry import edge_graph, vertex_areas
 from rmvm.laplacian import compute_laplacian
 from rmvm.laplacian.belkin import _resolve_scales
 from rmvm.matching import MATCHERS, make_matcher
-from rmvm.mesh import Mesh, load_mesh, mesh_from_arrays
+from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of, fit_class_model
 
 HERE = Path(__file__).resolve().parent

@@ -25,7 +25,8 @@ from threadpoolctl import threadpool_limits
 from rmvm._errors import MeshError, SpectrumError
 from rmvm.cli import main
 from rmvm.diagnosis import diagnose
-from rmvm.mesh import load_mesh, mesh_from_arrays
+from rmvm.mesh import mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import compute_spectrum
 
 P = 20  # n_eigs everywhere: loading in a batch needs P + 2 vertices

@@ -3,7 +3,7 @@ import pytest
 
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache, spectrum_key
-from rmvm.mesh import load_mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import spectrum_settings
 
 

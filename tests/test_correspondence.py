@@ -31,7 +31,8 @@ from rmvm.matching import (
     point_map,
     upsample_map,
 )
-from rmvm.mesh import load_mesh, mesh_from_arrays
+from rmvm.mesh import mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of
 
 

@@ -12,7 +12,8 @@ from helpers import concat_arrays
 from threadpoolctl import threadpool_limits
 
 from rmvm.diagnosis import MeshReport, diagnose
-from rmvm.mesh import load_mesh, mesh_from_arrays
+from rmvm.mesh import mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 
 
 @pytest.fixture(autouse=True)

@@ -12,13 +12,8 @@ import pytest
 import trimesh
 
 from rmvm._errors import MeshError
-from rmvm.mesh import (
-    Mesh,
-    load_mesh,
-    mesh_file_format,
-    mesh_formats,
-    mesh_from_arrays,
-)
+from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.mesh_io import load_mesh, mesh_file_format, mesh_formats
 
 LOGGER = "rmvm.mesh"
 

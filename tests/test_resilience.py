@@ -23,7 +23,7 @@ import rmvm.cache
 from rmvm.batch import compute_spectra
 from rmvm.cache import SPECTRUM_VERSION, SpectrumCache, spectrum_key
 from rmvm.laplacian import IMPLEMENTATION_VERSION, implementation_version
-from rmvm.mesh import load_mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, spectrum_settings
 from rmvm.synthetic import write_collection
 

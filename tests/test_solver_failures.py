@@ -23,7 +23,8 @@ import rmvm.spectrum as rs
 from rmvm._errors import SpectrumError
 from rmvm.batch import compute_spectra
 from rmvm.matching import align_identity
-from rmvm.mesh import load_mesh, mesh_from_arrays
+from rmvm.mesh import mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of
 from rmvm.spectrum import apply_sign_rule, compute_spectrum, first_eigenpairs
 from rmvm.synthetic import write_collection

@@ -17,7 +17,8 @@ from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation import evaluate
-from rmvm.mesh import Mesh, load_mesh, mesh_from_arrays
+from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.mesh_io import load_mesh
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import Spectrum, compute_spectrum
 

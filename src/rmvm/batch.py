@@ -15,7 +15,8 @@ from pathlib import Path
 
 from rmvm._errors import RMVMError
 from rmvm.cache import SpectrumCache, spectrum_key
-from rmvm.mesh import Mesh, load_mesh
+from rmvm.mesh import Mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
 from rmvm.spectrum import DEFAULT_SAMPLE_SIZE, Spectrum, compute_spectrum, spectrum_settings
 
@@ -76,7 +77,7 @@ def compute_spectra(
     progress : bool
         Show a progress bar on standard error.
     components : {"largest", "refuse", "all"}
-        Passed to :func:`rmvm.mesh.load_mesh`.
+        Passed to :func:`rmvm.mesh_io.load_mesh`.
     sample_size : int
         Length of the farthest-point order stored.
     mesh_hook : callable, optional

@@ -9,7 +9,7 @@ Manifest
     manifest's row order. A folder that contains a ``labels.csv`` is read through it.
 Class folders
     A folder with one subfolder per class (the subfolder name is the label); the mesh files
-    directly inside each subfolder (any extension of :func:`rmvm.mesh.mesh_formats`) are its
+    directly inside each subfolder (any extension of :func:`rmvm.mesh_io.mesh_formats`) are its
     items. Classes and files are sorted by name, so the order is deterministic. Hidden
     entries (starting with ``.``) are ignored.
 """
@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import overload
 
 from rmvm._errors import DatasetError
-from rmvm.mesh import mesh_file_format
+from rmvm.mesh_io import mesh_file_format
 
 __all__ = ["MANIFEST_NAME", "Dataset", "DatasetItem", "load_dataset"]
 

@@ -1,7 +1,7 @@
 """Diagnosis of meshes as they are stored: what is wrong, what loading would repair.
 
-:func:`diagnose` reads a file with :func:`rmvm.mesh.read_mesh_arrays` (no repair), counts the
-usual defects of real meshes, then tries what the pipeline does — :func:`rmvm.mesh.load_mesh`
+:func:`diagnose` reads a file with :func:`rmvm.mesh_io.read_mesh_arrays` (no repair), counts the
+usual defects of real meshes, then tries what the pipeline does — :func:`rmvm.mesh_io.load_mesh`
 (the same arrays through :func:`rmvm.mesh.mesh_from_arrays`, with the ``min_vertices`` of a
 spectrum of ``n_eigs`` eigenpairs) and :func:`rmvm.spectrum.compute_spectrum` — and records
 whether that succeeds. It never raises for a bad mesh: an unreadable file gives a report with
@@ -62,7 +62,8 @@ from scipy.sparse.csgraph import connected_components
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
-from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays, read_mesh_arrays
+from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays
+from rmvm.mesh_io import read_mesh_arrays
 from rmvm.spectrum import compute_spectrum
 
 __all__ = ["MeshReport", "diagnose"]
@@ -112,7 +113,7 @@ class MeshReport:
     n_eigs : int
         ``p`` of the spectrum that was tried.
     loadable : bool
-        Whether :func:`rmvm.mesh.load_mesh` (with ``min_vertices = n_eigs + 2``) succeeds.
+        Whether :func:`rmvm.mesh_io.load_mesh` (with ``min_vertices = n_eigs + 2``) succeeds.
     load_error : str or None
         Its error message otherwise.
     loaded_vertices, loaded_faces : int or None

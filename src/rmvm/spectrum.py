@@ -179,7 +179,7 @@ def compute_spectrum(
     Parameters
     ----------
     mesh : Mesh
-        A validated mesh (see :func:`rmvm.mesh.load_mesh`).
+        A validated mesh (see :func:`rmvm.mesh_io.load_mesh`).
     laplacian : {"cotangent", "belkin", "belkin-geodesic"}
         Operator; see :mod:`rmvm.laplacian`.
     n_eigs : int

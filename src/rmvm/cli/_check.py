@@ -6,7 +6,7 @@ and how many show each kind of problem. ``--json`` prints ``meshes`` (one
 :meth:`rmvm.diagnosis.MeshReport.to_dict` per mesh, with its ``label`` for a dataset),
 ``summary`` and ``failures`` (``path`` and ``reason`` of each unusable mesh).
 
-Nothing is repaired on disk: the ``repairs`` of a report are what :func:`rmvm.mesh.load_mesh`
+Nothing is repaired on disk: the ``repairs`` of a report are what :func:`rmvm.mesh_io.load_mesh`
 does when the mesh is used (degenerate and duplicate faces, unreferenced vertices removed,
 all connected components but the largest dropped, each logged).
 

@@ -43,7 +43,7 @@ from rmvm.evaluation.retrieval import (
 )
 from rmvm.evaluation.transforms import apply_transform, parse_transform
 from rmvm.matching import point_map
-from rmvm.mesh import load_mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import Spectrum

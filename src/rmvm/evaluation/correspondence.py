@@ -56,7 +56,8 @@ from scipy.sparse.csgraph import dijkstra
 from rmvm._errors import DatasetError
 from rmvm.geometry import edge_graph
 from rmvm.matching import Embedding, Matcher, affinity, point_map, upsample_map
-from rmvm.mesh import Mesh, load_mesh, read_mesh_arrays
+from rmvm.mesh import Mesh
+from rmvm.mesh_io import load_mesh, read_mesh_arrays
 from rmvm.model import embedding_of
 from rmvm.spectrum import Spectrum, normalized_vertices
 
@@ -181,7 +182,7 @@ class GroundTruth:
     ----------
     rows : numpy.ndarray, shape (n_rows,), int64
         Vertex of the loaded mesh at each row, ``-1`` where the file's vertex was removed by
-        the mesh repairs of :func:`rmvm.mesh.load_mesh`.
+        the mesh repairs of :func:`rmvm.mesh_io.load_mesh`.
     sym_rows : numpy.ndarray, shape (n_rows,), int64, or None
         The same for the mirrored ``.sym.vts`` file, when there is one.
     source : str
@@ -196,7 +197,7 @@ def load_ground_truth(mesh_path: str | os.PathLike[str], mesh: Mesh | None = Non
                       corres_dir: str | os.PathLike[str] | None = None) -> GroundTruth:
     """Read a mesh's ``.vts`` (and ``.sym.vts`` if present), in the loaded mesh's indices.
 
-    The files index the vertices *of the file*; :func:`rmvm.mesh.load_mesh` may drop
+    The files index the vertices *of the file*; :func:`rmvm.mesh_io.load_mesh` may drop
     vertices (unreferenced ones, small components), keeping the order of the others. When
     it did, the indices are mapped through that order and rows of dropped vertices get
     ``-1``.
@@ -205,7 +206,7 @@ def load_ground_truth(mesh_path: str | os.PathLike[str], mesh: Mesh | None = Non
     ----------
     mesh_path : str or os.PathLike
     mesh : Mesh, optional
-        The loaded mesh (read with :func:`rmvm.mesh.load_mesh` when omitted).
+        The loaded mesh (read with :func:`rmvm.mesh_io.load_mesh` when omitted).
     corres_dir : path-like, optional
         See :func:`ground_truth_path`.
 
