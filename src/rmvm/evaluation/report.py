@@ -48,6 +48,7 @@ import numpy as np
 
 from rmvm._imports import import_optional
 from rmvm._json import jsonable
+from rmvm.evaluation.metrics import average_precision
 
 __all__ = [
     "CorrespondenceExample",
@@ -339,12 +340,6 @@ def _pr_points(scores: np.ndarray, relevant: np.ndarray) -> tuple[np.ndarray, np
     return tp[ends] / (ends + 1.0), tp[ends] / float(n_pos)
 
 
-def _average_precision(scores: np.ndarray, relevant: np.ndarray) -> float:
-    """``sum_k (R_k - R_{k-1}) P_k``: :func:`rmvm.evaluation.metrics.average_precision`."""
-    precision, recall = _pr_points(scores, relevant)
-    return float(np.sum(np.diff(recall, prepend=0.0) * precision))
-
-
 @dataclass(frozen=True, eq=False)
 class PrecisionRecallCurve:
     """A method's interpolated precision averaged over queries, then over repeats.
@@ -405,7 +400,7 @@ def precision_recall_curves(
             continue
         grouped.setdefault(rec.method, {}).setdefault(int(rec.repeat), []).append(
             interpolated_precision(rec.scores, rel, levels))
-        aps.setdefault(rec.method, []).append(_average_precision(rec.scores, rel))
+        aps.setdefault(rec.method, []).append(average_precision(rel, rec.scores))
     curves = {}
     for method, by_repeat in grouped.items():
         per_repeat = np.array([np.mean(v, axis=0) for _, v in sorted(by_repeat.items())])
