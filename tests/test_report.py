@@ -131,21 +131,24 @@ def test_import_optional_returns_module_and_hints_the_extra():
 
 
 def test_report_module_imports_matplotlib_lazily(monkeypatch, tmp_path):
-    """A fresh copy of the module loads and computes without matplotlib; figures then fail
-    with the install hint."""
-    import importlib.util
+    """A fresh copy of the package (all its modules) loads and computes without matplotlib;
+    figures then fail with the install hint."""
+    import importlib
     import sys
 
+    import rmvm.evaluation
     import rmvm.evaluation.report as report
 
     for name in list(sys.modules):
         if name.split(".")[0] in ("matplotlib", "mpl_toolkits"):
             monkeypatch.setitem(sys.modules, name, None)  # makes `import name` fail
     monkeypatch.setitem(sys.modules, "matplotlib", None)
-    spec = importlib.util.spec_from_file_location("_report_without_mpl", report.__file__)
-    fresh = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, spec.name, fresh)  # dataclasses look their module up
-    spec.loader.exec_module(fresh)
+    for name in list(sys.modules):  # the originals are put back after the test
+        if name == report.__name__ or name.startswith(report.__name__ + "."):
+            monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setattr(rmvm.evaluation, "report", report)  # restored after the fresh import
+    fresh = importlib.import_module(report.__name__)
+    assert fresh is not report
     np.testing.assert_array_equal(fresh.interpolated_precision([2, 1], [True, False]),
                                   np.ones(11))
     with pytest.raises(ImportError, match=re.escape("pip install 'rmvm[report]'")):
