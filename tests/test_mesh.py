@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from rmvm._errors import MeshError
-from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.mesh import Mesh, Repair, mesh_from_arrays
 from rmvm.mesh_io import load_mesh, mesh_file_format, mesh_formats
 
 LOGGER = "rmvm.mesh"
@@ -272,6 +272,28 @@ def test_components_largest_kept(caplog):
     msgs = [r.getMessage() for r in caplog.records]
     assert any("dropped 1 of 2 connected components" in s for s in msgs), msgs
     assert not any("unreferenced" in s for s in msgs)
+
+
+def test_repairs_are_recorded_on_the_mesh():
+    v, f, big_v, big_f = _two_components()
+    # two quads (a, b, c, a): each fans into a copy of a face and a degenerate triangle
+    quads = np.hstack([big_f[:2], big_f[:2, :1]])
+    polys = [list(row) for row in f] + [list(q + 9) for q in quads]
+    polys += [list(f[-1][::-1]), [len(v) - 1, len(v) - 1, 0]]  # a duplicate, a degenerate
+    v2 = np.vstack([v, [[7.0, 7.0, 7.0]]])  # an unreferenced vertex
+    m = mesh_from_arrays(v2, polys)
+    assert np.array_equal(m.vertices, big_v) and np.array_equal(m.faces, big_f)
+    assert m.repairs == (
+        Repair("triangulated_polygons", 2, n_faces_change=2),
+        Repair("degenerate_faces", 3, n_faces_change=-3),
+        Repair("duplicate_faces", 3, n_faces_change=-3),
+        Repair("unreferenced_vertices", 1, n_vertices_change=-1),
+        Repair("dropped_components", 1, n_vertices_change=-len(v) + len(big_v),
+               n_faces_change=-len(f) + len(big_f)),
+    )
+    clean = mesh_from_arrays(m.vertices, m.faces)
+    assert clean.repairs == () and "repairs" not in repr(m)
+    assert (clean.digest(), clean.faces_digest()) == (m.digest(), m.faces_digest())
 
 
 def test_components_refuse_and_all():

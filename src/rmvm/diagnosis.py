@@ -62,7 +62,7 @@ from scipy.sparse.csgraph import connected_components
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
-from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays
+from rmvm.mesh import Mesh, face_repairs, mesh_from_arrays
 from rmvm.mesh_io import read_mesh_arrays
 from rmvm.spectrum import compute_spectrum
 
@@ -390,20 +390,15 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     in_range = ((f >= 0) & (f < n)).all(axis=1)
     fv = f[in_range]
 
-    # -- face repairs, as mesh_from_arrays does them
-    repeated = (fv[:, 0] == fv[:, 1]) | (fv[:, 1] == fv[:, 2]) | (fv[:, 0] == fv[:, 2])
+    # -- face repairs: those of mesh_from_arrays, with their record
     with np.errstate(invalid="ignore", over="ignore"):
         areas = geometry.face_areas(v, fv)
-    measurable = np.isfinite(areas)
-    ok = ~repeated & measurable
-    mean_area = float(areas[ok].mean()) if ok.any() else 0.0
-    degenerate = repeated | (measurable & (areas <= DEGENERATE_AREA_RTOL * mean_area))
-    f1 = fv[~degenerate]
-    _, first = np.unique(np.sort(f1, axis=1), axis=0, return_index=True)
-    f2 = f1[np.sort(first)]
+    keep, face_fixes = face_repairs(fv, areas, keep_unmeasurable=True)
+    removed = {r.kind: r.count for r in face_fixes}
+    f2 = fv[keep]
     used = np.zeros(n, dtype=bool)
     used[f2.ravel()] = True
-    area2 = areas[~degenerate][np.sort(first)]
+    area2 = areas[keep]
 
     # -- edges
     if len(f2):
@@ -433,8 +428,8 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
         "n_faces": int(m),
         "n_nonfinite": int(np.count_nonzero(~finite)),
         "n_invalid_faces": int(m - np.count_nonzero(in_range)),
-        "n_degenerate_faces": int(np.count_nonzero(degenerate)),
-        "n_duplicate_faces": int(len(f1) - len(first)),
+        "n_degenerate_faces": removed.get("degenerate_faces", 0),
+        "n_duplicate_faces": removed.get("duplicate_faces", 0),
         "n_unreferenced_vertices": int(n - np.count_nonzero(used)),
         "n_duplicate_vertices": int(n - n_unique),
         "n_edges": int(len(edges)),

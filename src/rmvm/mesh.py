@@ -14,6 +14,9 @@ arrays and applies a fixed sequence of repairs (each logged on the ``rmvm.mesh``
 5. connected components (vertices linked by triangle edges) are handled according to
    ``components``: keep the largest, keep all, or refuse.
 
+The mesh keeps the record of what was done (:attr:`Mesh.repairs`, a tuple of :class:`Repair`);
+:func:`face_repairs` is steps 2 and 3 alone, which :mod:`rmvm.diagnosis` counts with.
+
 Files are read by :mod:`rmvm.mesh_io` (:func:`rmvm.mesh_io.load_mesh`), which passes the
 arrays to :func:`mesh_from_arrays`.
 """
@@ -34,6 +37,8 @@ __all__ = [
     "DEGENERATE_AREA_RTOL",
     "ComponentsPolicy",
     "Mesh",
+    "Repair",
+    "face_repairs",
     "mesh_from_arrays",
 ]
 
@@ -63,6 +68,28 @@ def _private_copy(a: Any, dtype: type) -> np.ndarray:
     return np.array(a, dtype=dtype, order="C", copy=True)
 
 
+@dataclass(frozen=True)
+class Repair:
+    """One repair that :func:`mesh_from_arrays` made (see the module docstring).
+
+    Attributes
+    ----------
+    kind : str
+        ``"triangulated_polygons"`` (polygons of more than three corners fan-triangulated),
+        ``"degenerate_faces"``, ``"duplicate_faces"``, ``"unreferenced_vertices"`` (removed)
+        or ``"dropped_components"`` (connected components other than the largest removed).
+    count : int
+        How many polygons, faces, vertices or components.
+    n_vertices_change, n_faces_change : int
+        What the repair did to the number of vertices and faces (negative: removed).
+    """
+
+    kind: str
+    count: int
+    n_vertices_change: int = 0
+    n_faces_change: int = 0
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """A validated triangle mesh; its arrays are read-only.
@@ -79,11 +106,15 @@ class Mesh:
         Vertex indices in ``[0, n_vertices)``, C-contiguous, read-only.
     source : str or None
         Where the mesh came from (a file path), used in messages; not part of the digests.
+    repairs : tuple of Repair
+        What :func:`mesh_from_arrays` repaired to make this mesh, in order (empty when
+        nothing was); not part of the digests.
     """
 
     vertices: np.ndarray = field(repr=False)
     faces: np.ndarray = field(repr=False)
     source: str | None = None
+    repairs: tuple[Repair, ...] = field(default=(), repr=False, compare=False)
 
     def __post_init__(self) -> None:
         v = _private_copy(self.vertices, np.float64)
@@ -219,8 +250,11 @@ def _check_int(a: np.ndarray, source: str | None) -> None:
         raise MeshError(source, f"faces must be integer vertex indices, got dtype {a.dtype}")
 
 
-def _as_triangles(faces: Any, source: str | None) -> np.ndarray:
-    """Faces as ``(n, 3)`` int64 triangles; ``(m, k)`` arrays or ragged polygon lists."""
+def _as_triangles(faces: Any, source: str | None) -> tuple[np.ndarray, int, int]:
+    """Faces as ``(n, 3)`` int64 triangles, the polygons (k > 3) split and the faces added.
+
+    ``faces`` is an ``(m, k)`` array or a ragged list of polygons.
+    """
     try:
         f = np.asarray(faces)
         ragged = f.dtype == object
@@ -245,7 +279,9 @@ def _as_triangles(faces: Any, source: str | None) -> np.ndarray:
             tris = _fan(np.stack([polys[j] for j in idx])).reshape(len(idx), k - 2, 3)
             for t, j in zip(tris, idx, strict=True):
                 pieces[j] = t
-        return np.concatenate(pieces).astype(np.int64)
+        n_split = sum(len(idx) for k, idx in by_size.items() if k > 3)
+        n_added = sum(len(idx) * (k - 3) for k, idx in by_size.items())
+        return np.concatenate(pieces).astype(np.int64), n_split, n_added
     if f.size == 0:
         raise MeshError(source, "has no faces")
     _check_int(f, source)
@@ -253,7 +289,46 @@ def _as_triangles(faces: Any, source: str | None) -> np.ndarray:
         raise MeshError(source, f"faces must have shape (n_faces, k) with k >= 3, got {f.shape}")
     if f.shape[0] == 0:
         raise MeshError(source, "has no faces")
-    return _fan(f.astype(np.int64))
+    k = f.shape[1]
+    return _fan(f.astype(np.int64)), (len(f) if k > 3 else 0), len(f) * (k - 3)
+
+
+def face_repairs(
+    faces: np.ndarray, areas: np.ndarray, *, keep_unmeasurable: bool = False
+) -> tuple[np.ndarray, tuple[Repair, ...]]:
+    """The degenerate and duplicate face repairs of :func:`mesh_from_arrays` (steps 2 and 3).
+
+    Parameters
+    ----------
+    faces : numpy.ndarray, shape (n_faces, 3), int
+        Triangles with valid vertex indices.
+    areas : numpy.ndarray, shape (n_faces,), float
+        Their areas (:func:`rmvm.geometry.face_areas`).
+    keep_unmeasurable : bool
+        Faces whose area is NaN or inf are kept and left out of the mean area (for raw
+        arrays with non-finite coordinates, which :func:`mesh_from_arrays` refuses before);
+        by default every area counts.
+
+    Returns
+    -------
+    keep : numpy.ndarray, shape (n_kept,), int
+        Increasing indices of the faces kept.
+    repairs : tuple of Repair
+        ``degenerate_faces`` then ``duplicate_faces``, each only when its count is not 0.
+    """
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) \
+        | (faces[:, 0] == faces[:, 2])
+    measurable = np.isfinite(areas) if keep_unmeasurable else np.ones(len(faces), dtype=bool)
+    ok = ~repeated & measurable
+    mean_area = float(areas[ok].mean()) if ok.any() else 0.0
+    degenerate = repeated | (measurable & (areas <= DEGENERATE_AREA_RTOL * mean_area))
+    kept = np.flatnonzero(~degenerate)
+    _, first = np.unique(np.sort(faces[kept], axis=1), axis=0, return_index=True)
+    keep = kept[np.sort(first)]
+    n_degenerate, n_duplicate = len(faces) - len(kept), len(kept) - len(keep)
+    repairs = [Repair(kind, n, n_faces_change=-n) for kind, n in
+               (("degenerate_faces", n_degenerate), ("duplicate_faces", n_duplicate)) if n]
+    return keep, tuple(repairs)
 
 
 def _compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -308,12 +383,13 @@ def mesh_from_arrays(
     -----
     The repairs (degenerate and duplicate faces, unreferenced vertices, components) are
     described in the module docstring; each is logged as a warning on ``rmvm.mesh`` with
-    the count of removed items.
+    the count of removed items, and recorded in :attr:`Mesh.repairs` (with the fan
+    triangulation of polygons, which is not logged).
     """
     if components not in _COMPONENT_POLICIES:
         raise ValueError(f"components must be one of {_COMPONENT_POLICIES}, got {components!r}")
     v = _as_vertices(vertices, source)
-    f = _as_triangles(faces, source)
+    f, n_split, n_added = _as_triangles(faces, source)
     n = len(v)
     fmin, fmax = int(f.min()), int(f.max())
     if fmin < 0:
@@ -329,14 +405,14 @@ def mesh_from_arrays(
             f"found index {fmax} with only {n} vertices",
         )
     where = source if source is not None else "<array>"
+    repairs: list[Repair] = []
+    if n_split:
+        repairs.append(Repair("triangulated_polygons", n_split, n_faces_change=n_added))
 
-    # -- degenerate faces: repeated indices or (numerically) zero area
-    repeated = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    areas = geometry.face_areas(v, f)
-    ok = ~repeated
-    mean_area = float(areas[ok].mean()) if ok.any() else 0.0
-    degenerate = repeated | (areas <= DEGENERATE_AREA_RTOL * mean_area)
-    n_degenerate = int(np.count_nonzero(degenerate))
+    # -- degenerate faces (repeated indices or numerically zero area), then duplicate faces
+    keep, face_fixes = face_repairs(f, geometry.face_areas(v, f))
+    counts = {r.kind: r.count for r in face_fixes}
+    n_degenerate = counts.get("degenerate_faces", 0)
     if n_degenerate == len(f):
         raise MeshError(
             source, f"all {len(f)} faces are degenerate (repeated vertices or zero area)"
@@ -348,14 +424,10 @@ def mesh_from_arrays(
             n_degenerate,
             DEGENERATE_AREA_RTOL,
         )
-        f = f[~degenerate]
-
-    # -- duplicate faces: same vertex set, first occurrence kept, order kept
-    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
-    n_duplicate = len(f) - len(first)
-    if n_duplicate:
-        log.warning("%s: removed %d duplicate face(s)", where, n_duplicate)
-        f = f[np.sort(first)]
+    if counts.get("duplicate_faces", 0):
+        log.warning("%s: removed %d duplicate face(s)", where, counts["duplicate_faces"])
+    repairs.extend(face_fixes)
+    f = f[keep]
 
     # -- unreferenced vertices
     v, f, n_unused = _compact(v, f)
@@ -363,6 +435,7 @@ def mesh_from_arrays(
         log.warning(
             "%s: removed %d unreferenced vertex(es) (order of the others kept)", where, n_unused
         )
+        repairs.append(Repair("unreferenced_vertices", n_unused, n_vertices_change=-n_unused))
 
     # -- connected components
     if components != "all" and len(v) > 1:
@@ -378,20 +451,25 @@ def mesh_from_arrays(
             sizes = np.bincount(labels)
             keep_label = int(np.argmax(sizes))
             keep_face = labels[f[:, 0]] == keep_label
+            n_dropped_v = int(n - sizes[keep_label])
+            n_dropped_f = int(np.count_nonzero(~keep_face))
             log.warning(
                 "%s: dropped %d of %d connected components (%d vertices, %d faces); "
                 "kept the largest (%d vertices)",
                 where,
                 n_comp - 1,
                 n_comp,
-                int(n - sizes[keep_label]),
-                int(np.count_nonzero(~keep_face)),
+                n_dropped_v,
+                n_dropped_f,
                 int(sizes[keep_label]),
             )
             v, f, _ = _compact(v, f[keep_face])
+            repairs.append(Repair("dropped_components", n_comp - 1,
+                                  n_vertices_change=-n_dropped_v, n_faces_change=-n_dropped_f))
 
     if len(v) < min_vertices:
         raise MeshError(
             source, f"has {len(v)} vertices, the spectrum needs at least {min_vertices}"
         )
-    return Mesh(_readonly(v), _readonly(np.ascontiguousarray(f, dtype=np.int64)), source)
+    return Mesh(_readonly(v), _readonly(np.ascontiguousarray(f, dtype=np.int64)), source,
+                tuple(repairs))
