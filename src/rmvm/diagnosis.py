@@ -62,6 +62,7 @@ from scipy.sparse.csgraph import connected_components
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
+from rmvm._text import plural
 from rmvm.mesh import Mesh, face_repairs, mesh_from_arrays
 from rmvm.mesh_io import read_mesh_arrays
 from rmvm.spectrum import compute_spectrum
@@ -208,30 +209,30 @@ class MeshReport:
             return [f"unreadable: {reason[len(prefix):] if reason.startswith(prefix) else reason}"]
         out = []
         if self.n_nonfinite:
-            out.append(_count(self.n_nonfinite, "non-finite coordinate value") + " (NaN/inf)")
+            out.append(plural(self.n_nonfinite, "non-finite coordinate value") + " (NaN/inf)")
         if self.n_invalid_faces:
-            out.append(_count(self.n_invalid_faces, "face") + " with indices out of range")
+            out.append(plural(self.n_invalid_faces, "face") + " with indices out of range")
         if self.n_nonmanifold_edges:
-            out.append(_count(self.n_nonmanifold_edges, "non-manifold edge"))
+            out.append(plural(self.n_nonmanifold_edges, "non-manifold edge"))
         if self.n_nonmanifold_vertices:
-            out.append(_count(self.n_nonmanifold_vertices, "non-manifold vertex",
+            out.append(plural(self.n_nonmanifold_vertices, "non-manifold vertex",
                               "non-manifold vertices"))
         if self.n_boundary_edges:
-            out.append(f"{_count(self.n_boundary_loops, 'boundary loop')} "
-                       f"({_count(self.n_boundary_edges, 'boundary edge')})")
+            out.append(f"{plural(self.n_boundary_loops, 'boundary loop')} "
+                       f"({plural(self.n_boundary_edges, 'boundary edge')})")
         if self.n_components > 1:
             out.append(f"{self.n_components} connected components (largest: "
                        f"{self.largest_component_vertices} of "
                        f"{self.n_vertices - self.n_unreferenced_vertices} vertices)")
         if self.n_degenerate_faces:
-            out.append(_count(self.n_degenerate_faces, "degenerate face"))
+            out.append(plural(self.n_degenerate_faces, "degenerate face"))
         if self.n_duplicate_faces:
-            out.append(_count(self.n_duplicate_faces, "duplicate face"))
+            out.append(plural(self.n_duplicate_faces, "duplicate face"))
         if self.n_unreferenced_vertices:
-            out.append(_count(self.n_unreferenced_vertices, "unreferenced vertex",
+            out.append(plural(self.n_unreferenced_vertices, "unreferenced vertex",
                               "unreferenced vertices"))
         if self.n_duplicate_vertices:
-            out.append(_count(self.n_duplicate_vertices, "duplicate vertex",
+            out.append(plural(self.n_duplicate_vertices, "duplicate vertex",
                               "duplicate vertices"))
         return out
 
@@ -251,10 +252,6 @@ class MeshReport:
         d["problems"] = self.problems()
         d["repairs"] = self.repairs()
         return d
-
-
-def _count(n: int, word: str, plural: str | None = None) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {plural or word + 's'}"
 
 
 def diagnose(
@@ -415,7 +412,7 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     # -- components of the referenced vertices
     n_components, largest = 0, 0
     if len(f2):
-        _, labels = connected_components(_graph(edges, n), directed=False)
+        _, labels = geometry.vertex_components(n, f2)
         sizes = np.bincount(labels[used])
         sizes = sizes[sizes > 0]
         n_components, largest = len(sizes), int(sizes.max())

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from rmvm._errors import MeshError
+from rmvm._text import plural
 from rmvm.mesh import ComponentsPolicy, Mesh, mesh_from_arrays
 
 __all__ = [
@@ -109,10 +110,6 @@ def _check_file_header(path: Path, fmt: str, size: int) -> None:
         _check_stl(path, head, size)
 
 
-def _plural(n: int, word: str, plural: str | None = None) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {plural or word + 's'}"
-
-
 def _check_off(path: Path, head: bytes, size: int) -> None:
     lines = _data_lines(head.decode("latin-1"))
     if not lines:
@@ -139,8 +136,8 @@ def _check_off(path: Path, head: bytes, size: int) -> None:
     if n_vertices < 0 or n_faces < 0:
         raise _unreadable(path, f"OFF header declares negative counts {n_vertices} {n_faces}")
     declared = (
-        f"OFF header declares {_plural(n_vertices, 'vertex', 'vertices')} "
-        f"and {_plural(n_faces, 'face')}"
+        f"OFF header declares {plural(n_vertices, 'vertex', 'vertices')} "
+        f"and {plural(n_faces, 'face')}"
     )
     need = 6 * n_vertices + 8 * n_faces  # "0 0 0\n" and "3 0 1 2\n" at least
     if need > size:
