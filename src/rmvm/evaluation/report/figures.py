@@ -222,60 +222,75 @@ def plot_densities(
     n = 1 + len(idx)
     fig = _new_figure((3.7 * n + 0.4, 3.6))
     axes = fig.subplots(1, n, squeeze=False)[0]
-    curve, mark = "#1f4e9a", "#d1495b"
-
-    def draw(ax, dist, xs, train, xlabel, title, cap_at_zero=False):
-        ys = dist.pdf(xs)
-        ax.plot(xs, ys, color=curve, linewidth=2, label="learnt density")
-        ax.fill_between(xs, ys, color=curve, alpha=0.12, linewidth=0)
-        train = train[np.isfinite(train)]
-        if train.size:
-            ax.plot(train, dist.pdf(train), "o", color=mark, markersize=4.5,
-                    markeredgecolor="white", markeredgewidth=0.6,
-                    label=f"training meshes (N={train.size})", zorder=3)
-        top = float(np.nanmax(ys[np.isfinite(ys)])) if np.isfinite(ys).any() else 1.0
-        if cap_at_zero:  # Gamma with shape < 1: pdf unbounded at 0
-            inner = ys[(xs >= 0.03 * xs[-1]) & np.isfinite(ys)]
-            top = float(inner.max()) if inner.size else top
-        top = top if top > 0 else 1.0
-        ax.set_ylim(-0.09 * top, 1.15 * top)
-        if train.size:
-            ax.plot(train, np.full(train.size, -0.045 * top), "|", color=mark,
-                    markersize=9, markeredgewidth=1.4)
-        ax.axhline(0, color="#888888", linewidth=0.6)
-        ax.set_xlim(xs[0], xs[-1])
-        ax.set_xlabel(xlabel)
-        ax.set_title(title, fontsize=10)
-        ax.grid(True, alpha=0.25)
 
     # Gamma of d^2
     k, theta = float(example.gamma_shape), float(example.gamma_scale)
     g = stats.gamma(a=k, scale=theta)
-    hi = float(g.ppf(0.999))
-    if d2.size and np.isfinite(d2).any():
-        hi = max(hi, 1.08 * float(np.nanmax(d2)))
-    xs = np.linspace(0.0, hi, 400)
-    xs[0] = 1e-6 * hi if k < 1 else 0.0
-    draw(axes[0], g, xs, d2, r"$d^2$ (squared eigenvector distance)",
-         f"Gamma of $d^2$: $k$={k:.3g}, $\\theta$={theta:.3g}", cap_at_zero=k < 1)
+    _density_panel(axes[0], g, _gamma_grid(g, k, d2), d2,
+                   r"$d^2$ (squared eigenvector distance)",
+                   f"Gamma of $d^2$: $k$={k:.3g}, $\\theta$={theta:.3g}", cap_at_zero=k < 1)
     axes[0].set_ylabel("density")
     axes[0].legend(fontsize=8, loc="upper right")
 
     for ax, i in zip(axes[1:], idx, strict=True):
         ln = stats.lognorm(s=float(sigma[i]), scale=math.exp(float(mu[i])))
         train = lam[:, i] if lam.shape[1] > i else np.array([])
-        lo, hi = float(ln.ppf(0.0005)), float(ln.ppf(0.9995))
-        if train.size and np.isfinite(train).any():
-            span = float(np.nanmax(train) - np.nanmin(train))
-            lo = min(lo, float(np.nanmin(train)) - 0.05 * span)
-            hi = max(hi, float(np.nanmax(train)) + 0.05 * span)
-        xs = np.linspace(max(lo, 0.0), hi, 400)
-        draw(ax, ln, xs, train, f"$\\lambda_{{{i + 1}}}$",
-             f"log-normal of $\\lambda_{{{i + 1}}}$: $\\mu$={mu[i]:.3g}, "
-             f"$\\sigma$={sigma[i]:.2g}")
+        _density_panel(ax, ln, _lognormal_grid(ln, train), train, f"$\\lambda_{{{i + 1}}}$",
+                       f"log-normal of $\\lambda_{{{i + 1}}}$: $\\mu$={mu[i]:.3g}, "
+                       f"$\\sigma$={sigma[i]:.2g}")
     fig.suptitle(f"Class {example.label}: learnt densities and training values", fontsize=11)
     fig.tight_layout()
     return _save(fig, path)
+
+
+_CURVE, _MARK = "#1f4e9a", "#d1495b"  # the density and the training values
+
+
+def _gamma_grid(g: Any, k: float, d2: np.ndarray) -> np.ndarray:
+    """400 points from 0 to the 0.999 quantile of ``g`` or past the largest ``d2``."""
+    hi = float(g.ppf(0.999))
+    if d2.size and np.isfinite(d2).any():
+        hi = max(hi, 1.08 * float(np.nanmax(d2)))
+    xs = np.linspace(0.0, hi, 400)
+    xs[0] = 1e-6 * hi if k < 1 else 0.0
+    return xs
+
+
+def _lognormal_grid(ln: Any, train: np.ndarray) -> np.ndarray:
+    """400 points over the central 99.9 % of ``ln`` widened to the training values."""
+    lo, hi = float(ln.ppf(0.0005)), float(ln.ppf(0.9995))
+    if train.size and np.isfinite(train).any():
+        span = float(np.nanmax(train) - np.nanmin(train))
+        lo = min(lo, float(np.nanmin(train)) - 0.05 * span)
+        hi = max(hi, float(np.nanmax(train)) + 0.05 * span)
+    return np.linspace(max(lo, 0.0), hi, 400)
+
+
+def _density_panel(ax: Any, dist: Any, xs: np.ndarray, train: np.ndarray, xlabel: str,
+                   title: str, cap_at_zero: bool = False) -> None:
+    """One density curve over ``xs`` with the training values as dots and rug ticks."""
+    ys = dist.pdf(xs)
+    ax.plot(xs, ys, color=_CURVE, linewidth=2, label="learnt density")
+    ax.fill_between(xs, ys, color=_CURVE, alpha=0.12, linewidth=0)
+    train = train[np.isfinite(train)]
+    if train.size:
+        ax.plot(train, dist.pdf(train), "o", color=_MARK, markersize=4.5,
+                markeredgecolor="white", markeredgewidth=0.6,
+                label=f"training meshes (N={train.size})", zorder=3)
+    top = float(np.nanmax(ys[np.isfinite(ys)])) if np.isfinite(ys).any() else 1.0
+    if cap_at_zero:  # Gamma with shape < 1: pdf unbounded at 0
+        inner = ys[(xs >= 0.03 * xs[-1]) & np.isfinite(ys)]
+        top = float(inner.max()) if inner.size else top
+    top = top if top > 0 else 1.0
+    ax.set_ylim(-0.09 * top, 1.15 * top)
+    if train.size:
+        ax.plot(train, np.full(train.size, -0.045 * top), "|", color=_MARK,
+                markersize=9, markeredgewidth=1.4)
+    ax.axhline(0, color="#888888", linewidth=0.6)
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_xlabel(xlabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.25)
 
 
 def plot_correspondence_curves(path: str | Path, results: Sequence[Any], *,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +51,49 @@ def _to_plot_coords(vertices: np.ndarray, up: str) -> np.ndarray:
     raise ValueError(f"up must be 'x', 'y' or 'z', got {up!r}")
 
 
+def _colour_limits(va: np.ndarray, vb: np.ndarray) -> tuple[float, float, bool]:
+    """Colour limits shared by both meshes (1st-99th percentile) and whether they are
+    symmetric about 0 (values of both signs)."""
+    both = np.concatenate([va[np.isfinite(va)], vb[np.isfinite(vb)]])
+    if both.size == 0:
+        lo, hi = -1.0, 1.0
+    else:
+        lo, hi = float(np.percentile(both, 1)), float(np.percentile(both, 99))
+    signed = lo < 0 < hi
+    if signed:
+        m = max(-lo, hi)
+        lo, hi = -m, m
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return lo, hi, signed
+
+
+def _shaded_colors(tri: np.ndarray, rgba: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """``rgba`` (n_faces, 4) darkened by two-sided Lambertian shading of ``tri`` (n, 3, 3)."""
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    shade = 0.45 + 0.55 * np.abs(normals @ light)
+    rgba[:, :3] *= shade[:, None]
+    return rgba
+
+
+def _frame(ax: Any, p: np.ndarray, screen: np.ndarray, elev: float, azim: float) -> None:
+    """Orthographic view of the points ``p`` (n, 3), equal aspect, filling the panel."""
+    mins, maxs = p.min(axis=0), p.max(axis=0)
+    centre = (mins + maxs) / 2
+    extent = np.maximum(maxs - mins, 1e-9 * float(np.max(maxs - mins)))
+    ax.set_xlim(centre[0] - extent[0] / 2, centre[0] + extent[0] / 2)
+    ax.set_ylim(centre[1] - extent[1] / 2, centre[1] + extent[1] / 2)
+    ax.set_zlim(centre[2] - extent[2] / 2, centre[2] + extent[2] / 2)
+    # equal aspect (box proportional to the data) and a zoom that makes the projected
+    # mesh fill ~92% of the square panel: mplot3d scales the box to norm 1 ~ the panel
+    onscreen = 2.0 * np.abs((p - centre) @ screen.T).max()
+    ax.set_box_aspect(extent, zoom=0.92 * float(np.linalg.norm(extent)) / onscreen)
+    ax.set_proj_type("ortho")
+    ax.view_init(elev=elev, azim=azim)
+    ax.set_axis_off()
+
+
 def plot_correspondence(
     path: str | Path,
     example: CorrespondenceExample,
@@ -89,17 +133,7 @@ def plot_correspondence(
     cm_mod = import_optional("matplotlib.cm", _EXTRA)
 
     va, vb = np.asarray(example.values_a, float), np.asarray(example.values_b, float)
-    both = np.concatenate([va[np.isfinite(va)], vb[np.isfinite(vb)]])
-    if both.size == 0:
-        lo, hi = -1.0, 1.0
-    else:
-        lo, hi = float(np.percentile(both, 1)), float(np.percentile(both, 99))
-    signed = lo < 0 < hi
-    if signed:
-        m = max(-lo, hi)
-        lo, hi = -m, m
-    if hi <= lo:
-        lo, hi = lo - 0.5, hi + 0.5
+    lo, hi, signed = _colour_limits(va, vb)
     cmap_obj = mpl.colormaps[cmap or ("coolwarm" if signed else "viridis")]
     norm = colors_mod.Normalize(vmin=lo, vmax=hi, clip=True)
     light = _view_direction(elev, azim)
@@ -121,28 +155,12 @@ def plot_correspondence(
         p = _to_plot_coords(verts, up)
         f = np.asarray(faces, dtype=np.int64)
         tri = p[f]
-        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-        shade = 0.45 + 0.55 * np.abs(normals @ light)
-        rgba = _face_colors(vals, f, cmap_obj, norm)
-        rgba[:, :3] *= shade[:, None]
+        rgba = _shaded_colors(tri, _face_colors(vals, f, cmap_obj, norm), light)
         # edges in the face colour hide the hairline seams Agg leaves between polygons
         coll = art3d.Poly3DCollection(tri, facecolors=rgba, edgecolors=rgba,
                                       linewidths=0.15)
         ax.add_collection3d(coll)
-        mins, maxs = p.min(axis=0), p.max(axis=0)
-        centre = (mins + maxs) / 2
-        extent = np.maximum(maxs - mins, 1e-9 * float(np.max(maxs - mins)))
-        ax.set_xlim(centre[0] - extent[0] / 2, centre[0] + extent[0] / 2)
-        ax.set_ylim(centre[1] - extent[1] / 2, centre[1] + extent[1] / 2)
-        ax.set_zlim(centre[2] - extent[2] / 2, centre[2] + extent[2] / 2)
-        # equal aspect (box proportional to the data) and a zoom that makes the projected
-        # mesh fill ~92% of the square panel: mplot3d scales the box to norm 1 ~ the panel
-        onscreen = 2.0 * np.abs((p - centre) @ screen.T).max()
-        ax.set_box_aspect(extent, zoom=0.92 * float(np.linalg.norm(extent)) / onscreen)
-        ax.set_proj_type("ortho")
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
+        _frame(ax, p, screen, elev, azim)
         fig.text(0.25 + 0.5 * k, (bottom_in - 0.08) / height, label, ha="center", va="top",
                  fontsize=10)
     cax = fig.add_axes((0.3, 0.22 / height, 0.4, 0.16 / height))
