@@ -10,7 +10,8 @@ whether that succeeds. It never raises for a bad mesh: an unreadable file gives 
 What is counted
 ---------------
 The counts follow the repair sequence of :func:`rmvm.mesh.mesh_from_arrays`, so that they say
-what loading would change:
+what loading would change; the degenerate and duplicate faces are found by the same function,
+:func:`rmvm.mesh.face_repairs` (which also works on arrays that loading refuses):
 
 ``n_invalid_faces``
     Faces with a vertex index outside ``[0, n_vertices)``; they make loading fail, and are
