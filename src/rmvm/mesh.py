@@ -390,7 +390,31 @@ def mesh_from_arrays(
         raise ValueError(f"components must be one of {_COMPONENT_POLICIES}, got {components!r}")
     v = _as_vertices(vertices, source)
     f, n_split, n_added = _as_triangles(faces, source)
-    n = len(v)
+    _check_indices(f, len(v), source)
+    where = source if source is not None else "<array>"
+    repairs: list[Repair] = []
+    if n_split:
+        repairs.append(Repair("triangulated_polygons", n_split, n_faces_change=n_added))
+    f = _remove_bad_faces(v, f, source, where, repairs)
+    v, f, n_unused = _compact(v, f)
+    if n_unused:
+        log.warning(
+            "%s: removed %d unreferenced vertex(es) (order of the others kept)", where, n_unused
+        )
+        repairs.append(Repair("unreferenced_vertices", n_unused, n_vertices_change=-n_unused))
+    if components != "all" and len(v) > 1:
+        v, f = _keep_largest_component(v, f, components, source, where, repairs)
+
+    if len(v) < min_vertices:
+        raise MeshError(
+            source, f"has {len(v)} vertices, the spectrum needs at least {min_vertices}"
+        )
+    return Mesh(_readonly(v), _readonly(np.ascontiguousarray(f, dtype=np.int64)), source,
+                tuple(repairs))
+
+
+def _check_indices(f: np.ndarray, n: int, source: str | None) -> None:
+    """Refuse face indices outside ``[0, n)``."""
     fmin, fmax = int(f.min()), int(f.max())
     if fmin < 0:
         raise MeshError(
@@ -404,12 +428,11 @@ def mesh_from_arrays(
             f"face indices must lie in [0, {n - 1}] (0 .. n_vertices-1); "
             f"found index {fmax} with only {n} vertices",
         )
-    where = source if source is not None else "<array>"
-    repairs: list[Repair] = []
-    if n_split:
-        repairs.append(Repair("triangulated_polygons", n_split, n_faces_change=n_added))
 
-    # -- degenerate faces (repeated indices or numerically zero area), then duplicate faces
+
+def _remove_bad_faces(v: np.ndarray, f: np.ndarray, source: str | None, where: str,
+                      repairs: list[Repair]) -> np.ndarray:
+    """Steps 2 and 3 (:func:`face_repairs`), logged and appended to ``repairs``."""
     keep, face_fixes = face_repairs(f, geometry.face_areas(v, f))
     counts = {r.kind: r.count for r in face_fixes}
     n_degenerate = counts.get("degenerate_faces", 0)
@@ -427,49 +450,40 @@ def mesh_from_arrays(
     if counts.get("duplicate_faces", 0):
         log.warning("%s: removed %d duplicate face(s)", where, counts["duplicate_faces"])
     repairs.extend(face_fixes)
-    f = f[keep]
+    return f[keep]
 
-    # -- unreferenced vertices
-    v, f, n_unused = _compact(v, f)
-    if n_unused:
-        log.warning(
-            "%s: removed %d unreferenced vertex(es) (order of the others kept)", where, n_unused
-        )
-        repairs.append(Repair("unreferenced_vertices", n_unused, n_vertices_change=-n_unused))
 
-    # -- connected components
-    if components != "all" and len(v) > 1:
-        n = len(v)
-        n_comp, labels = geometry.vertex_components(n, f)
-        if n_comp > 1:
-            if components == "refuse":
-                raise MeshError(
-                    source,
-                    f"has {n_comp} connected components (components='refuse'); "
-                    "use components='largest' or 'all'",
-                )
-            sizes = np.bincount(labels)
-            keep_label = int(np.argmax(sizes))
-            keep_face = labels[f[:, 0]] == keep_label
-            n_dropped_v = int(n - sizes[keep_label])
-            n_dropped_f = int(np.count_nonzero(~keep_face))
-            log.warning(
-                "%s: dropped %d of %d connected components (%d vertices, %d faces); "
-                "kept the largest (%d vertices)",
-                where,
-                n_comp - 1,
-                n_comp,
-                n_dropped_v,
-                n_dropped_f,
-                int(sizes[keep_label]),
-            )
-            v, f, _ = _compact(v, f[keep_face])
-            repairs.append(Repair("dropped_components", n_comp - 1,
-                                  n_vertices_change=-n_dropped_v, n_faces_change=-n_dropped_f))
-
-    if len(v) < min_vertices:
+def _keep_largest_component(
+    v: np.ndarray, f: np.ndarray, components: ComponentsPolicy, source: str | None,
+    where: str, repairs: list[Repair],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 5 with ``components`` "largest" or "refuse"; a drop is logged and recorded."""
+    n = len(v)
+    n_comp, labels = geometry.vertex_components(n, f)
+    if n_comp <= 1:
+        return v, f
+    if components == "refuse":
         raise MeshError(
-            source, f"has {len(v)} vertices, the spectrum needs at least {min_vertices}"
+            source,
+            f"has {n_comp} connected components (components='refuse'); "
+            "use components='largest' or 'all'",
         )
-    return Mesh(_readonly(v), _readonly(np.ascontiguousarray(f, dtype=np.int64)), source,
-                tuple(repairs))
+    sizes = np.bincount(labels)
+    keep_label = int(np.argmax(sizes))
+    keep_face = labels[f[:, 0]] == keep_label
+    n_dropped_v = int(n - sizes[keep_label])
+    n_dropped_f = int(np.count_nonzero(~keep_face))
+    log.warning(
+        "%s: dropped %d of %d connected components (%d vertices, %d faces); "
+        "kept the largest (%d vertices)",
+        where,
+        n_comp - 1,
+        n_comp,
+        n_dropped_v,
+        n_dropped_f,
+        int(sizes[keep_label]),
+    )
+    v, f, _ = _compact(v, f[keep_face])
+    repairs.append(Repair("dropped_components", n_comp - 1,
+                          n_vertices_change=-n_dropped_v, n_faces_change=-n_dropped_f))
+    return v, f
