@@ -1,4 +1,4 @@
-"""Tests of rmvm.mesh: the Mesh container, validation/repairs and file loading."""
+"""Tests of rmvm.mesh (the Mesh container, validation/repairs) and rmvm.mesh_io (file loading)."""
 
 from __future__ import annotations
 
