@@ -10,7 +10,7 @@ from rmvm._version import __version__
 from rmvm.batch import compute_spectra
 from rmvm.cache import SPECTRUM_VERSION, SpectrumCache, spectrum_key
 from rmvm.laplacian import implementation_version
-from rmvm.mesh import load_mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import SpectrumSettings
 
 

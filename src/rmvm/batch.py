@@ -15,7 +15,8 @@ from pathlib import Path
 
 from rmvm._errors import RMVMError
 from rmvm.cache import SpectrumCache, spectrum_key
-from rmvm.mesh import Mesh, load_mesh
+from rmvm.mesh import Mesh
+from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, resolve_settings
 
@@ -74,7 +75,7 @@ def compute_spectra(
     progress : bool
         Show a progress bar on standard error.
     components : {"largest", "refuse", "all"}
-        Passed to :func:`rmvm.mesh.load_mesh`.
+        Passed to :func:`rmvm.mesh_io.load_mesh`.
     mesh_hook : callable, optional
         Applied to each loaded mesh before its spectrum is computed (e.g. a seeded
         transformation, ``functools.partial(apply_transform, spec="noise:2")``); must be

@@ -1,7 +1,7 @@
 """Diagnosis of meshes as they are stored: what is wrong, what loading would repair.
 
-:func:`diagnose` reads a file with :func:`rmvm.mesh.read_mesh_arrays` (no repair), counts the
-usual defects of real meshes, then tries what the pipeline does — :func:`rmvm.mesh.load_mesh`
+:func:`diagnose` reads a file with :func:`rmvm.mesh_io.read_mesh_arrays` (no repair), counts the
+usual defects of real meshes, then tries what the pipeline does — :func:`rmvm.mesh_io.load_mesh`
 (the same arrays through :func:`rmvm.mesh.mesh_from_arrays`, with the ``min_vertices`` of a
 spectrum of ``n_eigs`` eigenpairs) and :func:`rmvm.spectrum.compute_spectrum` — and records
 whether that succeeds. It never raises for a bad mesh: an unreadable file gives a report with
@@ -10,7 +10,8 @@ whether that succeeds. It never raises for a bad mesh: an unreadable file gives 
 What is counted
 ---------------
 The counts follow the repair sequence of :func:`rmvm.mesh.mesh_from_arrays`, so that they say
-what loading would change:
+what loading would change; the degenerate and duplicate faces are found by the same function,
+:func:`rmvm.mesh.face_repairs` (which also works on arrays that loading refuses):
 
 ``n_invalid_faces``
     Faces with a vertex index outside ``[0, n_vertices)``; they make loading fail, and are
@@ -62,7 +63,9 @@ from scipy.sparse.csgraph import connected_components
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
-from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays, read_mesh_arrays
+from rmvm._text import plural
+from rmvm.mesh import Mesh, face_repairs, mesh_from_arrays
+from rmvm.mesh_io import read_mesh_arrays
 from rmvm.spectrum import compute_spectrum
 
 __all__ = ["MeshReport", "diagnose"]
@@ -112,7 +115,7 @@ class MeshReport:
     n_eigs : int
         ``p`` of the spectrum that was tried.
     loadable : bool
-        Whether :func:`rmvm.mesh.load_mesh` (with ``min_vertices = n_eigs + 2``) succeeds.
+        Whether :func:`rmvm.mesh_io.load_mesh` (with ``min_vertices = n_eigs + 2``) succeeds.
     load_error : str or None
         Its error message otherwise.
     loaded_vertices, loaded_faces : int or None
@@ -207,30 +210,30 @@ class MeshReport:
             return [f"unreadable: {reason[len(prefix):] if reason.startswith(prefix) else reason}"]
         out = []
         if self.n_nonfinite:
-            out.append(_count(self.n_nonfinite, "non-finite coordinate value") + " (NaN/inf)")
+            out.append(plural(self.n_nonfinite, "non-finite coordinate value") + " (NaN/inf)")
         if self.n_invalid_faces:
-            out.append(_count(self.n_invalid_faces, "face") + " with indices out of range")
+            out.append(plural(self.n_invalid_faces, "face") + " with indices out of range")
         if self.n_nonmanifold_edges:
-            out.append(_count(self.n_nonmanifold_edges, "non-manifold edge"))
+            out.append(plural(self.n_nonmanifold_edges, "non-manifold edge"))
         if self.n_nonmanifold_vertices:
-            out.append(_count(self.n_nonmanifold_vertices, "non-manifold vertex",
+            out.append(plural(self.n_nonmanifold_vertices, "non-manifold vertex",
                               "non-manifold vertices"))
         if self.n_boundary_edges:
-            out.append(f"{_count(self.n_boundary_loops, 'boundary loop')} "
-                       f"({_count(self.n_boundary_edges, 'boundary edge')})")
+            out.append(f"{plural(self.n_boundary_loops, 'boundary loop')} "
+                       f"({plural(self.n_boundary_edges, 'boundary edge')})")
         if self.n_components > 1:
             out.append(f"{self.n_components} connected components (largest: "
                        f"{self.largest_component_vertices} of "
                        f"{self.n_vertices - self.n_unreferenced_vertices} vertices)")
         if self.n_degenerate_faces:
-            out.append(_count(self.n_degenerate_faces, "degenerate face"))
+            out.append(plural(self.n_degenerate_faces, "degenerate face"))
         if self.n_duplicate_faces:
-            out.append(_count(self.n_duplicate_faces, "duplicate face"))
+            out.append(plural(self.n_duplicate_faces, "duplicate face"))
         if self.n_unreferenced_vertices:
-            out.append(_count(self.n_unreferenced_vertices, "unreferenced vertex",
+            out.append(plural(self.n_unreferenced_vertices, "unreferenced vertex",
                               "unreferenced vertices"))
         if self.n_duplicate_vertices:
-            out.append(_count(self.n_duplicate_vertices, "duplicate vertex",
+            out.append(plural(self.n_duplicate_vertices, "duplicate vertex",
                               "duplicate vertices"))
         return out
 
@@ -250,10 +253,6 @@ class MeshReport:
         d["problems"] = self.problems()
         d["repairs"] = self.repairs()
         return d
-
-
-def _count(n: int, word: str, plural: str | None = None) -> str:
-    return f"{n} {word}" if n == 1 else f"{n} {plural or word + 's'}"
 
 
 def diagnose(
@@ -389,20 +388,15 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     in_range = ((f >= 0) & (f < n)).all(axis=1)
     fv = f[in_range]
 
-    # -- face repairs, as mesh_from_arrays does them
-    repeated = (fv[:, 0] == fv[:, 1]) | (fv[:, 1] == fv[:, 2]) | (fv[:, 0] == fv[:, 2])
+    # -- face repairs: those of mesh_from_arrays, with their record
     with np.errstate(invalid="ignore", over="ignore"):
         areas = geometry.face_areas(v, fv)
-    measurable = np.isfinite(areas)
-    ok = ~repeated & measurable
-    mean_area = float(areas[ok].mean()) if ok.any() else 0.0
-    degenerate = repeated | (measurable & (areas <= DEGENERATE_AREA_RTOL * mean_area))
-    f1 = fv[~degenerate]
-    _, first = np.unique(np.sort(f1, axis=1), axis=0, return_index=True)
-    f2 = f1[np.sort(first)]
+    keep, face_fixes = face_repairs(fv, areas, keep_unmeasurable=True)
+    removed = {r.kind: r.count for r in face_fixes}
+    f2 = fv[keep]
     used = np.zeros(n, dtype=bool)
     used[f2.ravel()] = True
-    area2 = areas[~degenerate][np.sort(first)]
+    area2 = areas[keep]
 
     # -- edges
     if len(f2):
@@ -419,7 +413,7 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     # -- components of the referenced vertices
     n_components, largest = 0, 0
     if len(f2):
-        _, labels = connected_components(_graph(edges, n), directed=False)
+        _, labels = geometry.vertex_components(n, f2)
         sizes = np.bincount(labels[used])
         sizes = sizes[sizes > 0]
         n_components, largest = len(sizes), int(sizes.max())
@@ -432,8 +426,8 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
         "n_faces": int(m),
         "n_nonfinite": int(np.count_nonzero(~finite)),
         "n_invalid_faces": int(m - np.count_nonzero(in_range)),
-        "n_degenerate_faces": int(np.count_nonzero(degenerate)),
-        "n_duplicate_faces": int(len(f1) - len(first)),
+        "n_degenerate_faces": removed.get("degenerate_faces", 0),
+        "n_duplicate_faces": removed.get("duplicate_faces", 0),
         "n_unreferenced_vertices": int(n - np.count_nonzero(used)),
         "n_duplicate_vertices": int(n - n_unique),
         "n_edges": int(len(edges)),

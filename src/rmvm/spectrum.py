@@ -286,7 +286,7 @@ def compute_spectrum(
     Parameters
     ----------
     mesh : Mesh
-        A validated mesh (see :func:`rmvm.mesh.load_mesh`).
+        A validated mesh (see :func:`rmvm.mesh_io.load_mesh`).
     settings : SpectrumSettings, optional
         Operator, ``p``, operator parameters, normalisation, sample length; default
         ``SpectrumSettings()``.
