@@ -438,9 +438,15 @@ def posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray, shape (n_meshes, n_classes)
-        Rows sum to 1.
+        Rows sum to 1: ``exp(j - max j) / sum exp(j - max j)`` of each row's joint
+        ``j = scores + log_prior`` (the exponential of :func:`log_posteriors` up to the last
+        bits; mesh-as-query distances are computed from these values).
     """
-    return np.exp(log_posteriors(scores, log_prior))
+    joint = np.asarray(scores, dtype=np.float64) + log_prior
+    if joint.size == 0:
+        return joint
+    p = np.exp(joint - joint.max(axis=1, keepdims=True))
+    return p / p.sum(axis=1, keepdims=True)
 
 
 def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,

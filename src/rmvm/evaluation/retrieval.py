@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rmvm.classifier import posteriors
 from rmvm.evaluation.methods import Method
 
 if TYPE_CHECKING:
@@ -174,23 +175,15 @@ def posterior_distance(log_posteriors: np.ndarray,
 
 
 def _softmax_rows(log_posteriors: np.ndarray) -> np.ndarray:
-    """Each row as ``exp(s - max) / sum(exp(s - max))``, after checking the values.
-
-    Not :func:`rmvm.classifier.posteriors` (``exp(s - logsumexp(s))``) on purpose: the two
-    differ in the last bits, which breaks ties between distances differently and so changes
-    the retrieval measures (in 64 of 300 random trials with scores of the scale of real
-    log-densities).
-    """
+    """Each row's posteriors (:func:`rmvm.classifier.posteriors`), after checking the values."""
     s = np.asarray(log_posteriors, dtype=np.float64)
     if s.ndim != 2:
         raise ValueError(f"log_posteriors must be 2-D (n, n_classes), got shape {s.shape}")
     if np.isnan(s).any() or np.isposinf(s).any():
         raise ValueError("log_posteriors contain NaN or +inf")
-    top = s.max(axis=1, keepdims=True) if s.size else s
-    if s.size and not np.all(np.isfinite(top)):
+    if s.size and not np.all(np.isfinite(s.max(axis=1))):
         raise ValueError("a row of log_posteriors is -inf everywhere")
-    p = np.exp(s - top)
-    return p / p.sum(axis=1, keepdims=True)
+    return posteriors(s, np.zeros(s.shape[1]))
 
 
 def has_descriptors(method: Method) -> bool:
