@@ -15,7 +15,7 @@ from rmvm.evaluation.baselines import (
     wave_kernel_signature,
     wks_energies,
 )
-from rmvm.evaluation.methods import available_methods, make_method
+from rmvm.evaluation.registry import available_methods, make_method
 from rmvm.mesh import mesh_from_arrays
 from rmvm.spectrum import Spectrum, compute_spectrum
 

@@ -52,7 +52,7 @@ def test_protocol_rejects_degenerate_input(synthetic_spectra):
 
 
 def test_compare_uses_the_same_folds_and_test_sets_share_fits(synthetic_spectra):
-    from rmvm.evaluation.methods import make_method
+    from rmvm.evaluation.registry import make_method
     from rmvm.evaluation.protocol import compare, compare_test_sets
 
     spectra, labels = synthetic_spectra
@@ -73,7 +73,7 @@ def test_compare_uses_the_same_folds_and_test_sets_share_fits(synthetic_spectra)
 
 
 def test_cross_collection_split(synthetic_spectra):
-    from rmvm.evaluation.methods import make_method
+    from rmvm.evaluation.registry import make_method
     from rmvm.evaluation.protocol import evaluate_split
 
     spectra, labels = synthetic_spectra

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import logging
 import os
@@ -13,11 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rmvm.batch import BatchResult, compute_spectra
+from rmvm.batch import BatchResult
 from rmvm.cache import SpectrumCache, default_cache_dir
 from rmvm.classifier import RMVMClassifier
 from rmvm.datasets import Dataset, load_dataset
-from rmvm.evaluation.transforms import apply_transform, parse_transform
+from rmvm.evaluation.augment import augment_copies as library_augment_copies
+from rmvm.evaluation.errors import AugmentationError
+from rmvm.evaluation.testsets import compute_batch, failure_rows  # noqa: F401 (subcommands)
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
 from rmvm.model import COMPONENTS
@@ -177,6 +178,11 @@ def resolve_inputs(items: Sequence[str]) -> tuple[list[Path], list[str] | None]:
     return [Path(p) for p in items], None
 
 
+def spectrum_cache(args: argparse.Namespace) -> SpectrumCache | None:
+    """The cache of ``--cache`` (``None`` with ``--no-cache``)."""
+    return None if args.no_cache else SpectrumCache(args.cache)
+
+
 def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict, *,
                  mesh_hook=None, allow_empty: bool = False) -> BatchResult:
     """Spectra of ``paths`` with the cache, ``--jobs`` and ``--strict`` of ``args``.
@@ -184,13 +190,17 @@ def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict
     Failed meshes are named on standard error; with ``--strict`` any failure is fatal, and
     so is a batch where nothing succeeded (unless ``allow_empty``).
     """
-    cache = None if args.no_cache else SpectrumCache(args.cache)
-    batch = compute_spectra(
-        paths, laplacian=settings["laplacian"], n_eigs=settings["n_eigs"],
-        laplacian_params=settings["laplacian_params"], normalize=settings["normalize"],
-        cache=cache, progress=show_progress(args), mesh_hook=mesh_hook,
-        backend=backend_of(args),
-    )
+    batch = compute_batch(paths, settings, cache=spectrum_cache(args),
+                          progress=show_progress(args), mesh_hook=mesh_hook,
+                          backend=backend_of(args))
+    check_spectra(args, batch, paths, allow_empty)
+    return batch
+
+
+def check_spectra(args: argparse.Namespace, batch: BatchResult, paths: Sequence[Path],
+                  allow_empty: bool = False) -> None:
+    """Name the failed meshes of ``batch`` on standard error; raise for ``--strict`` or when
+    nothing succeeded (unless ``allow_empty``)."""
     if batch.failures:
         for i in sorted(batch.failures):
             sys.stderr.write(f"rmvm: failed: {batch.failures[i]}\n")
@@ -198,7 +208,6 @@ def load_spectra(args: argparse.Namespace, paths: Sequence[Path], settings: dict
             raise CommandError(f"{len(batch.failures)} of {len(paths)} meshes failed (--strict)")
     if not batch.ok and not allow_empty:
         raise CommandError("no mesh could be used")
-    return batch
 
 
 def confusion_table(classes: Sequence[str], confusion: np.ndarray) -> str:
@@ -208,10 +217,6 @@ def confusion_table(classes: Sequence[str], confusion: np.ndarray) -> str:
     for c, row in zip(classes, confusion, strict=True):
         lines.append(f"{c:>{width}}" + "".join(f"{v:>{width}d}" for v in row) + "\n")
     return "".join(lines)
-
-
-def failure_rows(batch: BatchResult, paths: Sequence[Path]) -> list[dict]:
-    return [{"path": str(paths[i]), "reason": msg} for i, msg in sorted(batch.failures.items())]
 
 
 def exit_code_for(batch: BatchResult) -> int:
@@ -263,40 +268,32 @@ def augment_args(p: argparse.ArgumentParser) -> None:
                    help="transformation of the --augment-copies (default partiality)")
 
 
+#: The usage error of ``--augment-copies`` without ``--eigen-model mixture``.
+AUGMENT_NEEDS_MIXTURE = "--augment-copies needs --eigen-model mixture"
+
+
+def augment_usage_error(exc: AugmentationError) -> UsageError:
+    """The usage error of an :class:`~rmvm.evaluation.errors.AugmentationError`."""
+    if exc.reason == "eigen_model":
+        return UsageError(AUGMENT_NEEDS_MIXTURE)
+    return UsageError(f"--augment: {exc}")
+
+
 def augment_copies(args: argparse.Namespace, dataset: Dataset, ok: Sequence[int]
                    ) -> dict[str, list[Spectrum]]:
     """``--augment-copies`` transformed copies of the usable meshes, by mesh path.
 
-    Copy ``c`` of mesh ``i`` is ``--augment`` at a strength drawn uniformly in 1..5 (seeded
-    by ``--seed``, 0 without one, one draw per copy and mesh) with transform seed
-    ``--seed + 1 + c`` (the test copies of ``--transform`` use ``--seed``); spectra go
-    through the cache.
+    :func:`rmvm.evaluation.augment.augment_copies` with ``--augment`` and ``--seed`` (0
+    without one); spectra go through :func:`load_spectra`.
     """
     if args.eigen_model != "mixture":
-        raise UsageError("--augment-copies needs --eigen-model mixture")
+        raise UsageError(AUGMENT_NEEDS_MIXTURE)
+    settings = settings_from_args(args)
     try:
-        parse_transform(f"{args.augment}:1")  # an unknown name fails before any work
-    except ValueError as exc:
-        raise UsageError(f"--augment: {exc}") from None
-    seed = int(getattr(args, "seed", 0))  # fit has no --seed: 0, as evaluate's default
-    n = len(dataset.paths)
-    levels = 5
-    draws = np.random.default_rng([seed, 7]).integers(
-        1, levels + 1, size=(max(args.augment_copies, 32), n))
-    copies: dict[str, list[Spectrum]] = {str(dataset.paths[i]): [] for i in ok}
-    ok_arr = np.asarray(ok, dtype=np.int64)
-    for c in range(args.augment_copies):
-        for k in range(1, levels + 1):
-            rows = ok_arr[draws[c, ok_arr] == k]
-            if rows.size == 0:
-                continue
-            hook = functools.partial(apply_transform, spec_or_name=f"{args.augment}:{k}",
-                                     seed=seed + 1 + c)
-            tb = load_spectra(args, [dataset.paths[i] for i in rows], settings_from_args(args),
-                              mesh_hook=hook, allow_empty=True)
-            for i, spectrum in zip(rows, tb.spectra, strict=True):
-                if spectrum is not None:
-                    copies[str(dataset.paths[i])].append(spectrum)
-    logging.getLogger("rmvm.cli").info("%d augmentation copies of %d meshes",
-                                       sum(map(len, copies.values())), len(copies))
-    return copies
+        return library_augment_copies(
+            dataset.paths, ok, n_copies=args.augment_copies, transform=args.augment,
+            seed=int(getattr(args, "seed", 0)),  # fit has no --seed: 0, as evaluate's default
+            compute=lambda paths, hook: load_spectra(args, paths, settings, mesh_hook=hook,
+                                                     allow_empty=True))
+    except AugmentationError as exc:
+        raise augment_usage_error(exc) from None

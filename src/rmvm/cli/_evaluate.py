@@ -4,26 +4,24 @@ from __future__ import annotations
 
 import argparse
 import functools
-import logging
 import tempfile
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from rmvm.batch import BatchResult
 from rmvm.cli._common import (
+    AUGMENT_NEEDS_MIXTURE,
     EXIT_ERROR,
     CommandError,
     UsageError,
     augment_args,
-    augment_copies,
+    augment_usage_error,
+    backend_of,
+    check_spectra,
     classifier_from_args,
     confusion_table,
     exit_code_for,
-    failure_rows,
-    load_spectra,
     model_args,
     out,
     out_json,
@@ -32,27 +30,16 @@ from rmvm.cli._common import (
     settings_from_args,
     show_progress,
     spectrum_args,
+    spectrum_cache,
 )
 from rmvm.datasets import Dataset, load_dataset
-from rmvm.evaluation.methods import Method, RMVMMethod, available_methods, make_method
-from rmvm.evaluation.protocol import EvaluationResult, compare_test_sets, evaluate_split
-from rmvm.evaluation.retrieval import (
-    cross_collection_retrieval,
-    has_descriptors,
-    mesh_as_query,
-)
-from rmvm.evaluation.transforms import apply_transform, parse_transform
-from rmvm.matching import point_map
-from rmvm.mesh import load_mesh
-from rmvm.model import embedding_of
+from rmvm.evaluation.augment import Augmentation
+from rmvm.evaluation.errors import AugmentationError
+from rmvm.evaluation.methods import Method, RMVMMethod
+from rmvm.evaluation.registry import available_methods, make_methods
+from rmvm.evaluation.run import CLEAN, EvaluationRun, run_cross_collection, run_evaluation
+from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS, write_run_report
 from rmvm.persistence import load_model, save_model
-from rmvm.spectrum import Spectrum
-
-logger = logging.getLogger(__name__)
-
-CLEAN = "clean"
-#: Default ``--correspondence-pairs`` of a report on a collection with ground truth.
-CORRESPONDENCE_PAIRS = 5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -105,48 +92,28 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     methods = methods_from_args(args)
     settings = settings_from_args(args)
+    common = _run_args(args, settings)
     if args.train or args.test:
         if not (args.train and args.test) or args.dataset:
             raise UsageError("cross-collection evaluation takes --train A --test B and no "
                              "DATASET")
         if args.transform:
             raise UsageError("--transform is not combined with --train/--test")
-        train_ds, test_ds = load_dataset(args.train), load_dataset(args.test)
-        train_b = load_spectra(args, train_ds.paths, settings)
-        test_b = load_spectra(args, test_ds.paths, settings)
-        train, train_labels = _usable(train_b, train_ds)
-        test, test_labels = _usable(test_b, test_ds)
-        results = {CLEAN: evaluate_split(train, train_labels, test, test_labels, methods)}
-        retrieval = {CLEAN: cross_collection_retrieval(results[CLEAN], methods, train,
-                                                       train_labels, test, test_labels)}
-        name = f"train {args.train} / test {args.test}"
-        batches = [train_b, test_b]
-        failures = failure_rows(train_b, train_ds.paths) + failure_rows(test_b, test_ds.paths)
-        primary = (train, train_labels, [train_ds.paths[i] for i in train_b.ok])
+        run = run_cross_collection(args.train, args.test, methods=methods, **common)
     else:
         if not args.dataset:
             raise UsageError("give a DATASET, or --train A --test B")
-        dataset = load_dataset(args.dataset)
-        batch = load_spectra(args, dataset.paths, settings)
-        results, retrieval, transformed = _kfold(args, methods, dataset, batch, args.folds)
-        name, batches = str(args.dataset), [batch, *(tb for _, tb in transformed)]
-        ok_paths = [dataset.paths[i] for i in batch.ok]
-        failures = failure_rows(batch, dataset.paths) + [
-            {**row, "transform": spec} for spec, tb in transformed
-            for row in failure_rows(tb, ok_paths)]
-        primary = (*_usable(batch, dataset), [dataset.paths[i] for i in batch.ok])
+        run = _kfold(args, methods, common, args.dataset, args.folds)
     seconds = time.perf_counter() - start
-    report_results(args, results, retrieval, batches, failures, seconds, name)
+    report_results(args, run, seconds)
     if args.report is not None:
-        curves = (_correspondence_curves(args, dataset.subset(batch.ok), primary[0])
-                  if not args.train else None)
-        _write_report(args, results, retrieval, name, *primary, curves=curves)
-    return max(exit_code_for(b) for b in batches)
-
-
-def _usable(batch: BatchResult, dataset: Dataset) -> tuple[list[Spectrum], list[str]]:
-    """Spectra and labels of the meshes that did not fail."""
-    return [batch.spectra[i] for i in batch.ok], [dataset.labels[i] for i in batch.ok]
+        path = write_run_report(run, args.report, classifier=classifier_from_args(args),
+                                correspondence_pairs=args.correspondence_pairs,
+                                protocol={"folds": args.folds, "repeats": args.repeats,
+                                          "seed": args.seed})
+        if not args.json:
+            out(f"report written to {path}\n")
+    return max(exit_code_for(b) for b in run.batches)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -160,13 +127,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
         dataset = load_dataset(manifest)
         if args.cache is None and not args.no_cache:
             args.cache = root / "cache"  # keep the demo self-contained
-        batch = load_spectra(args, dataset.paths, settings_from_args(args))
+        common = _run_args(args, settings_from_args(args))
         methods = methods_from_args(args)
-        results, retrieval, _ = _kfold(args, methods, dataset, batch, args.folds
-                                       or min(10, args.poses))
+        run = _kfold(args, methods, common, dataset, args.folds or min(10, args.poses),
+                     name="synthetic demo")
+        batch = run.batches[0]
         # The saved-model round trip: fit on everything, save, load, predict.
-        spectra = [batch.spectra[i] for i in batch.ok]
-        clf = classifier_from_args(args).fit(spectra, [dataset.labels[i] for i in batch.ok])
+        spectra = run.spectra
+        clf = classifier_from_args(args).fit(spectra, run.labels)
         reloaded = load_model(save_model(clf, root / "demo-model.rmvm"))
         agree = bool(np.array_equal(reloaded.predict(spectra), clf.predict(spectra)))
         if not args.json:
@@ -175,8 +143,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 f"{args.poses} poses, {min(sizes)}-{max(sizes)} vertices, not in "
                 "correspondence\n")
             out(f"model saved and reloaded: predictions {'identical' if agree else 'DIFFER'}\n")
-        report_results(args, results, retrieval, [batch], failure_rows(batch, dataset.paths),
-                       time.perf_counter() - start, "synthetic demo",
+        report_results(args, run, time.perf_counter() - start,
                        extra={"reload_identical": agree})
         if args.keep is not None and not args.json:
             out(f"collection, cache and model kept in {args.keep}\n")
@@ -195,100 +162,58 @@ def methods_from_args(args: argparse.Namespace) -> dict[str, Method]:
         if not names:
             raise CommandError("--methods is empty")
     try:
-        methods = {n: make_method(n, **{k: v for k, v in params.items() if k != "components"})
-                   for n in dict.fromkeys(names)}
+        return make_methods(names, **params)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    for m in methods.values():
-        if isinstance(m, RMVMMethod):
-            m.scores = getattr(args, "scores", "density")
-    return methods
 
 
-def transform_specs(items: Sequence[str]) -> list[str]:
-    """``["noise:1-3,partiality:2"]`` -> ``["noise:1", "noise:2", "noise:3", "partiality:2"]``."""
-    specs: list[str] = []
-    for item in items:
-        for part in filter(None, (s.strip() for s in item.split(","))):
-            name, _, level = part.partition(":")
-            lo, dash, hi = level.partition("-")
-            levels = range(int(lo), int(hi) + 1) if dash and lo.isdigit() and hi.isdigit() \
-                else [None]
-            for k in levels:
-                spec = part if k is None else f"{name}:{k}"
-                try:
-                    key, strength = parse_transform(spec)
-                except ValueError as exc:
-                    raise CommandError(str(exc)) from None
-                specs.append(f"{key}:{strength}")
-    return list(dict.fromkeys(specs))
+def _run_args(args: argparse.Namespace, settings: dict) -> dict:
+    """The keywords of :func:`rmvm.evaluation.run_evaluation` that every run shares: the
+    spectra as :func:`~rmvm.cli._common.load_spectra` computes them, ``--scores``."""
+    return {"settings": settings, "cache": spectrum_cache(args), "backend": backend_of(args),
+            "progress": show_progress(args), "scores": getattr(args, "scores", "density"),
+            "check": functools.partial(check_spectra, args)}
 
 
-def _kfold(args: argparse.Namespace, methods: dict[str, Method], dataset: Dataset,
-           batch: BatchResult, folds: int
-           ) -> tuple[dict[str, dict[str, EvaluationResult]], dict[str, dict[str, dict]],
-                      list[tuple[str, BatchResult]]]:
-    """Results, mesh-as-query retrieval, and the batch of each transformed test set."""
-    ok = batch.ok
-    spectra = [batch.spectra[i] for i in ok]
-    labels = [dataset.labels[i] for i in ok]
-    if getattr(args, "augment_copies", 0) > 0:
-        copies = augment_copies(args, dataset, ok)
-        for m in methods.values():
-            if isinstance(m, RMVMMethod):
-                m.augment = copies
-    test_sets: dict[str, list[Spectrum | None]] = {CLEAN: spectra}
-    transformed: list[tuple[str, BatchResult]] = []
-    for spec in transform_specs(args.transform):
-        hook = functools.partial(apply_transform, spec_or_name=spec, seed=args.seed)
-        tb = load_spectra(args, [dataset.paths[i] for i in ok], settings_from_args(args),
-                          mesh_hook=hook, allow_empty=True)
-        test_sets[spec] = tb.spectra
-        transformed.append((spec, tb))
+def _kfold(args: argparse.Namespace, methods: dict[str, Method], common: dict,
+           dataset: Dataset | str, folds: int, name: str | None = None) -> EvaluationRun:
+    """The k-fold run of ``evaluate DATASET`` and ``demo``; augmentation errors as
+    ``--augment`` usage errors."""
+    n_copies = getattr(args, "augment_copies", 0)
+    augment = Augmentation(n_copies, args.augment) if n_copies > 0 else None
+    if augment is not None and args.eigen_model != "mixture" and not any(
+            isinstance(m, RMVMMethod) for m in methods.values()):
+        raise UsageError(AUGMENT_NEEDS_MIXTURE)  # no RMVM method for the library to check
     try:
-        results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
-                                    n_repeats=args.repeats, seed=args.seed,
-                                    progress=show_progress(args),
-                                    train_per_class=args.train_per_class)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
-    if args.train_per_class is not None:  # training meshes are never tested: no mesh-as-query
-        return results, {t: {} for t in results}, transformed
-    fitted = {m: method.clone().fit(spectra, labels) for m, method in methods.items()
-              if has_descriptors(method)}  # one fit per descriptor method for all test sets
-    retrieval = {
-        t: {m: mesh_as_query(methods[m], res, results[CLEAN][m], spectra, test_sets[t], labels,
-                             fitted=fitted.get(m))
-            for m, res in by_method.items()}
-        for t, by_method in results.items()}
-    return results, retrieval, transformed
+        return run_evaluation(dataset, methods=methods, transforms=args.transform,
+                              folds=folds, repeats=args.repeats, seed=args.seed,
+                              train_per_class=args.train_per_class, augment=augment,
+                              name=name, **common)
+    except AugmentationError as exc:
+        raise augment_usage_error(exc) from None
 
 
 # -- output -------------------------------------------------------------------------------
-def report_results(args: argparse.Namespace, results: dict[str, dict[str, EvaluationResult]],
-                   retrieval: dict[str, dict[str, dict]], batches: Sequence[BatchResult],
-                   failures: list[dict], seconds: float, name: str,
+def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
                    extra: dict | None = None) -> None:
     """Print the results table (or JSON): one row per test set and method."""
-    rows = []
-    for t, by_method in results.items():
-        for m, res in by_method.items():
-            rows.append({"test_set": t, **res.to_dict(), "retrieval": retrieval[t].get(m, {})})
+    rows = run.rows()
+    name = run.name
     first = rows[0]
-    n_meshes = sum(len(b.ok) for b in batches)
+    n_meshes = run.n_meshes
     summary = {
         "dataset": name, "map": first["map"], "map_std": first["map_std"],
         "accuracy": first["accuracy"], "accuracy_std": first["accuracy_std"],
         "confusion": first["confusion"], "classes": first["classes"],
         "results": rows, "wall_seconds": seconds, "n_meshes": n_meshes,
-        "n_cached": sum(b.n_cached for b in batches),
+        "n_cached": run.n_cached,
         "protocol": {"n_folds": first["n_folds"], "n_repeats": first["n_repeats"],
                      "seed": first["seed"],
                      "train_per_class": getattr(args, "train_per_class", None)},
         "settings": {"laplacian": args.laplacian, "n_eigs": args.n_eigs,
                      "matching": args.matching, "n_samples": args.n_samples,
                      "components": args.components},
-        "failures": failures, **(extra or {}),
+        "failures": run.failures, **(extra or {}),
     }
     if args.json:
         out_json(summary)
@@ -315,93 +240,3 @@ def report_results(args: argparse.Namespace, results: dict[str, dict[str, Evalua
     out(f"wall time: {seconds:.1f} s (fit {fit_s:.1f} s, score {score_s:.1f} s, "
         f"{summary['n_cached']} spectra from cache)\n")
 
-
-def _write_report(args: argparse.Namespace, results: dict[str, dict[str, EvaluationResult]],
-                  retrieval: dict[str, dict[str, dict]], name: str, spectra: list[Spectrum],
-                  labels: list[str], paths: list[Path], curves: list | None = None) -> None:
-    from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
-
-    summaries, records = [], []
-    for t, by_method in results.items():
-        for m, res in by_method.items():
-            shown = m if t == CLEAN else f"{m} [{t}]"
-            summaries.append(MethodSummary.from_result(res, method=shown,
-                                                       retrieval=retrieval[t].get(m)))
-            if t == CLEAN:
-                records.extend(QueryRecord.from_outcomes(shown, res.queries))
-    density, corr = _examples(args, spectra, labels, paths)
-    settings = {"dataset": name, "laplacian": args.laplacian, "n_eigs": args.n_eigs,
-                "matching": args.matching, "n_samples": args.n_samples,
-                "folds": args.folds, "repeats": args.repeats, "seed": args.seed,
-                "methods": list(next(iter(results.values()))),
-                "transforms": [t for t in results if t != CLEAN]}
-    path = write_report(args.report, summaries, records, title=f"rmvm evaluation: {name}",
-                        settings=settings, density=density, correspondence=corr,
-                        correspondence_curves=curves)
-    if not args.json:
-        out(f"report written to {path}\n")
-
-
-def _correspondence_curves(args: argparse.Namespace, dataset: Dataset,
-                           spectra: list[Spectrum]) -> list | None:
-    """The report's correspondence curves, when every mesh has a ground-truth file.
-
-    The classifier's matching strategy on ``--correspondence-pairs`` seeded same-class
-    pairs: its own pairs, and the full-resolution map at its rotation (``+dense``), both on
-    the same query vertices (:data:`rmvm.evaluation.correspondence.DENSE_POINTS`); the
-    ``exact`` strategy's own pairs are already at full resolution (and take minutes per
-    pair), so it gets no second run.
-    """
-    from rmvm.evaluation.correspondence import evaluate_correspondence, has_ground_truth
-
-    if args.correspondence_pairs <= 0 or not has_ground_truth(dataset.paths):
-        return None
-    clf = classifier_from_args(args)
-    matcher = clf.matcher()
-    spectra = [s.truncated(clf.n_eigs) for s in spectra]
-    t0 = time.perf_counter()
-    curves = [evaluate_correspondence(dataset, matcher, n_pairs=args.correspondence_pairs,
-                                      seed=args.seed, n_eigs=clf.n_eigs, spectra=spectra,
-                                      references=("random",), dense=dense)
-              for dense in ((False,) if matcher.full_resolution else (False, True))]
-    logger.info("correspondence curves: %d pairs in %.1f s", len(curves[0].pairs),
-                time.perf_counter() - t0)
-    return curves
-
-
-def _examples(args: argparse.Namespace, spectra: list[Spectrum], labels: list[str],
-              paths: list[Path]):
-    """The report's two illustrations, from the first class of the collection.
-
-    Density: that class's model fitted on all its meshes (the paper's Fig. 2).
-    Correspondence: its first two meshes; the second is aligned to the first by the
-    classifier's matching strategy, and every vertex of it takes the value of its nearest
-    neighbour in the aligned spectral embedding (the pointwise map that the recovered
-    rotation induces; the paper's Fig. 1).
-    """
-    from rmvm.evaluation.report import CorrespondenceExample, DensityExample
-
-    first = sorted(set(labels))[0]
-    members = [i for i, lab in enumerate(labels) if lab == first]
-    clf = classifier_from_args(args)
-    clf.set_params(components="both").fit([spectra[i] for i in members], [first] * len(members))
-    model = clf.models_[0]
-    density = DensityExample(
-        label=first, gamma_shape=model.gamma.shape, gamma_scale=model.gamma.scale,
-        train_distances=model.train_distances, mu=model.eigen.mu, sigma=model.eigen.sigma,
-        train_eigenvalues=np.stack([spectra[i].eigenvalues[: clf.n_eigs] for i in members]))
-    if len(members) < 2:
-        return density, None
-    a, b = (spectra[i].truncated(clf.n_eigs) for i in members[:2])
-    mesh_a, mesh_b = (load_mesh(paths[i]) for i in members[:2])
-    matcher = clf.matcher()
-    rot = matcher.match(matcher.view(embedding_of(b)), matcher.view(embedding_of(a))).rotation
-    nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
-    k = min(1, clf.n_eigs - 1)
-    corr = CorrespondenceExample(
-        vertices_a=mesh_a.vertices, faces_a=mesh_a.faces, values_a=a.eigenvectors[:, k],
-        vertices_b=mesh_b.vertices, faces_b=mesh_b.faces,
-        values_b=a.eigenvectors[nearest, k],
-        title=f"eigenvector {k + 1} of {Path(paths[members[0]]).name} and its transfer to "
-              f"{Path(paths[members[1]]).name} through the {matcher.name} matching")
-    return density, corr

@@ -57,9 +57,8 @@ With 20 eigenpairs more than 16 heat times add nothing (HKS is smooth in ``log t
 WKS keeps the paper's 100 energies, which its ``sigma = 7 delta`` rule needs (with fewer
 energies the band gets wide and the margins eat the range: 32 energies lose 4-30 points).
 
-Importing this module registers ``shapedna``, ``hks`` and ``wks`` in
-:data:`rmvm.evaluation.methods.METHODS`; the factories take the RMVM classifier's keyword
-parameters and use only ``n_eigs``.
+:data:`rmvm.evaluation.registry.METHODS` names them ``shapedna``, ``hks`` and ``wks``; its
+factories take the RMVM classifier's keyword parameters and use only ``n_eigs``.
 """
 
 from __future__ import annotations
@@ -71,7 +70,7 @@ from scipy.spatial.distance import cdist
 from sklearn.exceptions import NotFittedError
 from threadpoolctl import threadpool_limits
 
-from rmvm.evaluation.methods import METHODS, Method
+from rmvm.evaluation.methods import Method
 from rmvm.spectrum import Spectrum, first_eigenpairs
 
 __all__ = [
@@ -602,12 +601,3 @@ class WKSDescriptor(_PooledSignature):
     def _signature(self, spectrum: Spectrum) -> np.ndarray:
         return wave_kernel_signature(spectrum, self.energies_, self.sigma_)
 
-
-def _n_eigs(kw: dict) -> int:
-    value = kw.get("n_eigs")
-    return 20 if value is None else int(value)
-
-
-METHODS["shapedna"] = lambda **kw: ShapeDNA(n_eigs=_n_eigs(kw))
-METHODS["hks"] = lambda **kw: HKSDescriptor(n_eigs=_n_eigs(kw))
-METHODS["wks"] = lambda **kw: WKSDescriptor(n_eigs=_n_eigs(kw))

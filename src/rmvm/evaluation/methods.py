@@ -6,14 +6,15 @@ higher meaning more likely, comparable across classes (a log-posterior up to a c
 or a negative distance). Methods built on a global descriptor also expose
 ``descriptors(spectra)`` and ``descriptor_distance`` for mesh-as-query retrieval.
 
-Adding a method: subclass :class:`Method` in a module of its own and register a factory in
-:data:`METHODS` (``rmvm.evaluation.baselines`` registers the baselines).
+Adding a method: subclass :class:`Method` in a module of its own (importing only
+:class:`Method` from here) and add a factory to :data:`rmvm.evaluation.registry.METHODS`,
+which imports the built-in method modules.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -129,31 +130,3 @@ def augmented_fit_params(augment: Mapping[str, Sequence[Spectrum]] | None,
         return {}
     return {"extra_X": [c for c, _ in pairs], "extra_y": [lab for _, lab in pairs]}
 
-
-#: Method name -> factory taking RMVM classifier parameters (baselines ignore those they
-#: do not use, except ``n_eigs``).
-METHODS: dict[str, Callable[..., Method]] = {
-    "rmvm": lambda **kw: RMVMMethod(**{**kw, "components": "both"}),
-    "rmvm-eigenvalues": lambda **kw: RMVMMethod(**{**kw, "components": "eigenvalues"}),
-    "rmvm-eigenvectors": lambda **kw: RMVMMethod(**{**kw, "components": "eigenvectors"}),
-}
-
-
-def make_method(name: str, **params: object) -> Method:
-    """Instantiate a registered method; ``ValueError`` lists the names for an unknown one."""
-    _load_plugins()
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; choose from {', '.join(sorted(METHODS))}")
-    return METHODS[name](**params)
-
-
-def available_methods() -> list[str]:
-    """Registered method names."""
-    _load_plugins()
-    return sorted(METHODS)
-
-
-def _load_plugins() -> None:
-    """Import the modules that register further methods (they import this module, so the
-    import happens on first use rather than at import time)."""
-    import rmvm.evaluation.baselines  # noqa: F401

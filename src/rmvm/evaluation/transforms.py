@@ -42,7 +42,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import scipy.sparse as sp
@@ -72,6 +72,7 @@ __all__ = [
     "sampling",
     "scale",
     "topology",
+    "transform_specs",
 ]
 
 log = logging.getLogger("rmvm.evaluation.transforms")
@@ -728,6 +729,39 @@ def parse_transform(spec: str) -> tuple[str, int]:
         raise ValueError(f"strength in transform spec {spec!r} must be an integer "
                          f"1..{MAX_STRENGTH}, got {level.strip()!r}") from None
     return key, _check_strength(key, strength)
+
+
+def transform_specs(items: Iterable[str]) -> list[str]:
+    """Expand transform specs with strength ranges into canonical ``"name:strength"`` specs.
+
+    Parameters
+    ----------
+    items : iterable of str
+        Each a comma-separated list of specs (:func:`parse_transform`), where a strength
+        may be a range ``lo-hi``: ``["noise:1-3,partiality:2"]``.
+
+    Returns
+    -------
+    list of str
+        ``["noise:1", "noise:2", "noise:3", "partiality:2"]``: canonical names, first
+        occurrence order, no duplicates.
+
+    Raises
+    ------
+    ValueError
+        For a spec :func:`parse_transform` refuses.
+    """
+    specs: list[str] = []
+    for item in items:
+        for part in filter(None, (s.strip() for s in item.split(","))):
+            name, _, level = part.partition(":")
+            lo, dash, hi = level.partition("-")
+            levels = range(int(lo), int(hi) + 1) if dash and lo.isdigit() and hi.isdigit() \
+                else [None]
+            for k in levels:
+                key, strength = parse_transform(part if k is None else f"{name}:{k}")
+                specs.append(f"{key}:{strength}")
+    return list(dict.fromkeys(specs))
 
 
 def apply_transform(

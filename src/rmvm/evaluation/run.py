@@ -1,0 +1,339 @@
+"""What ``rmvm evaluate`` does, as one library call.
+
+:func:`run_evaluation` runs the k-fold (or few-shot) protocol of
+:mod:`rmvm.evaluation.protocol` on one collection: the clean spectra, the augmentation
+copies of the training meshes (:mod:`rmvm.evaluation.augment`), the transformed test sets
+(:mod:`rmvm.evaluation.testsets`), every method on the same folds, and the mesh-as-query
+retrieval (:mod:`rmvm.evaluation.retrieval`). :func:`run_cross_collection` trains on one
+collection and tests on another. Both return an :class:`EvaluationRun`;
+:func:`rmvm.evaluation.run_report.write_run_report` turns one into the report.
+
+Errors the caller can act on are :class:`~rmvm.evaluation.errors.EvaluationError` (a
+``ValueError``); a ``check`` callable (:data:`rmvm.evaluation.testsets.BatchCheck`)
+decides what a failed mesh does (default: a logged warning, fatal with ``strict``).
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from rmvm.batch import BatchResult
+from rmvm.cache import SpectrumCache
+from rmvm.classifier import RMVMClassifier
+from rmvm.datasets import Dataset, load_dataset
+from rmvm.evaluation.augment import Augmentation, augment_copies
+from rmvm.evaluation.errors import AugmentationError, EvaluationError
+from rmvm.evaluation.methods import Method, RMVMMethod
+from rmvm.evaluation.protocol import EvaluationResult, compare_test_sets, evaluate_split
+from rmvm.evaluation.registry import make_methods
+from rmvm.evaluation.retrieval import cross_collection_retrieval, has_descriptors, mesh_as_query
+from rmvm.evaluation.testsets import (
+    BatchCheck,
+    check_batch,
+    compute_batch,
+    failure_rows,
+    transformed_test_sets,
+)
+from rmvm.evaluation.transforms import transform_specs
+from rmvm.parallel import Backend
+from rmvm.spectrum import Spectrum, spectrum_settings
+
+__all__ = ["CLEAN", "EvaluationRun", "run_cross_collection", "run_evaluation"]
+
+#: Name of the untransformed test set.
+CLEAN = "clean"
+
+
+@dataclass
+class EvaluationRun:
+    """Everything one evaluation produced.
+
+    Attributes
+    ----------
+    name : str
+        What was evaluated (the dataset, or ``"train A / test B"``).
+    results : dict of str to dict of str to EvaluationResult
+        ``results[test_set][method]``; :data:`CLEAN` first, then the transformed test sets.
+    retrieval : dict of str to dict of str to dict
+        Mesh-as-query measures (``nn``, ``ft``, ``st``, ``dcg``, ``map``) by test set and
+        method; empty dicts in the few-shot protocol (training meshes are never tested).
+    batches : list of BatchResult
+        The spectra computed: the collection (cross-collection: training, then test), then
+        each transformed test set; augmentation copies are not included.
+    failures : list of dict
+        ``{"path", "reason"}`` of every failed mesh (``"transform"`` added for a
+        transformed copy).
+    wall_seconds : float
+    spectra, labels, paths : lists
+        The usable meshes the methods were trained on (cross-collection: the training
+        collection's): what the report's examples are drawn from.
+    dataset : Dataset or None
+        The usable meshes of the collection (for correspondence curves); ``None`` for a
+        cross-collection run.
+    folds, repeats, seed, train_per_class
+        The protocol as asked (``None`` for a cross-collection run).
+    """
+
+    name: str
+    results: dict[str, dict[str, EvaluationResult]]
+    retrieval: dict[str, dict[str, dict]]
+    batches: list[BatchResult]
+    failures: list[dict]
+    wall_seconds: float
+    spectra: list[Spectrum]
+    labels: list[str]
+    paths: list[Path]
+    dataset: Dataset | None = None
+    folds: int | None = None
+    repeats: int | None = None
+    seed: int | None = None
+    train_per_class: int | None = None
+
+    @property
+    def test_sets(self) -> list[str]:
+        """Names of the test sets, :data:`CLEAN` first."""
+        return list(self.results)
+
+    @property
+    def methods(self) -> list[str]:
+        """Names of the methods, in the order they were given."""
+        return list(next(iter(self.results.values())))
+
+    @property
+    def n_meshes(self) -> int:
+        """Spectra that could be used, over all batches."""
+        return sum(len(b.ok) for b in self.batches)
+
+    @property
+    def n_cached(self) -> int:
+        """Spectra read from the cache, over all batches."""
+        return sum(b.n_cached for b in self.batches)
+
+    def rows(self) -> list[dict]:
+        """One JSON-ready row per test set and method: :meth:`EvaluationResult.to_dict` with
+        ``test_set`` and ``retrieval`` added."""
+        return [{"test_set": t, **res.to_dict(), "retrieval": self.retrieval[t].get(m, {})}
+                for t, by_method in self.results.items() for m, res in by_method.items()]
+
+
+def run_evaluation(
+    dataset: Dataset | str | Path,
+    *,
+    methods: Mapping[str, Method] | Iterable[str] = ("rmvm",),
+    params: Mapping[str, object] | None = None,
+    transforms: Iterable[str] = (),
+    folds: int = 10,
+    repeats: int = 1,
+    seed: int = 0,
+    train_per_class: int | None = None,
+    augment: Augmentation | None = None,
+    scores: str | None = None,
+    settings: dict | None = None,
+    cache: SpectrumCache | None = None,
+    backend: Backend | None = None,
+    progress: bool = False,
+    strict: bool = False,
+    check: BatchCheck | None = None,
+    name: str | None = None,
+) -> EvaluationRun:
+    """Evaluate methods on one collection with the paper's protocol (``rmvm evaluate``).
+
+    Parameters
+    ----------
+    dataset : Dataset, or path of a manifest or class folder
+    methods : mapping of str to Method, or iterable of str
+        Unfitted methods by display name (copied, never changed), or registered names
+        (:func:`rmvm.evaluation.registry.make_methods` with ``params``).
+    params : mapping, optional
+        :class:`~rmvm.classifier.RMVMClassifier` parameters of methods given by name.
+    transforms : iterable of str
+        Transformed test sets besides the clean one, as
+        :func:`rmvm.evaluation.transforms.transform_specs` reads them (``"noise:1-3"``);
+        each copy is made with transform seed ``seed``. Training stays on clean meshes.
+    folds, repeats, seed, train_per_class
+        The protocol (:func:`rmvm.evaluation.protocol.compare_test_sets`).
+    augment : Augmentation, optional
+        Copies of every training mesh for the RMVM methods (they need
+        ``eigen_model="mixture"``), drawn with ``seed``.
+    scores : {"density", "posterior"}, optional
+        What the RMVM methods rank by (default: as the methods have it).
+    settings : dict, optional
+        Spectrum settings (:func:`rmvm.spectrum.spectrum_settings`; default: its defaults).
+    cache, backend, progress
+        For the spectra (:func:`rmvm.evaluation.testsets.compute_batch`).
+    strict : bool
+        Any failed mesh is fatal (with the default ``check``).
+    check : callable, optional
+        ``check(batch, paths, allow_empty)`` after every batch of spectra (default:
+        :func:`rmvm.evaluation.testsets.check_batch` with ``strict``).
+    name : str, optional
+        Default: ``str(dataset)`` for a path, the dataset's root for a :class:`Dataset`.
+
+    Returns
+    -------
+    EvaluationRun
+
+    Raises
+    ------
+    EvaluationError
+        A bad transform spec, a collection the protocol cannot split, a failed mesh under
+        ``strict``, no usable mesh. :class:`~rmvm.evaluation.errors.AugmentationError` for
+        augmentation copies with an RMVM method that is not ``eigen_model="mixture"`` or an
+        unknown ``augment.transform``.
+    """
+    start = time.perf_counter()
+    ds = _as_dataset(dataset)
+    load = _loader(settings, cache, backend, progress, check, strict)
+    methods = _prepared(methods, params, scores)
+    batch = load(ds.paths, None, False)
+    ok = batch.ok
+    spectra = [batch.spectra[i] for i in ok]
+    labels = [ds.labels[i] for i in ok]
+    ok_paths = [ds.paths[i] for i in ok]
+    if augment is not None and augment.n_copies > 0:
+        if any(_eigen_model(m) != "mixture" for m in methods.values()
+               if isinstance(m, RMVMMethod)):
+            raise AugmentationError("augmentation copies need eigen_model='mixture'",
+                                    reason="eigen_model")
+        copies = augment_copies(ds.paths, ok, n_copies=augment.n_copies,
+                                transform=augment.transform, seed=seed,
+                                compute=lambda paths, hook: load(paths, hook, True))
+        for m in methods.values():
+            if isinstance(m, RMVMMethod):
+                m.augment = copies
+    try:
+        specs = transform_specs(transforms)
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from None
+    transformed = transformed_test_sets(ok_paths, specs, seed=seed,
+                                        compute=lambda paths, hook: load(paths, hook, True))
+    test_sets: dict[str, list[Spectrum | None]] = {CLEAN: spectra}
+    test_sets.update((spec, tb.spectra) for spec, tb in transformed)
+    try:
+        results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
+                                    n_repeats=repeats, seed=seed, progress=progress,
+                                    train_per_class=train_per_class)
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from None
+    if train_per_class is not None:  # training meshes are never tested: no mesh-as-query
+        retrieval: dict[str, dict[str, dict]] = {t: {} for t in results}
+    else:
+        fitted = {m: method.clone().fit(spectra, labels) for m, method in methods.items()
+                  if has_descriptors(method)}  # one fit per descriptor method for all sets
+        retrieval = {
+            t: {m: mesh_as_query(methods[m], res, results[CLEAN][m], spectra, test_sets[t],
+                                 labels, fitted=fitted.get(m))
+                for m, res in by_method.items()}
+            for t, by_method in results.items()}
+    failures = failure_rows(batch, ds.paths) + [
+        {**row, "transform": spec} for spec, tb in transformed
+        for row in failure_rows(tb, ok_paths)]
+    return EvaluationRun(
+        name=name if name is not None else _name(dataset), results=results,
+        retrieval=retrieval, batches=[batch, *(tb for _, tb in transformed)],
+        failures=failures, wall_seconds=time.perf_counter() - start, spectra=spectra,
+        labels=labels, paths=ok_paths, dataset=ds.subset(ok), folds=folds, repeats=repeats,
+        seed=seed, train_per_class=train_per_class)
+
+
+def run_cross_collection(
+    train: Dataset | str | Path,
+    test: Dataset | str | Path,
+    *,
+    methods: Mapping[str, Method] | Iterable[str] = ("rmvm",),
+    params: Mapping[str, object] | None = None,
+    scores: str | None = None,
+    settings: dict | None = None,
+    cache: SpectrumCache | None = None,
+    backend: Backend | None = None,
+    progress: bool = False,
+    strict: bool = False,
+    check: BatchCheck | None = None,
+    name: str | None = None,
+) -> EvaluationRun:
+    """Train on one collection, test on another (``rmvm evaluate --train A --test B``).
+
+    Parameters are those of :func:`run_evaluation`; every class model of ``train`` ranks
+    all meshes of ``test`` (:func:`rmvm.evaluation.protocol.evaluate_split`) and each test
+    mesh queries the training meshes
+    (:func:`rmvm.evaluation.retrieval.cross_collection_retrieval`).
+
+    Returns
+    -------
+    EvaluationRun
+        One test set, :data:`CLEAN`; ``spectra``/``labels``/``paths`` are the training
+        collection's usable meshes, ``dataset`` is ``None``.
+
+    Raises
+    ------
+    ValueError
+        Test labels that the training collection lacks.
+    EvaluationError
+        A failed mesh under ``strict``, a collection without a usable mesh.
+    """
+    start = time.perf_counter()
+    train_ds, test_ds = _as_dataset(train), _as_dataset(test)
+    load = _loader(settings, cache, backend, progress, check, strict)
+    methods = _prepared(methods, params, scores)
+    train_b = load(train_ds.paths, None, False)
+    test_b = load(test_ds.paths, None, False)
+    train_x, train_y = _usable(train_b, train_ds)
+    test_x, test_y = _usable(test_b, test_ds)
+    results = {CLEAN: evaluate_split(train_x, train_y, test_x, test_y, methods)}
+    retrieval = {CLEAN: cross_collection_retrieval(results[CLEAN], methods, train_x, train_y,
+                                                   test_x, test_y)}
+    return EvaluationRun(
+        name=name if name is not None else f"train {_name(train)} / test {_name(test)}",
+        results=results, retrieval=retrieval, batches=[train_b, test_b],
+        failures=failure_rows(train_b, train_ds.paths) + failure_rows(test_b, test_ds.paths),
+        wall_seconds=time.perf_counter() - start, spectra=train_x, labels=train_y,
+        paths=[train_ds.paths[i] for i in train_b.ok])
+
+
+def _as_dataset(dataset: Dataset | str | Path) -> Dataset:
+    return dataset if isinstance(dataset, Dataset) else load_dataset(dataset)
+
+
+def _name(dataset: Dataset | str | Path) -> str:
+    return str(dataset.root if isinstance(dataset, Dataset) else dataset)
+
+
+def _usable(batch: BatchResult, dataset: Dataset) -> tuple[list[Spectrum], list[str]]:
+    """Spectra and labels of the meshes that did not fail."""
+    return [batch.spectra[i] for i in batch.ok], [dataset.labels[i] for i in batch.ok]
+
+
+def _loader(settings: dict | None, cache: SpectrumCache | None, backend: Backend | None,
+            progress: bool, check: BatchCheck | None, strict: bool):
+    """``load(paths, mesh_hook, allow_empty) -> BatchResult``: spectra, then ``check``."""
+    settings = spectrum_settings() if settings is None else settings
+    check = functools.partial(check_batch, strict=strict) if check is None else check
+
+    def load(paths: Sequence[Path], mesh_hook, allow_empty: bool) -> BatchResult:
+        batch = compute_batch(paths, settings, cache=cache, backend=backend,
+                              progress=progress, mesh_hook=mesh_hook)
+        check(batch, paths, allow_empty)
+        return batch
+
+    return load
+
+
+def _prepared(methods: Mapping[str, Method] | Iterable[str],
+              params: Mapping[str, object] | None, scores: str | None) -> dict[str, Method]:
+    """Fresh copies of the methods (made from names with ``params``), with ``scores``."""
+    if isinstance(methods, Mapping):
+        made = {n: m.clone() for n, m in methods.items()}
+    else:
+        made = make_methods(methods, **dict(params or {}))
+    if scores is not None:
+        made = {n: RMVMMethod(**{**m.get_params(), "scores": scores})
+                if isinstance(m, RMVMMethod) else m for n, m in made.items()}
+    return made
+
+
+def _eigen_model(method: RMVMMethod) -> str:
+    return str(RMVMClassifier(**method.params).get_params()["eigen_model"])

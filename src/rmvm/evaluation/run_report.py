@@ -1,0 +1,157 @@
+"""The report of an :class:`~rmvm.evaluation.run.EvaluationRun` (``rmvm evaluate --report``).
+
+:func:`write_run_report` adds to the run's results the report's illustrations, drawn from
+its first class: the class model's densities (the paper's Fig. 2) and one correspondence
+(Fig. 1), and, on a collection with ground-truth correspondence files, the correspondence
+curves of the matching; :func:`rmvm.evaluation.report.write_report` writes the files.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from rmvm.classifier import RMVMClassifier
+from rmvm.datasets import Dataset
+from rmvm.evaluation.run import CLEAN, EvaluationRun
+from rmvm.matching import point_map
+from rmvm.mesh import load_mesh
+from rmvm.model import embedding_of
+from rmvm.spectrum import Spectrum
+
+__all__ = ["CORRESPONDENCE_PAIRS", "correspondence_curves", "report_examples",
+           "write_run_report"]
+
+logger = logging.getLogger(__name__)
+
+#: Default number of seeded same-class pairs of the correspondence curves.
+CORRESPONDENCE_PAIRS = 5
+
+
+def write_run_report(run: EvaluationRun, directory: str | Path, *,
+                     classifier: RMVMClassifier,
+                     correspondence_pairs: int = CORRESPONDENCE_PAIRS,
+                     protocol: Mapping[str, object] | None = None) -> Path:
+    """Write ``results.json``, ``summary.md`` and the figures of a run.
+
+    Parameters
+    ----------
+    run : EvaluationRun
+    directory : path-like
+    classifier : RMVMClassifier
+        Unfitted template of the illustrations and curves (its matching strategy, ``p``...);
+        its ``laplacian``, ``n_eigs``, ``matching`` and ``n_samples`` head the report.
+    correspondence_pairs : int
+        Pairs of the correspondence curves (0: none); only for a k-fold run whose meshes
+        all have a ground-truth file.
+    protocol : mapping, optional
+        ``folds``, ``repeats`` and ``seed`` shown in the report (default: the run's).
+
+    Returns
+    -------
+    Path
+        What :func:`rmvm.evaluation.report.write_report` returns.
+    """
+    from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
+
+    shown_protocol = {"folds": run.folds, "repeats": run.repeats, "seed": run.seed,
+                      **(protocol or {})}
+    curves = (correspondence_curves(run.dataset, run.spectra, classifier,
+                                    n_pairs=correspondence_pairs, seed=run.seed or 0)
+              if run.dataset is not None else None)
+    summaries, records = [], []
+    for t, by_method in run.results.items():
+        for m, res in by_method.items():
+            shown = m if t == CLEAN else f"{m} [{t}]"
+            summaries.append(MethodSummary.from_result(res, method=shown,
+                                                       retrieval=run.retrieval[t].get(m)))
+            if t == CLEAN:
+                records.extend(QueryRecord.from_outcomes(shown, res.queries))
+    density, corr = report_examples(run.spectra, run.labels, run.paths, classifier)
+    settings = {"dataset": run.name, "laplacian": classifier.laplacian,
+                "n_eigs": classifier.n_eigs, "matching": classifier.matching,
+                "n_samples": classifier.n_samples, "folds": shown_protocol["folds"],
+                "repeats": shown_protocol["repeats"], "seed": shown_protocol["seed"],
+                "methods": run.methods, "transforms": [t for t in run.results if t != CLEAN]}
+    return write_report(directory, summaries, records, title=f"rmvm evaluation: {run.name}",
+                        settings=settings, density=density, correspondence=corr,
+                        correspondence_curves=curves)
+
+
+def _copy(classifier: RMVMClassifier) -> RMVMClassifier:
+    return RMVMClassifier(**classifier.get_params())
+
+
+def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
+                          classifier: RMVMClassifier, *, n_pairs: int = CORRESPONDENCE_PAIRS,
+                          seed: int = 0) -> list | None:
+    """The report's correspondence curves, when every mesh has a ground-truth file.
+
+    The classifier's matching strategy on ``n_pairs`` seeded same-class pairs: its own
+    pairs, and the full-resolution map at its rotation (``+dense``), both on the same query
+    vertices (:data:`rmvm.evaluation.correspondence.DENSE_POINTS`); the ``exact``
+    strategy's own pairs are already at full resolution (and take minutes per pair), so it
+    gets no second run. ``None`` when ``n_pairs <= 0`` or a mesh has no ground truth.
+    """
+    from rmvm.evaluation.correspondence import evaluate_correspondence, has_ground_truth
+
+    if n_pairs <= 0 or not has_ground_truth(dataset.paths):
+        return None
+    clf = _copy(classifier)
+    matcher = clf.matcher()
+    spectra = [s.truncated(clf.n_eigs) for s in spectra]
+    t0 = time.perf_counter()
+    curves = [evaluate_correspondence(dataset, matcher, n_pairs=n_pairs, seed=seed,
+                                      n_eigs=clf.n_eigs, spectra=spectra,
+                                      references=("random",), dense=dense)
+              for dense in ((False,) if matcher.full_resolution else (False, True))]
+    logger.info("correspondence curves: %d pairs in %.1f s", len(curves[0].pairs),
+                time.perf_counter() - t0)
+    return curves
+
+
+def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: Sequence[Path],
+                    classifier: RMVMClassifier):
+    """The report's two illustrations, from the first class of the collection.
+
+    Density: that class's model fitted on all its meshes (the paper's Fig. 2).
+    Correspondence: its first two meshes; the second is aligned to the first by the
+    classifier's matching strategy, and every vertex of it takes the value of its nearest
+    neighbour in the aligned spectral embedding (the pointwise map that the recovered
+    rotation induces; the paper's Fig. 1).
+
+    Returns
+    -------
+    (DensityExample, CorrespondenceExample or None)
+        ``None`` when the first class has one mesh.
+    """
+    from rmvm.evaluation.report import CorrespondenceExample, DensityExample
+
+    first = sorted(set(labels))[0]
+    members = [i for i, lab in enumerate(labels) if lab == first]
+    clf = _copy(classifier)
+    clf.set_params(components="both").fit([spectra[i] for i in members], [first] * len(members))
+    model = clf.models_[0]
+    density = DensityExample(
+        label=first, gamma_shape=model.gamma.shape, gamma_scale=model.gamma.scale,
+        train_distances=model.train_distances, mu=model.eigen.mu, sigma=model.eigen.sigma,
+        train_eigenvalues=np.stack([spectra[i].eigenvalues[: clf.n_eigs] for i in members]))
+    if len(members) < 2:
+        return density, None
+    a, b = (spectra[i].truncated(clf.n_eigs) for i in members[:2])
+    mesh_a, mesh_b = (load_mesh(paths[i]) for i in members[:2])
+    matcher = clf.matcher()
+    rot = matcher.match(matcher.view(embedding_of(b)), matcher.view(embedding_of(a))).rotation
+    nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
+    k = min(1, clf.n_eigs - 1)
+    corr = CorrespondenceExample(
+        vertices_a=mesh_a.vertices, faces_a=mesh_a.faces, values_a=a.eigenvectors[:, k],
+        vertices_b=mesh_b.vertices, faces_b=mesh_b.faces,
+        values_b=a.eigenvectors[nearest, k],
+        title=f"eigenvector {k + 1} of {Path(paths[members[0]]).name} and its transfer to "
+              f"{Path(paths[members[1]]).name} through the {matcher.name} matching")
+    return density, corr
