@@ -52,8 +52,8 @@ def test_protocol_rejects_degenerate_input(synthetic_spectra):
 
 
 def test_compare_uses_the_same_folds_and_test_sets_share_fits(synthetic_spectra):
-    from rmvm.evaluation.registry import make_method
     from rmvm.evaluation.protocol import compare, compare_test_sets
+    from rmvm.evaluation.registry import make_method
 
     spectra, labels = synthetic_spectra
     methods = {"values": make_method("rmvm-eigenvalues", n_eigs=10),
@@ -73,8 +73,8 @@ def test_compare_uses_the_same_folds_and_test_sets_share_fits(synthetic_spectra)
 
 
 def test_cross_collection_split(synthetic_spectra):
-    from rmvm.evaluation.registry import make_method
     from rmvm.evaluation.protocol import evaluate_split
+    from rmvm.evaluation.registry import make_method
 
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 4 != 0]

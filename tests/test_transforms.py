@@ -14,6 +14,7 @@ from rmvm.evaluation.transforms import (
     TRANSFORMS,
     apply_transform,
     parse_transform,
+    transform_specs,
 )
 from rmvm.mesh import Mesh, mesh_from_arrays
 
@@ -83,6 +84,18 @@ def test_parse_transform_unknown_name_lists_valid_ones():
         parse_transform("blur:2")
     for name in NAMES:
         assert name in str(info.value)
+
+
+def test_transform_specs_expand_ranges_and_lists():
+    assert transform_specs(["noise:1-3,partiality:2", " Noise:2 ", "holes"]) == [
+        "noise:1", "noise:2", "noise:3", "partiality:2", "holes:1"]
+    assert transform_specs([]) == [] and transform_specs([" , "]) == []
+
+
+@pytest.mark.parametrize("item", ["melt:2", "noise:1-9", "noise:0-2", "noise:a-b"])
+def test_transform_specs_refuse_what_parse_transform_refuses(item):
+    with pytest.raises(ValueError, match="unknown transform|strength"):
+        transform_specs([item])
 
 
 def test_apply_transform_arguments(sphere):
