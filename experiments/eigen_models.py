@@ -6,7 +6,14 @@ across classes), the 10-fold protocol and the few-shot protocol with 3 and 2 tra
 meshes per class, seeded repeats as ``rmvm evaluate`` uses them. Prints mAP (class model
 as query) ± std over repeats and accuracy.
 
-    python benchmarks/eigen_models.py --dataset ../shared/data/faust_5k/labels.csv
+    python experiments/eigen_models.py --dataset ../shared/data/faust_5k/labels.csv
+
+Decision it supports: the default preset's ``eigen_model="pooled"`` (class means with one
+pooled, shrunk covariance, :func:`rmvm.stats.fit_pooled_lognormal`) over the paper's
+per-class log-normals, at ``p = 20`` (:data:`rmvm.presets.PRESETS`): pooled is ahead at
+every p and protocol, most with few training meshes. Figures: ``benchmarks/RESULTS.md``,
+section "Eigenvalue models alone, by p". Rerun, from the repository root, with the command
+above.
 """
 
 from __future__ import annotations

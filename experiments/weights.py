@@ -7,11 +7,19 @@ weight ``w`` is ``E + w V`` (``w = 1``: the paper's plain sum; ``w = 0``: eigenv
 so every weight is evaluated on the same fits and matchings. Printed: mAP (class model as
 query, as the protocol computes it) and accuracy per weight, mean ± std over repeats.
 
-    python benchmarks/weights.py --dataset ../shared/data/faust_5k/labels.csv \\
+    python experiments/weights.py --dataset ../shared/data/faust_5k/labels.csv \\
         --train-per-class 3 --repeats 10 --eigen-model pooled
 
 Use it to choose a default; it is not a test set result (the weight is chosen on the
 same meshes it is reported on).
+
+Decision it supports: the default preset's ``vector_weight = 0.5`` with the pooled Gamma
+(``gamma_model="pooled"``, :data:`rmvm.presets.PRESETS`): weights 0.25-0.5 scored best with
+3 training meshes per class, and a per-class Gamma at weight 1 cost up to 9 mAP. Figures:
+``benchmarks/RESULTS.md``, section "Weight of the eigenvector (Gamma) term" (and the
+"weights.py, w = 0" cell of "Issue 5 targets (default preset)"). Rerun, from the repository
+root, with the command above (``--gamma-model pooled`` and ``class``; ``--repeats 2``
+without ``--train-per-class`` for the 10-fold column).
 """
 
 from __future__ import annotations

@@ -27,7 +27,7 @@ protocol (``--train-per-class`` meshes per class, ``--repeats`` seeded repeats):
   came out smaller than training ones; with uniform weights the two agree (fixed in the
   library since this benchmark found it: :func:`rmvm.matching.align_identity` now uses no
   normaliser, so both weightings measure the same distance; the mass-weight figures in
-  benchmarks/RESULTS.md predate the fix and are not quoted there);
+  ``benchmarks/RESULTS.md`` predate the fix and are not quoted there);
 - eigenvectors only scored by ``-d^2`` (nearest centroid) instead of the Gamma
   log-density, which is not monotone in ``d^2`` (``--nearest``: for the oracle
   collections by default);
@@ -45,8 +45,16 @@ Spectra come from the cached pipeline (:func:`rmvm.batch.compute_spectra`, defau
 settings and cache); ``p = 50`` needs spectra of 50 eigenpairs, computed once and cached.
 One process, one BLAS thread. Command (from the repository root)::
 
-    .venv/bin/python benchmarks/oracle_vectors.py --dataset ../shared/data/faust_5k \\
+    .venv/bin/python experiments/oracle_vectors.py --dataset ../shared/data/faust_5k \\
         --p 20 50 --repeats 10
+
+Decision it supports: keeping the correspondence-free matching (``sampled``/``refined``)
+for the eigenvector term, and not chasing the eigenvectors-only ablation further: with
+ground-truth correspondence it scores no better at ``p = 20`` (the first eigenvectors carry
+little identity), so the matching is not what limits it. It also found the
+correspondence-mode distance bug fixed in :func:`rmvm.matching.align_identity`. Figures:
+``benchmarks/RESULTS.md``, section "Eigenvectors with oracle correspondence" (and the
+eigenvectors-only rows of "Issue 5 targets (default preset)").
 """
 
 from __future__ import annotations

@@ -60,12 +60,21 @@ Cut copies are computed once with :func:`rmvm.batch.compute_spectra` and kept in
 ``--cache`` (a separate folder from the clean spectra, which use the default cache);
 ``--workers 1`` by default.
 
-    .venv/bin/python benchmarks/partiality.py --dataset ../shared/data/faust_5k/labels.csv \\
+    .venv/bin/python experiments/partiality.py --dataset ../shared/data/faust_5k/labels.csv \\
         --strength 4 --verify rmvm-eigenvalues,rmvm
 
 (cut copies: ~0.3-0.4 s per eigensolve, ~0.12 s per cache hit, which still loads and cuts
 the mesh; the default variants need seeds 1..16, about 3000 copies: ~20 min cold, ~7 min
 warm on a loaded 2-core machine.)
+
+Decision it supports: the options for partial test meshes, ``--eigen-model mixture``
+(:func:`rmvm.stats.fit_mixture_lognormal`), ``--augment-copies N`` (cut copies of the
+training meshes, drawn by :func:`rmvm.evaluation.augment.augmentation_plan`, the draw this
+script uses too, so its ``kde16`` row and the library agree) and ``--scores posterior``;
+and leaving the default eigenvalue model as it is (no robust, rescaled or stretched
+variant escapes chance). Figures: ``benchmarks/RESULTS.md``, section "Partial meshes" (and
+the partiality rows of "Issue 5 targets (default preset)"). Rerun, from the repository
+root, with the command above.
 """
 
 from __future__ import annotations
@@ -85,9 +94,10 @@ from scipy.special import logsumexp
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.datasets import load_dataset
-from rmvm.evaluation.methods import make_method
+from rmvm.evaluation.augment import AUGMENT_LEVELS, augmentation_plan
 from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import compare_test_sets, kfold_splits
+from rmvm.evaluation.registry import make_method
 from rmvm.evaluation.transforms import PARTIALITY_FRACTIONS, apply_transform
 from rmvm.stats import fit_pooled_lognormal
 
@@ -158,19 +168,15 @@ class Data:
         ``strength`` (``"test"``: ``n_seeds`` copies), or at each of the strengths 1..5
         (``"all"``: ``5 n_seeds`` nested copies, one centre per seed).
         """
-        n, levels = len(self.paths), len(PARTIALITY_FRACTIONS)
+        n = len(self.paths)
         if mode == "all":
             return np.concatenate([self.log_augmented(n_seeds, "test", k)
-                                   for k in range(1, levels + 1)])
-        draws = np.random.default_rng([self.seed, 7]).integers(
-            1, levels + 1, size=(max(n_seeds, 32), n))
-        if mode == "test":
-            draws[:] = strength
+                                   for k in range(1, AUGMENT_LEVELS + 1)])
         out = np.empty((n_seeds, n, self.n_eigs))
-        for c in range(n_seeds):
-            for k in np.unique(draws[c]):
-                rows = np.flatnonzero(draws[c] == k)
-                out[c, rows] = self.log_cut(self.seed + 1 + c, int(k), rows)
+        plan = augmentation_plan(n, n_seeds, self.seed,
+                                 strength=strength if mode == "test" else None)
+        for group in plan:  # the library's draw: rmvm evaluate --augment-copies
+            out[group.copy, group.rows] = self.log_cut(group.seed, group.strength, group.rows)
         return out
 
 
