@@ -1,6 +1,8 @@
 """Accuracy benchmark: every method on every collection of ../shared/data -> RESULTS.md.
 
-Runs ``rmvm evaluate`` in-process with ``--json`` (exactly what a user runs) and writes
+Runs what ``rmvm evaluate`` runs, through its library entry point
+(:func:`rmvm.evaluation.run_evaluation`, :func:`rmvm.evaluation.run_cross_collection`: the
+numbers ``rmvm evaluate --json`` prints for the same options), and writes
 ``benchmarks/RESULTS.md`` with the command, date, versions and machine. Sections:
 
 - ``core``: the RMVM operators and ablations on faust_5k (the core issue's table);
@@ -19,10 +21,7 @@ rows are printed as they finish, so a long run shows progress.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime as dt
-import io
-import json
 import os
 import platform
 import sys
@@ -34,7 +33,11 @@ import numpy as np
 import scipy
 
 import rmvm
-from rmvm.cli import main as rmvm_main
+from rmvm.cache import SpectrumCache
+from rmvm.evaluation import run_cross_collection, run_evaluation
+from rmvm.parallel import make_backend
+from rmvm.presets import preset
+from rmvm.spectrum import spectrum_settings
 
 HERE = Path(__file__).resolve().parent
 COLLECTIONS = ["faust_5k", "faust_registrations", "tosca_5k", "tosca_hires",
@@ -43,16 +46,32 @@ ALL_METHODS = "rmvm,rmvm-eigenvalues,rmvm-eigenvectors,shapedna,hks,wks"
 TRANSFORMS = ["isometry", "noise", "sampling", "scale", "holes", "partiality", "topology"]
 
 
-def run(argv: list[str]) -> tuple[dict, float]:
-    """``rmvm ARGV --json`` in-process: its parsed output and wall time."""
-    buf = io.StringIO()
+def run(args: argparse.Namespace, cache: str, manifest: str | Path | None = None, *,
+        methods: str, train: str | None = None, test: str | None = None,
+        preset_name: str = "default", laplacian_params: dict | None = None,
+        repeats: int = 1, transforms: tuple[str, ...] = (),
+        train_per_class: int | None = None, **options: object) -> tuple[dict, float]:
+    """``rmvm evaluate MANIFEST --methods METHODS --preset PRESET_NAME ... --json``, through
+    the library: its ``results`` rows and ``protocol``, and the wall time.
+
+    ``options`` are the classifier options that override the preset (``laplacian``,
+    ``eigen_model``...), ``laplacian_params`` the operator's (``--kernel-distance``);
+    ``train``/``test`` make it a cross-collection run.
+    """
+    params = {**preset(preset_name), **options, "backend": args.backend}
+    common = {"methods": methods.split(","), "params": params,
+              "settings": spectrum_settings(params["laplacian"], params["n_eigs"],
+                                            laplacian_params),
+              "cache": SpectrumCache(cache), "backend": args.backend}
     start = time.perf_counter()
-    with contextlib.redirect_stdout(buf):
-        code = rmvm_main([*argv, "--json", "--no-progress"])
+    if train is not None:
+        result = run_cross_collection(train, test, **common)
+    else:
+        result = run_evaluation(manifest, transforms=transforms, repeats=repeats,
+                                train_per_class=train_per_class, **common)
     seconds = time.perf_counter() - start
-    if code not in (0, 3):
-        raise SystemExit(f"rmvm {' '.join(argv)} exited with {code}")
-    return json.loads(buf.getvalue()), seconds
+    rows = result.rows()
+    return {"results": rows, "protocol": {"n_repeats": rows[0]["n_repeats"]}}, seconds
 
 
 def pm(mean: float, std: float) -> str:
@@ -65,12 +84,12 @@ def section_core(args: argparse.Namespace, cache: str, emit) -> None:
          "10-fold model-as-query mAP and accuracy (%), mean ± std over repeats.\n\n"
          "| laplacian | method | mAP | accuracy |\n|---|---|---|---|\n")
     manifest = str(args.data / "faust_5k" / "labels.csv")
-    variants = [("cotangent", []), ("belkin", []), ("belkin-geodesic", []),
-                ("belkin-geodesic", ["--kernel-distance", "chord"])]
+    variants = [("cotangent", None), ("belkin", None), ("belkin-geodesic", None),
+                ("belkin-geodesic", {"distance": "chord"})]
     for lap, extra in variants:
-        res, sec = run(["evaluate", manifest, "--laplacian", lap, *extra, "--methods",
-                        "rmvm,rmvm-eigenvalues,rmvm-eigenvectors", "--repeats",
-                        str(args.core_repeats), "--cache", cache, "--jobs", str(args.jobs)])
+        res, sec = run(args, cache, manifest, laplacian=lap, laplacian_params=extra,
+                       methods="rmvm,rmvm-eigenvalues,rmvm-eigenvectors",
+                       repeats=args.core_repeats)
         shown = lap + (" (chord distance)" if extra else "")
         for row in res["results"]:
             emit(f"| {shown} | {row['method']} | {pm(row['map'], row['map_std'])} | "
@@ -88,8 +107,7 @@ def section_collections(args: argparse.Namespace, cache: str, emit) -> None:
          "|---|---|---|---|---|---|---|---|---|\n")
     for name in COLLECTIONS:
         manifest = args.data / name / "labels.csv"
-        res, sec = run(["evaluate", str(manifest), "--methods", ALL_METHODS, "--repeats",
-                        str(args.repeats), "--cache", cache, "--jobs", str(args.jobs)])
+        res, sec = run(args, cache, manifest, methods=ALL_METHODS, repeats=args.repeats)
         for row in res["results"]:
             q = row["retrieval"]
             emit(f"| {name} | {row['method']} | {pm(row['map'], row['map_std'])} | "
@@ -105,8 +123,7 @@ def section_cross(args: argparse.Namespace, cache: str, emit) -> None:
          "| train | test | method | mAP | accuracy | mesh mAP |\n|---|---|---|---|---|---|\n")
     a, b = (str(args.data / n / "labels.csv") for n in ("faust_registrations", "faust_5k"))
     for train, test in ((a, b), (b, a)):
-        res, _ = run(["evaluate", "--train", train, "--test", test, "--methods", ALL_METHODS,
-                      "--cache", cache, "--jobs", str(args.jobs)])
+        res, _ = run(args, cache, train=train, test=test, methods=ALL_METHODS)
         for row in res["results"]:
             emit(f"| {Path(train).parent.name} | {Path(test).parent.name} | {row['method']} | "
                  f"{row['map']:.1f} | {row['accuracy']:.1f} | "
@@ -117,9 +134,8 @@ def section_cross(args: argparse.Namespace, cache: str, emit) -> None:
 def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     methods = "rmvm,rmvm-eigenvalues,shapedna,hks,wks"
     specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]]
-    res, sec = run(["evaluate", str(args.data / "faust_5k" / "labels.csv"), "--methods",
-                    methods, "--transform", ",".join(specs), "--cache", cache,
-                    "--jobs", str(args.jobs)])
+    res, sec = run(args, cache, args.data / "faust_5k" / "labels.csv", methods=methods,
+                   transforms=(",".join(specs),))
     rows = [r for r in res["results"] if r["test_set"] != "clean"]
     names = methods.split(",")
     by = {(r["test_set"], r["method"]): r for r in rows}
@@ -144,10 +160,11 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
 
 #: The configurations compared by the presets section: the two presets, and the core
 #: implementation's choices (cotangent, per-class log-normals and Gamma, plain sum).
-CONFIGS = [("default preset", ["--preset", "default"]),
-           ("paper preset", ["--preset", "paper"]),
-           ("core implementation", ["--preset", "default", "--eigen-model", "lognormal",
-                                    "--gamma-model", "class", "--vector-weight", "1"])]
+CONFIGS: list[tuple[str, dict]] = [
+    ("default preset", {"preset_name": "default"}),
+    ("paper preset", {"preset_name": "paper"}),
+    ("core implementation", {"preset_name": "default", "eigen_model": "lognormal",
+                             "gamma_model": "class", "vector_weight": 1.0})]
 
 
 def section_presets(args: argparse.Namespace, cache: str, emit) -> None:
@@ -158,13 +175,13 @@ def section_presets(args: argparse.Namespace, cache: str, emit) -> None:
          "`--train-per-class 3 --repeats 10` on faust_5k.\n\n"
          "| collection | protocol | " + " | ".join(c for c, _ in CONFIGS) + " |\n|---|---|"
          + "---|" * len(CONFIGS) + "\n")
-    runs = [(name, "10-fold", ["--repeats", str(args.repeats)]) for name in COLLECTIONS]
-    runs.append(("faust_5k", "3 per class", ["--train-per-class", "3", "--repeats", "10"]))
+    runs = [(name, "10-fold", {"repeats": args.repeats}) for name in COLLECTIONS]
+    runs.append(("faust_5k", "3 per class", {"train_per_class": 3, "repeats": 10}))
     for name, protocol, extra in runs:
         cells = []
-        for _, flags in CONFIGS:
-            res, sec = run(["evaluate", str(args.data / name / "labels.csv"), "--methods",
-                            "rmvm", *flags, *extra, "--cache", cache, "--jobs", str(args.jobs)])
+        for _, options in CONFIGS:
+            res, sec = run(args, cache, args.data / name / "labels.csv", methods="rmvm",
+                           **options, **extra)
             row = res["results"][0]
             cells.append(f"{pm(row['map'], row['map_std'])} / "
                          f"{pm(row['accuracy'], row['accuracy_std'])} ({sec:.0f} s)")
@@ -190,6 +207,7 @@ def main() -> None:
     args = parser.parse_args()
     cache = str(args.cache or tempfile.mkdtemp(prefix="rmvm-bench-"))
     chosen = [s for s in args.sections.split(",") if s]
+    args.backend = make_backend(args.jobs)
     lines: list[str] = []
 
     def emit(text: str) -> None:
@@ -208,8 +226,11 @@ def main() -> None:
          "- defaults: the default preset (cotangent Laplacian, p = 20, pooled eigenvalue "
          "covariance, pooled Gamma at weight 0.5, sampled matching of 300 points), seed 0, "
          "10 folds\n\n")
-    for name in chosen:
-        SECTIONS[name](args, cache, emit)
+    try:
+        for name in chosen:
+            SECTIONS[name](args, cache, emit)
+    finally:
+        args.backend.close()
     emit(f"Total wall time: {time.perf_counter() - start:.0f} s.\n")
     args.out.write_text("".join(lines))
 
