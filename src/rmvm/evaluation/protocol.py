@@ -252,7 +252,7 @@ def compare_test_sets(
     spectra: Sequence[Spectrum],
     labels: Sequence[str],
     methods: Mapping[str, Method],
-    test_sets: Mapping[str, Sequence[Spectrum]],
+    test_sets: Mapping[str, Sequence[Spectrum | None]],
     *,
     n_folds: int = 10,
     n_repeats: int = 1,
@@ -365,8 +365,8 @@ class _Accumulator:
         self.correct = self.tested = 0
         self.fit_s = self.score_s = 0.0
 
-    def score(self, r: int, method: Method, tested: Sequence[Spectrum], labels: np.ndarray,
-              test: np.ndarray) -> None:
+    def score(self, r: int, method: Method, tested: Sequence[Spectrum | None],
+              labels: np.ndarray, test: np.ndarray) -> None:
         """Score the fold's test meshes with a fitted method and record everything.
 
         Test meshes whose spectrum is missing (``None``: e.g. a transformation made the mesh

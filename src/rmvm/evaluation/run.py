@@ -16,6 +16,7 @@ decides what a failed mesh does (default: a logged warning, fatal with ``strict`
 from __future__ import annotations
 
 import functools
+import inspect
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -191,8 +192,7 @@ def run_evaluation(
     methods = _prepared(methods, params, scores)
     batch = load(ds.paths, None, False)
     ok = batch.ok
-    spectra = [batch.spectra[i] for i in ok]
-    labels = [ds.labels[i] for i in ok]
+    spectra, labels = _usable(batch, ds)
     ok_paths = [ds.paths[i] for i in ok]
     if augment is not None and augment.n_copies > 0:
         if any(_eigen_model(m) != "mixture" for m in methods.values()
@@ -211,7 +211,7 @@ def run_evaluation(
         raise EvaluationError(str(exc)) from None
     transformed = transformed_test_sets(ok_paths, specs, seed=seed,
                                         compute=lambda paths, hook: load(paths, hook, True))
-    test_sets: dict[str, list[Spectrum | None]] = {CLEAN: spectra}
+    test_sets: dict[str, Sequence[Spectrum | None]] = {CLEAN: spectra}
     test_sets.update((spec, tb.spectra) for spec, tb in transformed)
     try:
         results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
@@ -304,7 +304,8 @@ def _name(dataset: Dataset | str | Path) -> str:
 
 def _usable(batch: BatchResult, dataset: Dataset) -> tuple[list[Spectrum], list[str]]:
     """Spectra and labels of the meshes that did not fail."""
-    return [batch.spectra[i] for i in batch.ok], [dataset.labels[i] for i in batch.ok]
+    spectra = [s for i in batch.ok if (s := batch.spectra[i]) is not None]  # all of them
+    return spectra, [dataset.labels[i] for i in batch.ok]
 
 
 def _loader(settings: dict | None, cache: SpectrumCache | None, backend: Backend | None,
@@ -336,4 +337,5 @@ def _prepared(methods: Mapping[str, Method] | Iterable[str],
 
 
 def _eigen_model(method: RMVMMethod) -> str:
-    return str(RMVMClassifier(**method.params).get_params()["eigen_model"])
+    default = inspect.signature(RMVMClassifier).parameters["eigen_model"].default
+    return str(method.params.get("eigen_model", default))
