@@ -1,9 +1,10 @@
-"""Accuracy benchmark: every method on every collection of ../shared/data -> RESULTS.md.
+"""Accuracy benchmark: every method on every collection of ../shared/data -> results/*.md.
 
 Runs what ``rmvm evaluate`` runs, through its library entry point
 (:func:`rmvm.evaluation.run_evaluation`, :func:`rmvm.evaluation.run_cross_collection`: the
-numbers ``rmvm evaluate --json`` prints for the same options), and writes
-``benchmarks/RESULTS.md`` with the command, date, versions and machine. Sections:
+numbers ``rmvm evaluate --json`` prints for the same options), and writes each section
+whole to ``benchmarks/results/SECTION.md``, headed by the command, commit, date and machine
+(:mod:`_record`). Sections:
 
 - ``core``: the RMVM operators and ablations on faust_5k (the core issue's table);
 - ``collections``: every method on every collection, mean ± std over ``--repeats``;
@@ -12,7 +13,7 @@ numbers ``rmvm evaluate --json`` prints for the same options), and writes
 - ``presets``: the default and paper presets and the core implementation's statistics on
   every collection, and the few-shot protocol (3 training meshes per class) on faust_5k.
 
-    python benchmarks/accuracy.py [--repeats 3] [--sections core,collections,cross,transforms]
+    python benchmarks/accuracy.py [--repeats 3] [--sections core,collections,cross,...]
 
 Spectra are cached in ``--cache`` (default: a fresh temporary folder). Each section's
 rows are printed as they finish, so a long run shows progress.
@@ -21,18 +22,15 @@ rows are printed as they finish, so a long run shows progress.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import os
-import platform
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import scipy
+from _record import header
 
-import rmvm
 from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
 from rmvm.evaluation import run_cross_collection, run_evaluation
@@ -203,36 +201,35 @@ def main() -> None:
                         help="repeats of the operator/ablation section (4 operators x 3)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--sections", default=",".join(SECTIONS))
-    parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    parser.add_argument("--out-dir", type=Path, default=HERE / "results",
+                        help="each section is written whole to OUT_DIR/SECTION.md")
     args = parser.parse_args()
     cache = str(args.cache or tempfile.mkdtemp(prefix="rmvm-bench-"))
     chosen = [s for s in args.sections.split(",") if s]
+    unknown = sorted(set(chosen) - set(SECTIONS))
+    if unknown:
+        parser.error(f"unknown sections {unknown}; choose from {sorted(SECTIONS)}")
     args.backend = make_backend(args.jobs)
-    lines: list[str] = []
-
-    def emit(text: str) -> None:
-        lines.append(text)
-        sys.stdout.write(text)
-        sys.stdout.flush()
-
-    start = time.perf_counter()
-    emit("# rmvm accuracy benchmark\n\n"
-         f"- command: `python benchmarks/accuracy.py --repeats {args.repeats} --core-repeats "
-         f"{args.core_repeats} --sections {','.join(chosen)}`\n"
-         f"- date: {dt.date.today().isoformat()}\n"
-         f"- versions: rmvm {rmvm.__version__}, numpy {np.__version__}, scipy "
-         f"{scipy.__version__}, Python {platform.python_version()}\n"
-         f"- machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}\n"
-         "- defaults: the default preset (cotangent Laplacian, p = 20, pooled eigenvalue "
-         "covariance, pooled Gamma at weight 0.5, sampled matching of 300 points), seed 0, "
-         "10 folds\n\n")
+    args.out_dir.mkdir(parents=True, exist_ok=True)
     try:
         for name in chosen:
+            lines: list[str] = []
+
+            def emit(text: str, lines: list[str] = lines) -> None:
+                lines.append(text)
+                sys.stdout.write(text)
+                sys.stdout.flush()
+
+            start = time.perf_counter()
+            emit(header(f"rmvm accuracy benchmark: {name}"))
+            emit(f"Seed 0, 10 folds unless a table says otherwise; {args.jobs} worker "
+                 "process(es), which change no figure. Wall times are upper bounds on a "
+                 "shared machine.\n\n")
             SECTIONS[name](args, cache, emit)
+            emit(f"Wall time of this section: {time.perf_counter() - start:.0f} s.\n")
+            (args.out_dir / f"{name}.md").write_text("".join(lines), encoding="utf-8")
     finally:
         args.backend.close()
-    emit(f"Total wall time: {time.perf_counter() - start:.0f} s.\n")
-    args.out.write_text("".join(lines))
 
 
 if __name__ == "__main__":

@@ -110,7 +110,7 @@ def test_refine_parameters_from_the_command_line(tmp_path):
 
 
 def test_evaluated_rmvm_method_forwards_the_refine_parameters():
-    from rmvm.evaluation.methods import make_method
+    from rmvm.evaluation.registry import make_method
 
     method = make_method("rmvm", n_eigs=10, n_refine=400, refine_iter=4)
     copy = method.clone()
