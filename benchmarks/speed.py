@@ -55,6 +55,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import trimesh
+from _record import commit
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -666,23 +667,6 @@ def _sections(text: str) -> tuple[str, dict[str, str]]:
     return parts[0], {p.split("\n", 1)[0]: "## " + p for p in parts[1:]}
 
 
-def merge_report(old: str, new: str) -> str:
-    """``old`` with the ``## `` sections that ``new`` has replaced (a partial rerun).
-
-    The old header stays, followed by the new run's header as a note; sections of ``new``
-    that ``old`` lacks are added before the closing total line.
-    """
-    old_head, old_secs = _sections(old.rsplit("\nTotal benchmark time", 1)[0])
-    new_head, new_secs = _sections(new.rsplit("\nTotal benchmark time", 1)[0])
-    note = "\n".join("> " + x if x else ">" for x in new_head.strip().splitlines()[1:])
-    merged = [old_head.rstrip() + "\n\nPartly rerun (the sections " + ", ".join(
-        f"'{k}'" for k in new_secs) + "):\n\n" + note + "\n"]
-    for key, sec in old_secs.items():
-        merged.append(new_secs.pop(key, sec).rstrip() + "\n")
-    merged += [sec.rstrip() + "\n" for sec in new_secs.values()]
-    return "\n".join(merged)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", default=None, help="comma-separated vertex counts")
@@ -721,8 +705,9 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     info = machine()
     report = ["# rmvm speed benchmark", "",
-              "Command: `python " + " ".join([Path(sys.argv[0]).name] + (argv or sys.argv[1:]))
-              + "`  ", f"Date: {dt.datetime.now().isoformat(timespec='seconds')}  ",
+              "Command: `python " + " ".join([f"benchmarks/{Path(sys.argv[0]).name}"]
+                                            + (argv or sys.argv[1:])) + "`  ",
+              f"Commit: {commit()}  ", f"Date: {dt.datetime.now().isoformat(timespec='seconds')}  ",
               f"Machine: {info['cpu']}, {info['cores']} cores (shared with other jobs; "
               f"load average at start {info['load']}), Python {info['python']}, "
               f"numpy {info['numpy']}, scipy {info['scipy']}, trimesh {info['trimesh']}  ",
@@ -741,10 +726,8 @@ def main(argv: list[str] | None = None) -> int:
     report.append(f"Total benchmark time: {time.perf_counter() - t_start:.0f} s.")
     if args.out:
         out = Path(args.out)
-        text = "\n".join(report) + "\n"
-        if out.is_file() and set(stages) != set(ap.get_default("stages").split(",")):
-            text = merge_report(out.read_text(), text)
-        out.write_text(text)
+        # Written whole: a record holds one run of one commit, never a merge of reruns.
+        out.write_text("\n".join(report) + "\n")
         print(f"wrote {args.out}")
     return 0
 
