@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Embedding:
     """Per-point eigenvector values with point weights: a spectrum, a view or a centroid.
 
@@ -29,14 +29,20 @@ class Embedding:
     values: np.ndarray
     weights: np.ndarray
     order: np.ndarray
-    vertices: np.ndarray | None = None
+    vertices: np.ndarray
 
-    def __post_init__(self) -> None:
+    def __init__(self, values: np.ndarray, weights: np.ndarray, order: np.ndarray,
+                 vertices: np.ndarray | None = None) -> None:
+        # A hand-written __init__ (not the generated one) so that ``vertices`` may be left
+        # out while the attribute is always an array once the object exists.
+        object.__setattr__(self, "values", values)
+        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "order", order)
         n = int(np.shape(self.values)[0])
-        if self.vertices is None:
+        if vertices is None:
             object.__setattr__(self, "vertices", np.arange(n, dtype=np.int64))
         else:
-            ids = np.asarray(self.vertices, dtype=np.int64)
+            ids = np.asarray(vertices, dtype=np.int64)
             if ids.shape != (n,):
                 raise ValueError(f"vertices has shape {ids.shape}, expected ({n},): one "
                                  "vertex id per row")
