@@ -11,6 +11,7 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,9 @@ def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray], met
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            (np.savez_compressed if compress else np.savez)(fh, **payload)
+            # Callable[..., None]: numpy's stubs type **kwds against the allow_pickle keyword.
+            save: Callable[..., None] = np.savez_compressed if compress else np.savez
+            save(fh, **payload)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

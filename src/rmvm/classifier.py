@@ -25,7 +25,14 @@ from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
-from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_mixture_lognormal, fit_pooled_lognormal
+from rmvm.stats import (
+    EIGEN_MODELS,
+    MixtureLogNormalFit,
+    PooledLogNormalFit,
+    fit_gamma,
+    fit_mixture_lognormal,
+    fit_pooled_lognormal,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -222,12 +229,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         if self.eigen_model in ("pooled", "mixture"):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
+            fits: list[PooledLogNormalFit | MixtureLogNormalFit]
             if self.eigen_model == "pooled":
-                fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
-                                            min_sigma=self.min_sigma)
+                fits = list(fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
+                                                 min_sigma=self.min_sigma))
             else:
-                fits = fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
-                                             min_sigma=self.min_sigma)
+                fits = list(fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
+                                                  min_sigma=self.min_sigma))
             self.models_ = [dataclasses.replace(m, eigen=f)
                             for m, f in zip(self.models_, fits, strict=True)]
             logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
@@ -308,7 +316,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             For an unknown operator or ``n_eigs < 1``.
         """
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
-                                laplacian_params=self.laplacian_params or {})
+                                laplacian_params=tuple((self.laplacian_params or {}).items()))
 
     def _extra_eigenvalues(self, extra_X, extra_y, settings_key: str
                            ) -> list[np.ndarray | None] | None:

@@ -362,7 +362,7 @@ def _triangles(faces: Any) -> np.ndarray:
     if f.ndim == 2 and f.shape[0] == 0:
         return np.zeros((0, 3), dtype=np.int64)
     polys = [np.asarray(p, dtype=np.int64) for p in faces]
-    tris = []
+    tris: list[tuple[np.integer, np.integer, np.integer]] = []
     for j, p in enumerate(polys):
         if p.ndim != 1 or len(p) < 3:
             raise MeshError(None, f"face {j} must list at least 3 vertex indices")

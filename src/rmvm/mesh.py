@@ -274,14 +274,15 @@ def _as_triangles(faces: Any, source: str | None) -> tuple[np.ndarray, int, int]
         for j, p in enumerate(polys):
             by_size.setdefault(len(p), []).append(j)
         # triangulate, keeping the faces in input order
-        pieces = [None] * len(polys)
+        pieces: dict[int, np.ndarray] = {}
         for k, idx in by_size.items():
             tris = _fan(np.stack([polys[j] for j in idx])).reshape(len(idx), k - 2, 3)
             for t, j in zip(tris, idx, strict=True):
                 pieces[j] = t
         n_split = sum(len(idx) for k, idx in by_size.items() if k > 3)
         n_added = sum(len(idx) * (k - 3) for k, idx in by_size.items())
-        return np.concatenate(pieces).astype(np.int64), n_split, n_added
+        return (np.concatenate([pieces[j] for j in range(len(polys))]).astype(np.int64),
+                n_split, n_added)
     if f.size == 0:
         raise MeshError(source, "has no faces")
     _check_int(f, source)

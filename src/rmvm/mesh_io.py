@@ -359,7 +359,7 @@ def _scene_arrays(scene: Any) -> tuple[np.ndarray, np.ndarray]:
 
     verts, faces, offset = [], [], 0
     for pv, pf, t in parts:
-        if not is_identity(t):
+        if t is not None and not is_identity(t):
             pv = trimesh.transformations.transform_points(pv, t)
         verts.append(pv)
         faces.append(pf + offset)

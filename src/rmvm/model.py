@@ -17,7 +17,7 @@ import numpy as np
 
 from rmvm.matching import Embedding, Matcher, align_identity, polar, procrustes
 from rmvm.spectrum import Spectrum
-from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit, fit_gamma, fit_lognormal
+from rmvm.stats import EigenFit, GammaFit, fit_gamma, fit_lognormal
 
 logger = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class ClassModel:
         Triangulation of the centroid's rows when the class was learnt in vertex
         correspondence (then a test mesh with the same digest is aligned row by row);
         ``""`` otherwise.
-    eigen : LogNormalFit or PooledLogNormalFit
+    eigen : LogNormalFit, PooledLogNormalFit or MixtureLogNormalFit
         Eigenvalue model (``exp(mu)`` is ``Lambda_0``): per-index log-normals of this
         class (the paper's), or a multivariate log-normal whose covariance is shared by
         all classes (set by the classifier, :func:`rmvm.stats.fit_pooled_lognormal`).
@@ -55,7 +55,7 @@ class ClassModel:
     label: str
     centroid: Embedding
     faces_digest: str
-    eigen: LogNormalFit | PooledLogNormalFit
+    eigen: EigenFit
     gamma: GammaFit
     train_distances: np.ndarray
     n_iter: int
@@ -181,6 +181,13 @@ def fit_class_model(
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
 
 
+def _rotated_sum(phis: Sequence[np.ndarray], rots: Sequence[np.ndarray]) -> np.ndarray:
+    """``sum_i phis[i] @ rots[i]`` (built-in ``sum``, from 0, over a non-empty list)."""
+    total = sum(phi @ r for phi, r in zip(phis, rots, strict=True))
+    assert isinstance(total, np.ndarray), "no meshes to sum"
+    return total
+
+
 def _centroid_in_correspondence(
     spectra: Sequence[Spectrum], ref: int, max_iter: int, tol: float
 ) -> tuple[Embedding, np.ndarray, int, bool]:
@@ -190,11 +197,11 @@ def _centroid_in_correspondence(
             for phi in phis]
     p = phis[0].shape[1]
     rots = [np.eye(p) for _ in phis]
-    phi0 = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+    phi0 = polar(_rotated_sum(phis, rots))
     converged, n_iter = False, 0
     for n_iter in range(1, max_iter + 1):
         rots = [procrustes(phi.T @ phi0) for phi in phis]
-        new = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+        new = polar(_rotated_sum(phis, rots))
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
         if change < tol:

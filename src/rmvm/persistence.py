@@ -23,7 +23,7 @@ from rmvm._version import __version__
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
 from rmvm.model import ClassModel
-from rmvm.stats import GammaFit, LogNormalFit, MixtureLogNormalFit, PooledLogNormalFit
+from rmvm.stats import EigenFit, GammaFit, LogNormalFit, MixtureLogNormalFit, PooledLogNormalFit
 
 logger = logging.getLogger(__name__)
 
@@ -140,6 +140,7 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             raise ValueError(f"class {i}: non-finite {name}")
     if np.any(sigma <= 0) or np.any(weights <= 0):
         raise ValueError(f"class {i}: non-positive sigma or weights")
+    eigen: EigenFit
     if f"c{i}.cov" in arrays:
         cov = get("cov").astype(np.float64)
         if cov.shape != (p, p) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T):

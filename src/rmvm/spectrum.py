@@ -39,10 +39,12 @@ Conventions
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import operator
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any, SupportsIndex, cast
 
 import numpy as np
 import scipy.linalg
@@ -239,7 +241,7 @@ class SpectrumSettings:
                                            "normalize")}
         return cls(**{**fields, **overrides})
 
-    def replace(self, **changes: object) -> SpectrumSettings:
+    def replace(self, **changes: Any) -> SpectrumSettings:
         """A copy with ``changes`` (field names of this class) replaced, validated again."""
         return dataclasses.replace(self, **changes)
 
@@ -247,7 +249,7 @@ class SpectrumSettings:
 def _count(name: str, value: object) -> int:
     """``value`` as an int of at least 1, or a ``ValueError`` naming ``name``."""
     try:
-        count = operator.index(value)
+        count = operator.index(cast(SupportsIndex, value))  # checked here, at run time
     except TypeError:
         raise ValueError(f"{name} must be an integer, got {value!r}") from None
     if count < 1:
@@ -433,14 +435,14 @@ def _solve(
     S = sp.csc_matrix(stiffness, dtype=np.float64)
     M = sp.diags(mass).tocsc()
     scale = float(abs(S.diagonal()).max() / max(mass.max(), 1e-300))
-    attempts: list[tuple[str, callable]] = []
+    attempts: list[tuple[str, Callable[[], tuple[np.ndarray, np.ndarray]]]] = []
     # A seeded start vector: ARPACK's own random start differs between processes, and
     # results must not depend on which worker computed them.
     v0 = np.random.default_rng(0).standard_normal(n)
     if n > k + 1 and n > SHIFT_INVERT_MIN_VERTICES:
         for shift in (-1e-6 * scale, -1e-2 * scale):
             attempts.append((f"shift-invert(sigma={shift:.3g})",
-                             lambda s=shift: _shift_invert(S, M, k, s, v0)))
+                             functools.partial(_shift_invert, S, M, k, shift, v0)))
     if n <= DENSE_LIMIT:
         attempts.append(("dense", lambda: scipy.linalg.eigh(
             S.toarray(), np.diag(mass), subset_by_index=(0, k - 1))))

@@ -329,6 +329,10 @@ class MixtureLogNormalFit:
         return _kernel_logpdf(eigenvalues, self.centres, self.cov)
 
 
+#: The eigenvalue model of one class: whichever of the three fits ``eigen_model`` chose.
+EigenFit = LogNormalFit | PooledLogNormalFit | MixtureLogNormalFit
+
+
 #: Centres per block of :func:`_kernel_logpdf` (a block is ``n x block x p`` floats).
 _CENTRE_BLOCK = 256
 

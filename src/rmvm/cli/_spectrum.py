@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -21,6 +22,15 @@ from rmvm.cli._common import (
 )
 
 
+class _SpectrumRow(TypedDict):
+    """One computed spectrum as ``rmvm spectrum`` reports it."""
+
+    path: str
+    n_vertices: int
+    eigenvalues: list[float]
+    solver: object
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the subcommand of this module."""
     p = sub.add_parser("spectrum", help="compute (and cache) spectra of meshes")
@@ -34,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_spectrum(args: argparse.Namespace) -> int:
     paths, _ = resolve_inputs(args.inputs)
     batch = load_spectra(args, paths, settings_from_args(args))
-    rows = []
+    rows: list[_SpectrumRow] = []
     for i, spec in enumerate(batch.spectra):
         if spec is not None:
             rows.append({"path": str(paths[i]), "n_vertices": spec.n_vertices,

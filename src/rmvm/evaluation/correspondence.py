@@ -47,6 +47,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -59,6 +60,9 @@ from rmvm.mesh import Mesh
 from rmvm.mesh_io import load_mesh, read_mesh_arrays
 from rmvm.model import embedding_of
 from rmvm.spectrum import Spectrum, normalized_vertices
+
+if TYPE_CHECKING:
+    from rmvm.cache import SpectrumCache
 
 __all__ = [
     "DEFAULT_RADII",
@@ -675,8 +679,8 @@ class CorrespondenceResult:
     def mean_curve(self, which: str = "curve") -> np.ndarray:
         """Mean over pairs (each pair weighs the same) of ``"curve"``, ``"symmetric"`` or a
         reference name; shape (n_radii,), NaN where no pair has it."""
-        curves = [self._curve(p, which) for p in self.pairs]
-        curves = [c for c in curves if c is not None]
+        found = [self._curve(p, which) for p in self.pairs]
+        curves = [c for c in found if c is not None]
         if not curves:
             return np.full(self.radii.shape, np.nan)
         return np.nanmean(np.stack(curves), axis=0)
@@ -705,7 +709,7 @@ def evaluate_correspondence(
     pairs: Sequence[tuple[int, int]] | None = None,
     n_pairs: int = 20,
     seed: int = 0,
-    cache: object | None = None,
+    cache: SpectrumCache | None = None,
     laplacian: str = "cotangent",
     n_eigs: int = 20,
     radii: np.ndarray = DEFAULT_RADII,
@@ -787,19 +791,20 @@ def evaluate_correspondence(
                                 cache=cache, n_jobs=jobs)
         if batch.failures:
             raise DatasetError("; ".join(batch.failures[i] for i in sorted(batch.failures)))
-        found = batch.spectra
+        # No failure: every path has its spectrum.
+        found = [s for s in batch.spectra if s is not None]
     else:
         if len(spectra) != len(dataset):
             raise ValueError(f"{len(spectra)} spectra for a dataset of {len(dataset)} meshes")
         found = [spectra[i] for i in needed]
-    spectra = dict(zip(needed, found, strict=True))
+    by_index = dict(zip(needed, found, strict=True))
     meshes: dict[int, Mesh] = {}
     truth: dict[int, GroundTruth] = {}
     graphs: dict[int, sp.csr_matrix] = {}
     for i, path in zip(needed, paths, strict=True):
         meshes[i] = load_mesh(path, min_vertices=n_eigs + 2)
-        if meshes[i].n_vertices != spectra[i].n_vertices:
-            raise DatasetError(f"{path}: spectrum has {spectra[i].n_vertices} vertices, the "
+        if meshes[i].n_vertices != by_index[i].n_vertices:
+            raise DatasetError(f"{path}: spectrum has {by_index[i].n_vertices} vertices, the "
                                f"mesh {meshes[i].n_vertices}")
         truth[i] = load_ground_truth(path, meshes[i], corres_dir=corres_dir)
     rng = np.random.default_rng(seed)
@@ -808,7 +813,7 @@ def evaluate_correspondence(
         if ti not in graphs:
             graphs[ti] = geodesic_graph(meshes[ti])
         results.append(_evaluate_pair(
-            matcher, qi, ti, labels[qi], spectra[qi], spectra[ti], truth[qi], truth[ti],
+            matcher, qi, ti, labels[qi], by_index[qi], by_index[ti], truth[qi], truth[ti],
             graphs[ti], radii, references, flip_min_separation, rng, dense, dense_points,
             n_eigs if upsample is not None else None))
         r = results[-1]

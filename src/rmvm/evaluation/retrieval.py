@@ -56,7 +56,7 @@ __all__ = ["cross_collection_retrieval", "has_descriptors", "mesh_as_query",
            "posterior_distance", "retrieval_measures"]
 
 
-def retrieval_measures(distances: np.ndarray, labels: Sequence[str]) -> dict:
+def retrieval_measures(distances: np.ndarray, labels: Sequence[str] | np.ndarray) -> dict:
     """NN, first tier, second tier, DCG and mAP of mesh-as-query retrieval.
 
     Parameters
@@ -82,12 +82,12 @@ def retrieval_measures(distances: np.ndarray, labels: Sequence[str]) -> dict:
         query has a relevant item.
     """
     d = np.asarray(distances, dtype=np.float64)
-    labels = np.asarray([str(v) for v in labels])
+    lab = np.asarray([str(v) for v in labels])
     if d.ndim != 2 or d.shape[0] != d.shape[1]:
         raise ValueError(f"distances must be a square matrix, got shape {d.shape}")
     n = d.shape[0]
-    if labels.shape != (n,):
-        raise ValueError(f"{n} x {n} distances but {labels.size} labels")
+    if lab.shape != (n,):
+        raise ValueError(f"{n} x {n} distances but {lab.size} labels")
     if np.isnan(d).any():
         raise ValueError("distances contain NaN")
     m = n - 1
@@ -100,7 +100,7 @@ def retrieval_measures(distances: np.ndarray, labels: Sequence[str]) -> dict:
     others = ~np.eye(n, dtype=bool)
     for i in range(n):
         dist = d[i, others[i]]
-        rel = (labels[others[i]] == labels[i]).astype(np.float64)
+        rel = (lab[others[i]] == lab[i]).astype(np.float64)
         c = int(rel.sum())
         if c == 0:
             n_skipped += 1
@@ -227,12 +227,13 @@ def mesh_as_query(method: Method, result: EvaluationResult, clean_result: Evalua
     if has_descriptors(method):
         if fitted is None:
             fitted = method.clone().fit(list(clean), list(labels))
-        queries = fitted.descriptors([tested[i] for i in keep])
-        items = fitted.descriptors([clean[i] for i in keep])
+        queries = _descriptors(fitted, [t for t in tested if t is not None])
+        items = _descriptors(fitted, [clean[i] for i in keep])
         dist = fitted.descriptor_distance(queries, items)
     else:
         dist = np.mean([posterior_distance(q[keep], c[keep]) for q, c in
-                        zip(result.oof_scores, clean_result.oof_scores, strict=True)], axis=0)
+                        zip(_oof_scores(result), _oof_scores(clean_result), strict=True)],
+                       axis=0)
     return _measures_if_any(dist, np.asarray(labels)[keep])
 
 
@@ -249,15 +250,30 @@ def cross_collection_retrieval(results: Mapping[str, EvaluationResult],
     for name, res in results.items():
         if has_descriptors(methods[name]):
             fitted = methods[name].clone().fit(list(train), list(train_labels))
-            d = fitted.descriptors(list(test))
+            d = _descriptors(fitted, list(test))
             dist = fitted.descriptor_distance(d, d)
         else:
-            dist = posterior_distance(res.oof_scores[0])
+            dist = posterior_distance(_oof_scores(res)[0])
         out[name] = _measures_if_any(dist, test_labels)
     return out
 
 
-def _measures_if_any(dist: np.ndarray, labels: Sequence[str]) -> dict:
+def _descriptors(fitted: Method, spectra: Sequence[Spectrum]) -> np.ndarray:
+    """``fitted.descriptors(spectra)`` of a method that :func:`has_descriptors`."""
+    d = fitted.descriptors(spectra)
+    if d is None:
+        raise ValueError(f"{type(fitted).__name__} returned no descriptors")
+    return d
+
+
+def _oof_scores(result: EvaluationResult) -> np.ndarray:
+    """``result.oof_scores``, which a k-fold or cross-collection run always records."""
+    if result.oof_scores is None:
+        raise ValueError("the evaluation result has no out-of-fold scores")
+    return result.oof_scores
+
+
+def _measures_if_any(dist: np.ndarray, labels: Sequence[str] | np.ndarray) -> dict:
     """:func:`retrieval_measures`, or ``{}`` when no class has two members."""
     _, counts = np.unique(np.asarray([str(v) for v in labels]), return_counts=True)
     return retrieval_measures(dist, labels) if (counts > 1).any() else {}

@@ -154,6 +154,7 @@ def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> LaplacianRes
         dot = np.einsum("ij,ij->i", u, v)
         with np.errstate(divide="ignore", invalid="ignore"):
             cot[:, k] = dot / cross
+    assert double_area is not None  # set on the first corner
     degenerate = ~(double_area > 0.0) | ~np.all(np.isfinite(cot), axis=1)
     if degenerate.any():
         logger.warning(

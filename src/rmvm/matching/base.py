@@ -234,7 +234,7 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
     ct = target.order[:COARSE_POINTS]
     signs, confidence = initial_signs(query, target, confidence=True)
     doubtful = np.argsort(confidence[:k0])[: min(SIGN_SEARCH, k0)]
-    best = (-np.inf, None)
+    best: tuple[float, np.ndarray | None] = (-np.inf, None)
     for pattern in range(2 ** doubtful.size):
         trial = signs[:k0].copy()
         for bit, col in enumerate(doubtful):
@@ -247,7 +247,10 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
         objective = affinity(fq[cq[r], :k0] @ rot, ft[ct[c], :k0]).trace()
         if objective > best[0]:
             best = (objective, rot)
-    rot = best[1]
+    best_rot = best[1]
+    # The first sign pattern beats -inf unless its objective is NaN.
+    assert best_rot is not None, "no sign pattern gave a finite objective"
+    rot = best_rot
     rows, cols = assign(affinity(fq[:, :k0] @ rot, ft[:, :k0]))
     xq, xt = query.stiefel(), target.stiefel()
     for k in _steps(k0, p)[1:]:

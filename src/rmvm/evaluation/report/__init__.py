@@ -46,6 +46,7 @@ Modules
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -237,7 +238,7 @@ def _draw_score_figures(
                    f"Confusion matrix of {s.method}"
                    + (" (best mAP)" if s is best and len(summaries) > 1 else "")
                    + ": counts summed over repeats; colour is the share of each true class.",
-                   lambda p, s=s: plot_confusion(p, s))
+                   functools.partial(plot_confusion, summary=s))
 
 
 def _draw_example_figures(
