@@ -318,7 +318,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
                                 laplacian_params=tuple((self.laplacian_params or {}).items()))
 
-    def _extra_eigenvalues(self, extra_X, extra_y, settings_key: str
+    def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | Mesh] | None,
+                           extra_y: Sequence[str] | None, settings_key: str
                            ) -> list[np.ndarray | None] | None:
         """Eigenvalues of the extra spectra per class (``None`` when there are none)."""
         if extra_X is None and extra_y is None:

@@ -18,21 +18,21 @@ _DPI = 120
 _EXTRA = "report"
 
 
-def _mpl():
+def _mpl() -> tuple[Any, Any]:
     """``(Figure, FigureCanvasAgg)``, or ImportError with the install hint."""
     figure = import_optional("matplotlib.figure", _EXTRA)
     agg = import_optional("matplotlib.backends.backend_agg", _EXTRA)
     return figure.Figure, agg.FigureCanvasAgg
 
 
-def _new_figure(figsize: tuple[float, float], layout: str | None = None):
+def _new_figure(figsize: tuple[float, float], layout: str | None = None) -> Any:
     Figure, FigureCanvasAgg = _mpl()
     fig = Figure(figsize=figsize, dpi=_DPI, layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig, path: str | Path) -> Path:
+def _save(fig: Any, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=_DPI, format="png", facecolor="white")
@@ -44,7 +44,7 @@ def _palette(methods: Sequence[str]) -> dict[str, Any]:
     return {m: colors[i % len(colors)] for i, m in enumerate(methods)}
 
 
-def _tick_labels(ax, axis: str, labels: Sequence[str]) -> None:
+def _tick_labels(ax: Any, axis: str, labels: Sequence[str]) -> None:
     """Class labels on an axis, rotated when they would collide."""
     ticks = np.arange(len(labels))
     longest = max((len(s) for s in labels), default=0)

@@ -14,7 +14,7 @@ from rmvm.evaluation.report.records import CorrespondenceExample
 __all__ = ["plot_correspondence"]
 
 
-def _face_colors(values: np.ndarray, faces: np.ndarray, cmap, norm) -> np.ndarray:
+def _face_colors(values: np.ndarray, faces: np.ndarray, cmap: Any, norm: Any) -> np.ndarray:
     """RGBA per face from the mean of its vertex values (NaN vertices ignored; all-NaN grey)."""
     vals = np.asarray(values, dtype=np.float64)[faces]
     finite = np.isfinite(vals)
