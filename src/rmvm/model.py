@@ -1,6 +1,6 @@
 """One class of the model: eigenvector centroid, Gamma of distances, log-normal eigenvalues.
 
-Learning follows METHOD.md section 3: sign alignment, then alternating updates of the
+Learning follows docs/method.md §3: sign alignment, then alternating updates of the
 centroid ``Phi_0 = polar(sum_i P_i^T Phi_i R_i)`` and of each mesh's own rotation ``R_i``
 (and, without vertex correspondence, its assignment ``P_i`` to the centroid's points) until
 the centroid stops moving; squared distances ``x_i = d^2(Phi_i R_i, Phi_0)`` are then fitted by
@@ -88,7 +88,7 @@ class ClassModel:
     def score(self, spectrum: Spectrum, matcher: Matcher, *, components: str = "both",
               view: Embedding | None = None, correspondence: bool = True,
               vector_weight: float = 1.0) -> float:
-        """``log p(M | class)`` (METHOD.md section 4), or one of its two terms.
+        """``log p(M | class)`` (docs/method.md §4.7), or one of its two terms.
 
         ``components="both"`` adds ``log Gamma(d^2; k, theta)`` and
         ``sum_i log LogNormal(lambda_i; mu_i, sigma_i)``; ``"eigenvalues"`` /
@@ -192,7 +192,7 @@ def _centroid_in_correspondence(
     spectra: Sequence[Spectrum], ref: int, max_iter: int, tol: float
 ) -> tuple[Embedding, np.ndarray, int, bool]:
     phis = [s.stiefel() for s in spectra]
-    # Sign alignment to the reference (METHOD.md section 3 step 2), then R_i start at I.
+    # Sign alignment to the reference (docs/method.md §3.3), then R_i start at I.
     phis = [phi * np.where(np.einsum("ij,ij->j", phi, phis[ref]) < 0, -1.0, 1.0)
             for phi in phis]
     p = phis[0].shape[1]

@@ -8,7 +8,7 @@ a command-line option) overrides it. :func:`preset_params` applies one::
     clf = RMVMClassifier(**preset_params("paper", n_eigs=30))
     spectra = compute_spectra(paths, clf.spectrum_settings(), cache=SpectrumCache())
 
-- ``paper``: what Gasparetto & Torsello describe (METHOD.md): the Belkin–Sun–Wang
+- ``paper``: what Gasparetto & Torsello describe (docs/method.md §6): the Belkin–Sun–Wang
   heat-kernel operator with the authors' ``t = mean_edge^2`` and ``rho = 3``, ``p = 20``,
   per-class independent log-normal eigenvalues, and the plain sum of the Gamma and
   log-normal log-densities. Matching is the sampled strategy: the paper's dense assignment

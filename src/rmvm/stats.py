@@ -1,7 +1,7 @@
 """The two densities of the model: Gamma for eigenvector distances, log-normal for eigenvalues.
 
 Both are fitted by maximum likelihood and evaluated as log-densities, so that the class
-score of METHOD.md section 4 is a plain sum. The paper's equations 11, 13 and 19 carry typos
+score of docs/method.md §4.7 is a plain sum. The paper's equations 11, 13 and 19 carry typos
 (``sqrt(x)`` for ``x``; a missing square on sigma); the standard densities are used here.
 """
 

@@ -4,9 +4,9 @@ Same kernel and assembly as :mod:`rmvm.laplacian.belkin`,
 ``S = (diag(a * (K a)) - A K A) / (4 pi t^2)``, ``K_ij = exp(-d_ij^2 / 4t)``, but ``d_ij`` is
 measured along the mesh, so parts that touch in space and are far apart on the surface (a
 hand resting on a thigh, two separate components) are not coupled: the operator is (nearly)
-invariant to isometric deformation, which the Euclidean kernel is not (METHOD.md section 1).
+invariant to isometric deformation, which the Euclidean kernel is not (docs/method.md §1.5).
 
-``distance="graph"`` (default, METHOD.md's statement)
+``distance="graph"`` (default, as docs/method.md §1.5 states it)
     ``d_ij`` is the radius-limited edge-graph (Dijkstra) distance, cut at ``rho * h``
     (``h = 2 sqrt(t)``). Paths restricted to mesh edges zig-zag and overestimate the
     geodesic by a direction-dependent factor ``c`` (between 1 and ``2/sqrt(3)`` on an
@@ -187,7 +187,7 @@ def belkin_geodesic_laplacian(
         ``rho * h``, the Dijkstra limit ``rho * h * 2 / sqrt(3)``.
     distance : {"graph", "chord"}
         ``"graph"`` (default): the kernel is evaluated on the edge-graph distance itself, cut
-        at ``rho * h`` (METHOD.md's statement), and the stiffness is multiplied by the
+        at ``rho * h`` (docs/method.md §1.5), and the stiffness is multiplied by the
         moment calibration of :func:`_moment_calibration` (``params["calibration"]``),
         which removes the zig-zag bias.
         ``"chord"``: pairs chosen by edge-graph distance ``<= rho h 2/sqrt(3)``, kernel on

@@ -1,4 +1,4 @@
-"""Correspondence-free alignment of two spectral embeddings (METHOD.md section 4).
+"""Correspondence-free alignment of two spectral embeddings (docs/method.md §4).
 
 Given a query embedding ``X_*`` and a target ``X_0`` (rows: points, columns: the ``p``
 eigenvectors, as points of the Stiefel manifold), alternate
@@ -39,7 +39,7 @@ matching used (ZoomOut).
 
 The start ``R_0`` is a diagonal of signs chosen without correspondence: column ``k`` of the
 query is flipped when the quantile function of ``-phi_k`` is closer to the target's than that
-of ``phi_k`` (sign ambiguity of eigenvectors, METHOD.md section 4;
+of ``phi_k`` (sign ambiguity of eigenvectors, docs/method.md §4.3;
 :func:`rmvm.matching.base.correspondence_free_start`).
 
 Modules: :mod:`~rmvm.matching.embedding` (data), :mod:`~rmvm.matching.linalg`,

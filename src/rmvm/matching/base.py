@@ -5,7 +5,7 @@ which rows of an embedding take part (:meth:`Matcher.view`), how two views are a
 (:meth:`Matcher.match`) and how a class centroid is learnt from the views of its meshes
 (:meth:`Matcher.fit_centroid`).
 
-The shared pieces (METHOD.md section 4), used by the ``exact`` and ``sampled`` strategies
+The shared pieces (docs/method.md §4), used by the ``exact`` and ``sampled`` strategies
 as they are and by ``refined`` through its sampled start:
 
 - :func:`alternate`: from a start, alternate the assignment ``P`` maximising
@@ -152,7 +152,7 @@ class Matcher(ABC):
 
 def alternate(query: Embedding, target: Embedding, assign: Assign, *, max_iter: int,
               init: np.ndarray | None = None) -> MatchResult:
-    """Alternating assignment and Procrustes between two embeddings (METHOD.md section 4).
+    """Alternating assignment and Procrustes between two embeddings (docs/method.md §4.2).
 
     1. ``W = X_* R X_0^T``;
     2. ``P`` = the (partial) permutation maximising ``Tr(W^T P)``, ``assign`` on
@@ -263,7 +263,7 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
 
 def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: int, *,
                              max_iter: int, tol: float) -> CentroidFit:
-    """Alternate matching every view to the centroid and averaging (METHOD.md section 3).
+    """Alternate matching every view to the centroid and averaging (docs/method.md §3.4).
 
     The centroid starts as the reference view; each round matches every view to it
     (``matcher.match``, from the view's last rotation after the first round: the centroid

@@ -11,7 +11,7 @@ from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
 
 
 class ExactMatcher(Matcher):
-    """Alternating assignment and Procrustes on the full embeddings (METHOD.md section 4).
+    """Alternating assignment and Procrustes on the full embeddings (docs/method.md §4.5).
 
     Every vertex takes part with its area weight; the assignment is a dense
     Hungarian/Jonker-Volgenant problem (``O(n^3)``: minutes per 5k-vertex pair), the
