@@ -16,7 +16,9 @@ Conventions
   (below ``1e-6`` of ``sum_j a_j |phi_j|^3``) the value of largest magnitude is made
   positive. Both rules ignore vertex order, so permuted copies of a mesh get the same signs.
 - **Sampling order.** ``Spectrum.sample`` is a farthest-point ordering of the vertices
-  (Euclidean, on the normalised mesh, starting at the vertex farthest from the centroid):
+  (Euclidean, on the normalised mesh, or the mesh as given with ``normalize=False``,
+  starting at the vertex farthest from the plain mean of the vertex positions, not from the
+  area-weighted centroid; :func:`farthest_point_order`):
   every prefix is a well-spread sample, used by the sampled matching strategy.
 - **Solver fallbacks.** Shift-invert Lanczos at a small negative shift, then at a larger
   one, then a dense solve (at most :data:`DENSE_LIMIT` vertices), then LOBPCG;

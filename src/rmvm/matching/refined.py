@@ -47,7 +47,7 @@ class RefinedMatcher(Matcher):
         Points of the assignment problem of the start (default 300).
     n_refine : int
         Points of the refinement (default 1000; capped by the stored farthest-point order,
-        :data:`rmvm.spectrum.DEFAULT_SAMPLE_SIZE`).
+        whose length is :attr:`rmvm.spectrum.SpectrumSettings.sample_size`).
     refine_iter : int
         Maximum closest-point iterations (default 10).
     max_iter : int
