@@ -40,8 +40,9 @@ logger = logging.getLogger(__name__)
 EXECUTION_PARAMS = ("n_jobs", "backend")
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
-# multithreaded BLAS only adds synchronisation there, and is 3-4x slower on a loaded
-# 2-core machine (measured), so fitting and scoring run with one BLAS thread.
+# multithreaded BLAS only adds synchronisation there and is slower on a loaded machine, so
+# fitting and scoring run with one BLAS thread (benchmarks/SPEED.md, "Summary", BLAS
+# threads in matching).
 
 
 class RMVMClassifier(ClassifierMixin, BaseEstimator):
@@ -68,9 +69,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
         farthest-point vertices (:meth:`rmvm.matching.RefinedMatcher.fit_centroid`);
-        ``"sampled"`` is about 2.2x faster over an evaluation, at the same mAP
-        (``benchmarks/SPEED.md``); ``"exact"`` is the paper's dense assignment (minutes
-        per 5k-vertex pair).
+        ``"sampled"`` is faster over an evaluation, at the same mAP (benchmarks/SPEED.md,
+        "Whole evaluation"; benchmarks/RESULTS.md, "Default matching: refined instead of
+        sampled"); ``"exact"`` is the paper's dense assignment, far too slow for 5k-vertex
+        meshes (benchmarks/SPEED.md, "Matching").
     n_samples : int
         Points per mesh of the ``sampled`` strategy (and of ``refined``'s start).
     match_iter : int

@@ -12,19 +12,20 @@ a command-line option) overrides it. :func:`preset_params` applies one::
   heat-kernel operator with the authors' ``t = mean_edge^2`` and ``rho = 3``, ``p = 20``,
   per-class independent log-normal eigenvalues, and the plain sum of the Gamma and
   log-normal log-densities. Matching is the sampled strategy: the paper's dense assignment
-  over every vertex (``matching="exact"``) takes minutes per 5k-vertex pair here and
-  measured no better (``benchmarks/SPEED.md``).
+  over every vertex (``matching="exact"``) is impractical at 5k vertices and separated
+  the measured pairs no better (``benchmarks/SPEED.md``, "Summary", matching).
 - ``default``: the classifier's defaults, which are the best measured choices
-  (``benchmarks/RESULTS.md``): the cotangent operator, ``p = 20``, the pooled, shrunk
-  covariance of the log-eigenvalues (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma
-  of the squared distances pooled over the classes, and the Gamma term at weight 0.5
-  (``benchmarks/weights.py``: on faust_5k with 3 training meshes per class, weights
-  0.25-0.5 scored best, by 0.07 mAP over 0; a per-class Gamma at weight 1 cost up to 9
-  mAP there), and the ``refined`` matching: the sampled strategy's rotation refined by
-  closest points on 1000 farthest-point vertices, whose full-resolution assignment
-  objective is within 1% of the exact strategy's (median on faust_5k and tosca_5k pairs;
-  the sampled strategy's is 1.15% below on tosca_5k) at the same evaluation mAP
-  (``benchmarks/SPEED.md``).
+  (``benchmarks/RESULTS.md``, "Presets side by side"): the cotangent operator, ``p = 20``,
+  the pooled, shrunk covariance of the log-eigenvalues
+  (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma of the squared distances pooled
+  over the classes, and the Gamma term at weight 0.5 (``benchmarks/weights.py``;
+  ``benchmarks/RESULTS.md``, "Weight of the eigenvector (Gamma) term"), and the
+  ``refined`` matching: the sampled strategy's rotation refined by closest points on 1000
+  farthest-point vertices, chosen because its full-resolution assignment objective meets
+  the bound of staying within 1 % of the exact strategy's (median over the measured pairs),
+  which the sampled strategy's does not on tosca_5k, at the same evaluation mAP
+  (``benchmarks/SPEED.md``, "Summary" and "Refined strategy (the default since issue 4)";
+  ``benchmarks/RESULTS.md``, "Default matching: refined instead of sampled").
 """
 
 from __future__ import annotations

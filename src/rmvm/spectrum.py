@@ -66,13 +66,11 @@ DENSE_LIMIT = 3000
 #: (:func:`_shift_invert`). Measured in benchmarks/SPEED.md against eigsh's default
 #: (COLAMD, partial pivoting).
 SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
-#: Shift-invert is tried first above this many vertices, dense ``eigh`` first below. The
-#: crossover measured at k = 21 on resampled FAUST (cotangent, one BLAS thread, median of 5):
-#: 206 vertices dense 3.6 ms / shift-invert 6.4 ms; 403 vertices 14 ms / 7.5 ms; 706
-#: vertices 48 ms / 10 ms; dense is 6-30x slower at 1k-2k (benchmarks/SPEED.md). LOBPCG
-#: (Jacobi: 0.03-0.05x; pyamg AMG: 0.01-0.07x) is never faster, so it stays the last
-#: fallback. CHOLMOD (via cholespy; scikit-sparse does not build here) was 1.3-1.85x on
-#: cotangent but 2x slower on belkin at 10k than the symmetric SuperLU, so it is not used.
+#: Shift-invert is tried first above this many vertices, dense ``eigh`` first below: about
+#: the size where shift-invert overtakes the dense solve (benchmarks/SPEED.md, "Summary",
+#: eigensolver, and "Eigensolver comparison"). LOBPCG is never faster there, so it stays
+#: the last fallback; CHOLMOD (via cholespy; scikit-sparse does not build here) is not
+#: used, being slower than the symmetric SuperLU on belkin.
 SHIFT_INVERT_MIN_VERTICES = 200
 
 
@@ -552,9 +550,9 @@ def _shift_invert(
         opinv = spla.LinearOperator(S.shape, matvec=lu.solve, dtype=np.float64)
     except RuntimeError as exc:  # e.g. "Factor is exactly singular": eigsh tries its own
         logger.debug("symmetric-mode factorisation failed (%s); eigsh factorises", exc)
-    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread measured 2.8x
-    # faster than two on a loaded 2-core machine (TOSCA cat0, 28k vertices, 2.92 s vs
-    # 1.04 s), and the result then does not depend on the thread count.
+    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread is faster than
+    # two on a loaded 2-core machine (benchmarks/SPEED.md, "Summary", eigensolver), and the
+    # result then does not depend on the thread count.
     with threadpool_limits(limits=1, user_api="blas"):
         return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
 

@@ -298,9 +298,9 @@ def geodesic_graph(mesh: Mesh, *, normalize: bool = True, refine: bool = True
         Besides the edges (:func:`rmvm.geometry.edge_graph`), link the two far corners of
         every pair of triangles sharing an edge by their distance in the unfolded pair,
         when that straight segment stays inside it (convex quadrilateral): an exact surface
-        path. This removes most of the zig-zag excess of edge paths (about 7% mean, 18% worst
-        on an icosphere) at the cost of about twice as many graph links. With
-        ``refine=False`` only edges are used.
+        path. This removes most of the zig-zag excess of edge paths (as bounded by the grid
+        and great-circle tests of ``tests/test_correspondence.py``) at the cost of at most
+        one more link per interior edge. With ``refine=False`` only edges are used.
 
     Returns
     -------

@@ -14,9 +14,10 @@ class ExactMatcher(Matcher):
     """Alternating assignment and Procrustes on the full embeddings (docs/method.md §4.5).
 
     Every vertex takes part with its area weight; the assignment is a dense
-    Hungarian/Jonker-Volgenant problem (``O(n^3)``: minutes per 5k-vertex pair), the
-    paper's matching and the reference of the others (:func:`rmvm.matching.base.alternate`
-    from :func:`rmvm.matching.base.correspondence_free_start`). The centroid is learnt by
+    Hungarian/Jonker-Volgenant problem (``O(n^3)``; timed in benchmarks/SPEED.md,
+    "Matching"), the paper's matching and the reference of the others
+    (:func:`rmvm.matching.base.alternate` from
+    :func:`rmvm.matching.base.correspondence_free_start`). The centroid is learnt by
     :func:`rmvm.matching.base.fit_centroid_by_matching`.
 
     Parameters

@@ -38,10 +38,9 @@ def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
         raise ValueError("point_map needs at least one target row")
     norms = np.einsum("ij,ij->i", ft, ft)
     out = np.empty(fq.shape[0], dtype=np.int64)
-    # One buffer for every block: a fresh 2 MB temporary per block is often a fresh mmap
-    # (glibc's threshold), whose page faults doubled the cost of ``refined`` matching in
-    # a process that had not allocated much before (measured: 1.9 s against 1.2 s to fit
-    # a faust_5k class).
+    # One buffer for every block: a fresh temporary per block is often a fresh mmap (above
+    # glibc's threshold), whose page faults slow ``refined`` matching down in a process
+    # that had not allocated much before (benchmarks/SPEED.md, "Summary", whole evaluation).
     buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]))
     for start in range(0, fq.shape[0], _NN_BLOCK):
         rows = fq[start:start + _NN_BLOCK]

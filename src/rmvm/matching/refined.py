@@ -35,8 +35,8 @@ class RefinedMatcher(Matcher):
        between the two ``n_samples``-point views (re-orthonormalised), no further
        alternation, ``d^2 = 2p - 2 Tr(R^T X_*^T P X_0)`` as in the sampled strategy. So
        ``d^2`` has the sampled strategy's scale and comes from a bijection: the residual
-       over the nearest-neighbour pairs, which are not one, separated faust_5k classes
-       worse (eigenvector-only mAP 56.1 against 61.7, benchmarks/RESULTS.md).
+       over the nearest-neighbour pairs, which are not one, separated the classes worse
+       (benchmarks/RESULTS.md, "Default matching: refined instead of sampled").
 
     A class centroid is not accumulated over these pull-back pairs (it keeps drifting):
     :meth:`fit_centroid` learns it by the sampled strategy and one nearest-neighbour pass.
@@ -131,8 +131,9 @@ class RefinedMatcher(Matcher):
            and each centroid point takes the mean of its nearest rotated rows of every
            mesh (:func:`rmvm.matching.point_map`); the mean is re-orthonormalised in equal
            weights. This is done once: iterating over nearest-neighbour pairs, which are
-           not a bijection, keeps the centroid moving (on faust_5k about 0.04, Frobenius,
-           per pass after 20 passes, where the sampled iteration converges to 1e-6 in 9).
+           not a bijection, keeps the centroid moving where the sampled iteration
+           converges (benchmarks/SPEED.md, "Refined strategy (the default since issue 4)";
+           docs/method.md §3.5).
         3. The training distances (and rotations) are the strategy's own :meth:`match` of
            every mesh to that centroid, from its correspondence-free start, as a test mesh
            is scored.

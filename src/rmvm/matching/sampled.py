@@ -18,9 +18,10 @@ class SampledMatcher(Matcher):
     order, each with weight ``1 / n_samples``, the sampled values re-orthonormalised in that
     weighting (:func:`rmvm.matching.orthonormalize`) so that the view is a point of the
     Stiefel manifold and ``d^2`` stays in ``[0, 4p]``; the assignment is then a dense
-    ``n_samples x n_samples`` problem (about 10 ms at 300), aligned as in the exact
-    strategy (:func:`rmvm.matching.base.alternate`). The sample is fixed per mesh, so
-    repeated matchings of the same pair agree. The centroid is learnt by
+    ``n_samples x n_samples`` problem whose cost does not grow with the mesh
+    (benchmarks/SPEED.md, "Matching"), aligned as in the exact strategy
+    (:func:`rmvm.matching.base.alternate`). The sample is fixed per mesh, so repeated
+    matchings of the same pair agree. The centroid is learnt by
     :func:`rmvm.matching.base.fit_centroid_by_matching` on these views.
 
     Parameters
