@@ -318,7 +318,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             For an unknown operator or ``n_eigs < 1``.
         """
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
-                                laplacian_params=tuple((self.laplacian_params or {}).items()))
+                                laplacian_params=self.laplacian_params or {})
 
     def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | Mesh] | None,
                            extra_y: Sequence[str] | None, settings_key: str

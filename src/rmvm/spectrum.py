@@ -44,7 +44,7 @@ import dataclasses
 import functools
 import logging
 import operator
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, SupportsIndex, cast
 
@@ -148,7 +148,7 @@ def first_eigenpairs(spectrum: Spectrum, n_eigs: int, where: str) -> Spectrum:
     return spectrum if spectrum.n_eigs == n_eigs else spectrum.truncated(n_eigs)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class SpectrumSettings:
     """How spectra are computed: the one place where the spectrum defaults live.
 
@@ -187,6 +187,18 @@ class SpectrumSettings:
     laplacian_params: tuple[tuple[str, object], ...] = ()
     normalize: bool = True
     sample_size: int = 1000
+
+    def __init__(self, laplacian: str = "cotangent", n_eigs: int = 20,
+                 laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]] = (),
+                 normalize: bool = True, sample_size: int = 1000) -> None:
+        # Hand-written (the generated one would type laplacian_params as the stored pairs
+        # only): a mapping is accepted too, and __post_init__ normalises every field.
+        object.__setattr__(self, "laplacian", laplacian)
+        object.__setattr__(self, "n_eigs", n_eigs)
+        object.__setattr__(self, "laplacian_params", laplacian_params)
+        object.__setattr__(self, "normalize", normalize)
+        object.__setattr__(self, "sample_size", sample_size)
+        self.__post_init__()
 
     def __post_init__(self) -> None:
         if self.laplacian not in OPERATORS:
