@@ -25,7 +25,14 @@ from rmvm.mesh import Mesh
 from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
-from rmvm.stats import EIGEN_MODELS, fit_gamma, fit_mixture_lognormal, fit_pooled_lognormal
+from rmvm.stats import (
+    EIGEN_MODELS,
+    MixtureLogNormalFit,
+    PooledLogNormalFit,
+    fit_gamma,
+    fit_mixture_lognormal,
+    fit_pooled_lognormal,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -33,8 +40,9 @@ logger = logging.getLogger(__name__)
 EXECUTION_PARAMS = ("n_jobs", "backend")
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
-# multithreaded BLAS only adds synchronisation there, and is 3-4x slower on a loaded
-# 2-core machine (measured), so fitting and scoring run with one BLAS thread.
+# multithreaded BLAS only adds synchronisation there and is slower on a loaded machine, so
+# fitting and scoring run with one BLAS thread (benchmarks/SPEED.md, "Summary", BLAS
+# threads in matching).
 
 
 class RMVMClassifier(ClassifierMixin, BaseEstimator):
@@ -61,9 +69,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
         farthest-point vertices (:meth:`rmvm.matching.RefinedMatcher.fit_centroid`);
-        ``"sampled"`` is about 2.2x faster over an evaluation, at the same mAP
-        (``benchmarks/SPEED.md``); ``"exact"`` is the paper's dense assignment (minutes
-        per 5k-vertex pair).
+        ``"sampled"`` is faster over an evaluation, at the same mAP (benchmarks/SPEED.md,
+        "Whole evaluation"; benchmarks/RESULTS.md, "Default matching: refined instead of
+        sampled"); ``"exact"`` is the paper's dense assignment, far too slow for 5k-vertex
+        meshes (benchmarks/SPEED.md, "Matching").
     n_samples : int
         Points per mesh of the ``sampled`` strategy (and of ``refined``'s start).
     match_iter : int
@@ -222,12 +231,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         if self.eigen_model in ("pooled", "mixture"):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
+            fits: list[PooledLogNormalFit | MixtureLogNormalFit]
             if self.eigen_model == "pooled":
-                fits = fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
-                                            min_sigma=self.min_sigma)
+                fits = list(fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
+                                                 min_sigma=self.min_sigma))
             else:
-                fits = fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
-                                             min_sigma=self.min_sigma)
+                fits = list(fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
+                                                  min_sigma=self.min_sigma))
             self.models_ = [dataclasses.replace(m, eigen=f)
                             for m, f in zip(self.models_, fits, strict=True)]
             logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
@@ -310,7 +320,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
                                 laplacian_params=self.laplacian_params or {})
 
-    def _extra_eigenvalues(self, extra_X, extra_y, settings_key: str
+    def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | Mesh] | None,
+                           extra_y: Sequence[str] | None, settings_key: str
                            ) -> list[np.ndarray | None] | None:
         """Eigenvalues of the extra spectra per class (``None`` when there are none)."""
         if extra_X is None and extra_y is None:

@@ -1,6 +1,6 @@
 """One class of the model: eigenvector centroid, Gamma of distances, log-normal eigenvalues.
 
-Learning follows METHOD.md section 3: sign alignment, then alternating updates of the
+Learning follows docs/method.md §3: sign alignment, then alternating updates of the
 centroid ``Phi_0 = polar(sum_i P_i^T Phi_i R_i)`` and of each mesh's own rotation ``R_i``
 (and, without vertex correspondence, its assignment ``P_i`` to the centroid's points) until
 the centroid stops moving; squared distances ``x_i = d^2(Phi_i R_i, Phi_0)`` are then fitted by
@@ -17,7 +17,7 @@ import numpy as np
 
 from rmvm.matching import Embedding, Matcher, align_identity, polar, procrustes
 from rmvm.spectrum import Spectrum
-from rmvm.stats import GammaFit, LogNormalFit, PooledLogNormalFit, fit_gamma, fit_lognormal
+from rmvm.stats import EigenFit, GammaFit, fit_gamma, fit_lognormal
 
 logger = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class ClassModel:
         Triangulation of the centroid's rows when the class was learnt in vertex
         correspondence (then a test mesh with the same digest is aligned row by row);
         ``""`` otherwise.
-    eigen : LogNormalFit or PooledLogNormalFit
+    eigen : LogNormalFit, PooledLogNormalFit or MixtureLogNormalFit
         Eigenvalue model (``exp(mu)`` is ``Lambda_0``): per-index log-normals of this
         class (the paper's), or a multivariate log-normal whose covariance is shared by
         all classes (set by the classifier, :func:`rmvm.stats.fit_pooled_lognormal`).
@@ -55,7 +55,7 @@ class ClassModel:
     label: str
     centroid: Embedding
     faces_digest: str
-    eigen: LogNormalFit | PooledLogNormalFit
+    eigen: EigenFit
     gamma: GammaFit
     train_distances: np.ndarray
     n_iter: int
@@ -88,7 +88,7 @@ class ClassModel:
     def score(self, spectrum: Spectrum, matcher: Matcher, *, components: str = "both",
               view: Embedding | None = None, correspondence: bool = True,
               vector_weight: float = 1.0) -> float:
-        """``log p(M | class)`` (METHOD.md section 4), or one of its two terms.
+        """``log p(M | class)`` (docs/method.md §4.7), or one of its two terms.
 
         ``components="both"`` adds ``log Gamma(d^2; k, theta)`` and
         ``sum_i log LogNormal(lambda_i; mu_i, sigma_i)``; ``"eigenvalues"`` /
@@ -181,20 +181,27 @@ def fit_class_model(
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
 
 
+def _rotated_sum(phis: Sequence[np.ndarray], rots: Sequence[np.ndarray]) -> np.ndarray:
+    """``sum_i phis[i] @ rots[i]`` (built-in ``sum``, from 0, over a non-empty list)."""
+    total = sum(phi @ r for phi, r in zip(phis, rots, strict=True))
+    assert isinstance(total, np.ndarray), "no meshes to sum"
+    return total
+
+
 def _centroid_in_correspondence(
     spectra: Sequence[Spectrum], ref: int, max_iter: int, tol: float
 ) -> tuple[Embedding, np.ndarray, int, bool]:
     phis = [s.stiefel() for s in spectra]
-    # Sign alignment to the reference (METHOD.md section 3 step 2), then R_i start at I.
+    # Sign alignment to the reference (docs/method.md §3.3), then R_i start at I.
     phis = [phi * np.where(np.einsum("ij,ij->j", phi, phis[ref]) < 0, -1.0, 1.0)
             for phi in phis]
     p = phis[0].shape[1]
     rots = [np.eye(p) for _ in phis]
-    phi0 = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+    phi0 = polar(_rotated_sum(phis, rots))
     converged, n_iter = False, 0
     for n_iter in range(1, max_iter + 1):
         rots = [procrustes(phi.T @ phi0) for phi in phis]
-        new = polar(sum(phi @ r for phi, r in zip(phis, rots, strict=True)))
+        new = polar(_rotated_sum(phis, rots))
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
         if change < tol:

@@ -16,7 +16,9 @@ Conventions
   (below ``1e-6`` of ``sum_j a_j |phi_j|^3``) the value of largest magnitude is made
   positive. Both rules ignore vertex order, so permuted copies of a mesh get the same signs.
 - **Sampling order.** ``Spectrum.sample`` is a farthest-point ordering of the vertices
-  (Euclidean, on the normalised mesh, starting at the vertex farthest from the centroid):
+  (Euclidean, on the normalised mesh, or the mesh as given with ``normalize=False``,
+  starting at the vertex farthest from the plain mean of the vertex positions, not from the
+  area-weighted centroid; :func:`farthest_point_order`):
   every prefix is a well-spread sample, used by the sampled matching strategy.
 - **Solver fallbacks.** Shift-invert Lanczos at a small negative shift, then at a larger
   one, then a dense solve (at most :data:`DENSE_LIMIT` vertices), then LOBPCG;
@@ -39,10 +41,12 @@ Conventions
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import operator
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any, SupportsIndex, cast
 
 import numpy as np
 import scipy.linalg
@@ -62,13 +66,11 @@ DENSE_LIMIT = 3000
 #: (:func:`_shift_invert`). Measured in benchmarks/SPEED.md against eigsh's default
 #: (COLAMD, partial pivoting).
 SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
-#: Shift-invert is tried first above this many vertices, dense ``eigh`` first below. The
-#: crossover measured at k = 21 on resampled FAUST (cotangent, one BLAS thread, median of 5):
-#: 206 vertices dense 3.6 ms / shift-invert 6.4 ms; 403 vertices 14 ms / 7.5 ms; 706
-#: vertices 48 ms / 10 ms; dense is 6-30x slower at 1k-2k (benchmarks/SPEED.md). LOBPCG
-#: (Jacobi: 0.03-0.05x; pyamg AMG: 0.01-0.07x) is never faster, so it stays the last
-#: fallback. CHOLMOD (via cholespy; scikit-sparse does not build here) was 1.3-1.85x on
-#: cotangent but 2x slower on belkin at 10k than the symmetric SuperLU, so it is not used.
+#: Shift-invert is tried first above this many vertices, dense ``eigh`` first below: about
+#: the size where shift-invert overtakes the dense solve (benchmarks/SPEED.md, "Summary",
+#: eigensolver, and "Eigensolver comparison"). LOBPCG is never faster there, so it stays
+#: the last fallback; CHOLMOD (via cholespy; scikit-sparse does not build here) is not
+#: used, being slower than the symmetric SuperLU on belkin.
 SHIFT_INVERT_MIN_VERTICES = 200
 
 
@@ -146,7 +148,7 @@ def first_eigenpairs(spectrum: Spectrum, n_eigs: int, where: str) -> Spectrum:
     return spectrum if spectrum.n_eigs == n_eigs else spectrum.truncated(n_eigs)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class SpectrumSettings:
     """How spectra are computed: the one place where the spectrum defaults live.
 
@@ -157,8 +159,9 @@ class SpectrumSettings:
     Parameters
     ----------
     laplacian : {"cotangent", "belkin", "belkin-geodesic"}
-        Operator (:data:`rmvm.laplacian.OPERATORS`); default ``"cotangent"``, the one
-        measured best on FAUST (METHOD.md section 1).
+        Operator (:data:`rmvm.laplacian.OPERATORS`); default ``"cotangent"``
+        (docs/method.md §1.3; the operators are compared in benchmarks/RESULTS.md,
+        "RMVM on faust_5k: operators and ablations").
     n_eigs : int
         ``p``, the number of non-trivial eigenpairs kept (at least 1; default 20).
     laplacian_params : mapping or iterable of (name, value) pairs
@@ -184,6 +187,18 @@ class SpectrumSettings:
     laplacian_params: tuple[tuple[str, object], ...] = ()
     normalize: bool = True
     sample_size: int = 1000
+
+    def __init__(self, laplacian: str = "cotangent", n_eigs: int = 20,
+                 laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]] = (),
+                 normalize: bool = True, sample_size: int = 1000) -> None:
+        # Hand-written (the generated one would type laplacian_params as the stored pairs
+        # only): a mapping is accepted too, and __post_init__ normalises every field.
+        object.__setattr__(self, "laplacian", laplacian)
+        object.__setattr__(self, "n_eigs", n_eigs)
+        object.__setattr__(self, "laplacian_params", laplacian_params)
+        object.__setattr__(self, "normalize", normalize)
+        object.__setattr__(self, "sample_size", sample_size)
+        self.__post_init__()
 
     def __post_init__(self) -> None:
         if self.laplacian not in OPERATORS:
@@ -239,7 +254,7 @@ class SpectrumSettings:
                                            "normalize")}
         return cls(**{**fields, **overrides})
 
-    def replace(self, **changes: object) -> SpectrumSettings:
+    def replace(self, **changes: Any) -> SpectrumSettings:
         """A copy with ``changes`` (field names of this class) replaced, validated again."""
         return dataclasses.replace(self, **changes)
 
@@ -247,7 +262,7 @@ class SpectrumSettings:
 def _count(name: str, value: object) -> int:
     """``value`` as an int of at least 1, or a ``ValueError`` naming ``name``."""
     try:
-        count = operator.index(value)
+        count = operator.index(cast(SupportsIndex, value))  # checked here, at run time
     except TypeError:
         raise ValueError(f"{name} must be an integer, got {value!r}") from None
     if count < 1:
@@ -433,14 +448,14 @@ def _solve(
     S = sp.csc_matrix(stiffness, dtype=np.float64)
     M = sp.diags(mass).tocsc()
     scale = float(abs(S.diagonal()).max() / max(mass.max(), 1e-300))
-    attempts: list[tuple[str, callable]] = []
+    attempts: list[tuple[str, Callable[[], tuple[np.ndarray, np.ndarray]]]] = []
     # A seeded start vector: ARPACK's own random start differs between processes, and
     # results must not depend on which worker computed them.
     v0 = np.random.default_rng(0).standard_normal(n)
     if n > k + 1 and n > SHIFT_INVERT_MIN_VERTICES:
         for shift in (-1e-6 * scale, -1e-2 * scale):
             attempts.append((f"shift-invert(sigma={shift:.3g})",
-                             lambda s=shift: _shift_invert(S, M, k, s, v0)))
+                             functools.partial(_shift_invert, S, M, k, shift, v0)))
     if n <= DENSE_LIMIT:
         attempts.append(("dense", lambda: scipy.linalg.eigh(
             S.toarray(), np.diag(mass), subset_by_index=(0, k - 1))))
@@ -547,9 +562,9 @@ def _shift_invert(
         opinv = spla.LinearOperator(S.shape, matvec=lu.solve, dtype=np.float64)
     except RuntimeError as exc:  # e.g. "Factor is exactly singular": eigsh tries its own
         logger.debug("symmetric-mode factorisation failed (%s); eigsh factorises", exc)
-    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread measured 2.8x
-    # faster than two on a loaded 2-core machine (TOSCA cat0, 28k vertices, 2.92 s vs
-    # 1.04 s), and the result then does not depend on the thread count.
+    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread is faster than
+    # two on a loaded 2-core machine (benchmarks/SPEED.md, "Summary", eigensolver), and the
+    # result then does not depend on the thread count.
     with threadpool_limits(limits=1, user_api="blas"):
         return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
 

@@ -1,7 +1,7 @@
 """The two densities of the model: Gamma for eigenvector distances, log-normal for eigenvalues.
 
 Both are fitted by maximum likelihood and evaluated as log-densities, so that the class
-score of METHOD.md section 4 is a plain sum. The paper's equations 11, 13 and 19 carry typos
+score of docs/method.md §4.7 is a plain sum. The paper's equations 11, 13 and 19 carry typos
 (``sqrt(x)`` for ``x``; a missing square on sigma); the standard densities are used here.
 """
 
@@ -327,6 +327,10 @@ class MixtureLogNormalFit:
         float or numpy.ndarray, shape (n_meshes,)
         """
         return _kernel_logpdf(eigenvalues, self.centres, self.cov)
+
+
+#: The eigenvalue model of one class: whichever of the three fits ``eigen_model`` chose.
+EigenFit = LogNormalFit | PooledLogNormalFit | MixtureLogNormalFit
 
 
 #: Centres per block of :func:`_kernel_logpdf` (a block is ``n x block x p`` floats).
