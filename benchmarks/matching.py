@@ -49,7 +49,7 @@ def full_objective(query: Embedding, target: Embedding, rot: np.ndarray) -> floa
     rows, cols = linear_sum_assignment(affinity(fq, target.values), maximize=True)
     xq, xt = query.stiefel(), target.stiefel()
     trace = float(np.einsum("ij,ij->", xq[rows] @ rot, xt[cols]))
-    return trace / float(np.sqrt(query.weights[rows] * target.weights[cols]).sum())
+    return trace / float(np.sqrt(query.mass[rows] * target.mass[cols]).sum())
 
 
 def strategy(spec: str):

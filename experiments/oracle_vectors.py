@@ -144,7 +144,7 @@ def oracle_spectrum(spec: Spectrum, rows: np.ndarray, weighting: str = "mass") -
     values = orthonormalize(spec.eigenvectors[rows], weights)
     position = np.full(spec.n_vertices, -1, dtype=np.int64)
     position[rows] = np.arange(rows.size)
-    sample = position[spec.sample]
+    sample = position[spec.order]
     return Spectrum(spec.eigenvalues.copy(), np.ascontiguousarray(values), weights,
                     sample[sample >= 0], dict(spec.settings), ORACLE_DIGEST, spec.source,
                     dict(spec.info))
@@ -154,7 +154,7 @@ class NearestCentroid(RMVMMethod):
     """Eigenvectors-only RMVM scored by ``-d^2`` to each class centroid (no Gamma)."""
 
     def __init__(self, **params: object) -> None:
-        super().__init__(**{**params, "components": "eigenvectors"})
+        super().__init__(**{**params, "terms": "eigenvectors"})
         self.name = "rmvm-eigenvectors-nearest"
 
     def decision_function(self, spectra: list[Spectrum]) -> np.ndarray:
@@ -231,13 +231,13 @@ def distance_bias(oracle: list[Spectrum], labels: np.ndarray, p: int, seed: int)
     first 10-fold repeat, and the normaliser ``sum sqrt(w_* w_0)`` of the test meshes."""
     train_x, test_d2, norms = [], [], []
     for train, test in kfold_splits(labels, 10, np.random.default_rng(seed)):
-        clf = RMVMClassifier(n_eigs=p, components="eigenvectors").fit(
+        clf = RMVMClassifier(n_eigs=p, terms="eigenvectors").fit(
             [oracle[i] for i in train], labels[train])
         train_x.append(np.concatenate([m.train_distances for m in clf.models_]))
         for i in test:
             model = clf.models_[int(np.flatnonzero(clf.classes_ == labels[i])[0])]
             test_d2.append(model.distance(oracle[i], clf.matcher()))
-            norms.append(float(np.sqrt(oracle[i].mass * model.centroid.weights).sum()))
+            norms.append(float(np.sqrt(oracle[i].mass * model.centroid.mass).sum()))
     return {"train": float(np.median(np.concatenate(train_x))),
             "test": float(np.median(test_d2)), "norm": float(np.median(norms))}
 
@@ -249,8 +249,8 @@ def run_protocols(args: argparse.Namespace, spectra: list[Spectrum],
     """Every configuration under both protocols: (protocol, configuration, result, seconds)."""
     params = RMVMClassifier(n_eigs=p).get_params()  # the defaults, as `rmvm evaluate`
 
-    def method(components: str) -> RMVMMethod:
-        return RMVMMethod(**{**params, "components": components})
+    def method(terms: str) -> RMVMMethod:
+        return RMVMMethod(**{**params, "terms": terms})
 
     regular = {"eigenvectors, sampled matching": method("eigenvectors")}
     if args.nearest == "all":
@@ -285,7 +285,7 @@ def run_protocols(args: argparse.Namespace, spectra: list[Spectrum],
 
 def check_oracle_mode(oracle: list[Spectrum], labels: np.ndarray, p: int) -> None:
     """The classifier must learn in correspondence (identity alignment) on oracle spectra."""
-    clf = RMVMClassifier(n_eigs=p, components="eigenvectors").fit(oracle, labels)
+    clf = RMVMClassifier(n_eigs=p, terms="eigenvectors").fit(oracle, labels)
     if any(m.faces_digest != ORACLE_DIGEST for m in clf.models_):
         raise RuntimeError("oracle spectra did not trigger correspondence mode")
     self_d2 = clf.models_[0].distance(oracle[0], clf.matcher())

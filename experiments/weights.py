@@ -80,8 +80,8 @@ def main() -> None:
                                  n_jobs=args.jobs)
             clf.fit([spectra[i] for i in train], labels[train])
             probe = [spectra[i] for i in test]
-            e = clf.set_params(components="eigenvalues").decision_function(probe)
-            v = clf.set_params(components="eigenvectors").decision_function(probe)
+            e = clf.set_params(terms="eigenvalues").decision_function(probe)
+            v = clf.set_params(terms="eigenvectors").decision_function(probe)
             truth = labels[test]
             tested += test.size
             for w in weights:

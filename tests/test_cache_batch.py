@@ -40,7 +40,7 @@ def test_second_run_hits_the_cache_with_identical_results(files, tmp_path):
     for a, b in zip(first.spectra, second.spectra, strict=True):
         np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
         np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
-        np.testing.assert_array_equal(a.sample, b.sample)
+        np.testing.assert_array_equal(a.order, b.order)
         assert a.settings == b.settings and a.faces_digest == b.faces_digest
     # any other setting is another entry
     third = compute_spectra(good, n_eigs=9, cache=cache)
@@ -115,3 +115,20 @@ def test_corrupt_entry_is_recomputed(files, tmp_path):
     assert again.n_cached == 0 and again.ok == [0]
     assert compute_spectra([files[0]], n_eigs=8, cache=cache).n_cached == 1
     assert not list((tmp_path / "c").rglob("*.tmp"))
+
+
+def test_entry_written_before_the_order_rename_is_read(files, tmp_path):
+    """Entries of rmvm 0.1.0 before ``Spectrum.sample`` became ``Spectrum.order`` store the
+    farthest-point order as an array named ``sample``; they are hits, not recomputed."""
+    from rmvm._npzio import read_npz, write_npz_atomic
+
+    cache = SpectrumCache(tmp_path / "c")
+    first = compute_spectra([files[0]], n_eigs=8, cache=cache).spectra[0]
+    entry = next((tmp_path / "c").rglob("*.npz"))
+    arrays, meta = read_npz(entry)
+    arrays["sample"] = arrays.pop("order")
+    write_npz_atomic(entry, arrays, meta)
+    again = compute_spectra([files[0]], n_eigs=8, cache=cache)
+    assert again.n_cached == 1
+    assert np.array_equal(again.spectra[0].order, first.order)
+    assert np.array_equal(again.spectra[0].eigenvectors, first.eigenvectors)

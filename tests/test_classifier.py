@@ -48,9 +48,9 @@ def test_rank_puts_the_class_first(fitted):
         clf.rank(test, "nope")
 
 
-def test_components_are_separate_terms(synthetic_spectra):
+def test_terms_are_separate(synthetic_spectra):
     spectra, labels = synthetic_spectra
-    parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, components=c)
+    parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, terms=c)
              .fit(spectra, labels).decision_function(spectra[:2])
              for c in ("both", "eigenvalues", "eigenvectors")}
     w = RMVMClassifier().vector_weight  # the Gamma term's weight in the full score
@@ -61,7 +61,7 @@ def test_components_are_separate_terms(synthetic_spectra):
 def test_refuses_spectra_with_other_settings(fitted, synthetic_spectra):
     clf, test, _ = fitted
     other = test[0]
-    changed = type(other)(other.eigenvalues, other.eigenvectors, other.mass, other.sample,
+    changed = type(other)(other.eigenvalues, other.eigenvectors, other.mass, other.order,
                           dict(other.settings, laplacian="belkin"), other.faces_digest)
     with pytest.raises(ValueError, match="computed with settings"):
         clf.predict([changed])
@@ -75,8 +75,8 @@ def test_fit_errors(synthetic_spectra):
     spectra, labels = synthetic_spectra
     with pytest.raises(ValueError, match="labels"):
         RMVMClassifier(n_eigs=10).fit(spectra, labels[:-1])
-    with pytest.raises(ValueError, match="components"):
-        RMVMClassifier(components="neither").fit(spectra, labels)
+    with pytest.raises(ValueError, match="terms"):
+        RMVMClassifier(terms="neither").fit(spectra, labels)
 
 
 def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
@@ -84,7 +84,7 @@ def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     train = [i for i in range(len(labels)) if i % 4 != 3]
     test = [i for i in range(len(labels)) if i % 4 == 3]
     clf = RMVMClassifier(n_eigs=10, n_samples=120, matching="refined",
-                         components="eigenvectors").fit([spectra[i] for i in train],
+                         terms="eigenvectors").fit([spectra[i] for i in train],
                                                         [labels[i] for i in train])
     assert clf.matcher().name == "refined" and clf.matcher().n_samples == 120
     assert all(m.centroid.n_points > 120 for m in clf.models_)
@@ -148,7 +148,7 @@ def test_refuses_training_spectra_of_another_operator(belkin_spectra):
     with pytest.raises(ValueError, match=r"'laplacian_params': \{'t': 0.003\}"):
         RMVMClassifier(laplacian="belkin", n_eigs=8,
                        laplacian_params={"t": 0.003}).fit(spectra, labels)
-    unnormalised = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.sample,
+    unnormalised = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.order,
                             dict(s.settings, normalize=False), s.faces_digest, s.source)
                     for s in spectra]
     with pytest.raises(ValueError, match=r"training spectrum 0 .*'normalize': False"):

@@ -239,25 +239,25 @@ def test_view_vertices_by_strategy(synthetic_spectra):
     exact, sampled = ExactMatcher(), SampledMatcher(n_samples=50)
     refined = RefinedMatcher(n_samples=20, n_refine=60)
     np.testing.assert_array_equal(exact.view(emb).vertices, np.arange(spectrum.n_vertices))
-    np.testing.assert_array_equal(sampled.view(emb).vertices, spectrum.sample[:50])
-    np.testing.assert_array_equal(refined.view(emb).vertices, spectrum.sample[:60])
+    np.testing.assert_array_equal(sampled.view(emb).vertices, spectrum.order[:50])
+    np.testing.assert_array_equal(refined.view(emb).vertices, spectrum.order[:60])
     # a custom view's own vertex ids are used as they are (no guessing from row counts)
     other = synthetic_spectra[0][1]
 
     class Custom(SampledMatcher):
         def view(self, embedding):
             v = super().view(embedding)
-            return Embedding(v.values[::-1], v.weights, v.order, v.vertices[::-1])
+            return Embedding(v.values[::-1], v.mass, v.order, v.vertices[::-1])
 
     custom = Custom(n_samples=50)
-    np.testing.assert_array_equal(custom.view(emb).vertices, spectrum.sample[:50][::-1])
+    np.testing.assert_array_equal(custom.view(emb).vertices, spectrum.order[:50][::-1])
     q, t, _ = match_vertices(custom, spectrum, other)
     res = custom.match(custom.view(emb), custom.view(embedding_of(other)))
-    np.testing.assert_array_equal(q, spectrum.sample[:50][::-1][res.query_rows])
-    np.testing.assert_array_equal(t, other.sample[:50][::-1][res.target_rows])
+    np.testing.assert_array_equal(q, spectrum.order[:50][::-1][res.query_rows])
+    np.testing.assert_array_equal(t, other.order[:50][::-1][res.target_rows])
     with pytest.raises(ValueError, match="one vertex id per row"):
-        Embedding(np.zeros((spectrum.sample.size + 1, 2)), np.ones(1), np.arange(1),
-                  spectrum.sample)
+        Embedding(np.zeros((spectrum.order.size + 1, 2)), np.ones(1), np.arange(1),
+                  spectrum.order)
 
 
 def test_match_vertices_returns_vertex_ids(synthetic_spectra):
@@ -265,7 +265,7 @@ def test_match_vertices_returns_vertex_ids(synthetic_spectra):
     m = SampledMatcher(n_samples=40)
     q, t, d2 = match_vertices(m, spectra[0], spectra[1])
     assert q.shape == t.shape == (40,) and d2 >= 0
-    assert set(q) == set(spectra[0].sample[:40]) and set(t) == set(spectra[1].sample[:40])
+    assert set(q) == set(spectra[0].order[:40]) and set(t) == set(spectra[1].order[:40])
     qi, ti, d2i = match_vertices(m, spectra[0], spectra[1], start="identity")
     assert qi.shape == (40,) and np.isnan(d2i)
     with pytest.raises(ValueError, match="start"):
@@ -285,14 +285,14 @@ def test_dense_and_pull_back_maps_give_distinct_query_vertices(synthetic_spectra
     # ZoomOut: matched on the first 6 eigenpairs, map refined with all 12
     q6, t6, _ = match_vertices(m, a, b, dense=True, dense_points=50, n_eigs=6)
     qz, tz, _ = match_vertices(m, a, b, dense=True, dense_points=50, n_eigs=6, upsample=True)
-    np.testing.assert_array_equal(q6, a.sample[:50])
+    np.testing.assert_array_equal(q6, a.order[:50])
     np.testing.assert_array_equal(qz, q6)
     rot6 = m.match(m.view(embedding_of(a.truncated(6))),
                    m.view(embedding_of(b.truncated(6)))).rotation
     np.testing.assert_array_equal(t6, point_map(a.eigenvectors[q6, :6] @ rot6,
                                                 b.eigenvectors[:, :6]))
-    sub = [Embedding(x.eigenvectors[x.sample], x.mass[x.sample] / x.mass[x.sample].sum(),
-                     np.arange(x.sample.size)) for x in (a, b)]
+    sub = [Embedding(x.eigenvectors[x.order], x.mass[x.order] / x.mass[x.order].sum(),
+                     np.arange(x.order.size)) for x in (a, b)]
     big, _ = upsample_map(sub[0], sub[1], rot6)
     assert big.shape == (12, 12)
     np.testing.assert_array_equal(tz, point_map(a.eigenvectors[q6] @ big, b.eigenvectors))
@@ -300,7 +300,7 @@ def test_dense_and_pull_back_maps_give_distinct_query_vertices(synthetic_spectra
     r = RefinedMatcher(n_samples=40, n_refine=120)
     q, t, d2 = match_vertices(r, a, b)
     assert q.shape == (120,) and np.unique(q).size == 120 and d2 >= 0
-    assert set(q) == set(a.sample[:120]) and set(t) <= set(b.sample[:120])
+    assert set(q) == set(a.order[:120]) and set(t) <= set(b.order[:120])
 
 
 # ----------------------------------------------------------------------------- real data

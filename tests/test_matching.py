@@ -33,7 +33,7 @@ def pair():
     spec2 = compute_spectrum(other, n_eigs=10)
     flips = np.where(np.random.default_rng(3).random(10) < 0.5, -1.0, 1.0)
     flips[0] = -1.0
-    emb2 = Embedding(spec2.eigenvectors * flips, spec2.mass, spec2.sample)
+    emb2 = Embedding(spec2.eigenvectors * flips, spec2.mass, spec2.order)
     return embedding_of(spec), emb2, perm, flips
 
 
@@ -103,14 +103,14 @@ def test_upsample_map_recovers_permutation_and_the_signs_of_added_eigenvectors(p
     flips = np.where(rng.random(big) < 0.5, -1.0, 1.0)
     flips[:4] = 1.0
     flips[6] = -1.0
-    query = Embedding(emb.values[perm] * flips, emb.weights[perm], emb.order)
+    query = Embedding(emb.values[perm] * flips, emb.mass[perm], emb.order)
     # a start that is a little off on the first 4 columns
     start = procrustes(np.eye(4) + 0.02 * rng.standard_normal((4, 4)))
     rot, mapping = upsample_map(query, emb, start, step=2)
     np.testing.assert_array_equal(mapping, perm)  # query row i is target vertex perm[i]
     np.testing.assert_allclose(rot, np.diag(flips), atol=1e-8)
     with pytest.raises(ValueError, match="same K"):
-        upsample_map(query, Embedding(emb.values[:, :3], emb.weights, emb.order), start)
+        upsample_map(query, Embedding(emb.values[:, :3], emb.mass, emb.order), start)
     with pytest.raises(ValueError, match="step"):
         upsample_map(query, emb, start, step=0)
 
@@ -236,15 +236,15 @@ def test_views_carry_the_vertex_of_each_row():
     assert emb.vertices.dtype == np.int64
     assert ExactMatcher().view(emb).vertices is emb.vertices
     sampled = SampledMatcher(n_samples=50).view(emb)
-    np.testing.assert_array_equal(sampled.vertices, spec.sample[:50])
+    np.testing.assert_array_equal(sampled.vertices, spec.order[:50])
     refined = RefinedMatcher(n_samples=50, n_refine=120)
     view = refined.view(emb)
-    np.testing.assert_array_equal(view.vertices, spec.sample[:120])
+    np.testing.assert_array_equal(view.vertices, spec.order[:120])
     # the start's view of the refined view is the sampled view of the mesh
-    np.testing.assert_array_equal(refined.start.view(view).vertices, spec.sample[:50])
+    np.testing.assert_array_equal(refined.start.view(view).vertices, spec.order[:50])
     np.testing.assert_array_equal(refined.start.view(view).values, sampled.values)
     with pytest.raises(ValueError, match="one vertex id per row"):
-        Embedding(emb.values, emb.weights, emb.order, np.arange(3))
+        Embedding(emb.values, emb.mass, emb.order, np.arange(3))
 
 
 def test_fit_centroid_of_each_strategy(pair):

@@ -89,13 +89,13 @@ def test_refined_class_model_learns_a_full_resolution_centroid():
 def test_ablations_and_single_mesh_class():
     spec = compute_spectrum(bumpy_ellipsoid(2), n_eigs=6)
     matcher = SampledMatcher(50)
-    only_values = fit_class_model([spec], "a", matcher, components="eigenvalues")
+    only_values = fit_class_model([spec], "a", matcher, terms="eigenvalues")
     assert only_values.n_iter == 0
     both = fit_class_model([spec], "a", matcher)
     assert both.gamma.n_samples == 1
     assert np.isfinite(both.score(spec, matcher))
-    with pytest.raises(ValueError, match="components"):
-        fit_class_model([spec], "a", matcher, components="all")
+    with pytest.raises(ValueError, match="terms"):
+        fit_class_model([spec], "a", matcher, terms="all")
     with pytest.raises(ValueError, match="no meshes"):
         fit_class_model([], "a", matcher)
 
@@ -125,4 +125,4 @@ def test_fit_class_model_asks_the_strategy_for_its_centroid():
         max_iter=7, tol=1e-5)
     np.testing.assert_array_equal(model.centroid.values, expected.centroid.values)
     np.testing.assert_array_equal(model.train_distances, expected.distances)
-    np.testing.assert_array_equal(model.centroid.vertices, spectra[calls[0][1]].sample[:40])
+    np.testing.assert_array_equal(model.centroid.vertices, spectra[calls[0][1]].order[:40])

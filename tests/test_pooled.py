@@ -89,10 +89,10 @@ def test_classifier_pooled_model_weight_and_round_trip(synthetic_spectra, tmp_pa
     assert all(isinstance(m.eigen, PooledLogNormalFit) for m in clf.models_)
     assert clf.models_[0].eigen.cov is clf.models_[1].eigen.cov
     both = clf.decision_function(test)
-    eig = clf.set_params(components="eigenvalues").decision_function(test)
-    vec = clf.set_params(components="eigenvectors").decision_function(test)
+    eig = clf.set_params(terms="eigenvalues").decision_function(test)
+    vec = clf.set_params(terms="eigenvectors").decision_function(test)
     np.testing.assert_allclose(both, eig + vec, rtol=1e-12)
-    clf.set_params(components="both", vector_weight=0.25)
+    clf.set_params(terms="both", vector_weight=0.25)
     np.testing.assert_allclose(clf.decision_function(test), eig + 0.25 * vec, rtol=1e-12)
     path = save_model(clf, tmp_path / "m.rmvm")
     back = load_model(path)
@@ -139,7 +139,7 @@ def test_classifier_mixture_uses_extra_spectra_as_centres_only(synthetic_spectra
         np.testing.assert_array_equal(a.centroid.values, b.centroid.values)
         assert a.gamma == b.gamma
     # a test mesh that is a centre of its own class scores at least as high there
-    own = more.set_params(components="eigenvalues").decision_function(
+    own = more.set_params(terms="eigenvalues").decision_function(
         [spectra[i] for i in test])
     assert list(np.argmax(own, axis=1)) == [0, 1, 2]
     assert list(plain.predict([spectra[i] for i in test])) == [labels[i] for i in test]
@@ -150,7 +150,7 @@ def test_classifier_mixture_uses_extra_spectra_as_centres_only(synthetic_spectra
                                                              extra_y=["nope"])
     with pytest.raises(ValueError, match="both extra_X and extra_y"):
         RMVMClassifier(n_eigs=10, eigen_model="mixture").fit(xs, ys, extra_X=xs[:1])
-    other = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.sample,
+    other = [type(s)(s.eigenvalues, s.eigenvectors, s.mass, s.order,
                      dict(s.settings, laplacian="belkin"), s.faces_digest, s.source)
              for s in xs[:1]]
     with pytest.raises(ValueError, match="extra spectra were computed with other settings"):

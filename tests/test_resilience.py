@@ -83,7 +83,7 @@ def _communicate(proc: subprocess.Popen) -> tuple[str, str]:
 
 def _bits(spec) -> tuple:
     return tuple((a.dtype.str, a.shape, a.tobytes())
-                 for a in (spec.eigenvalues, spec.eigenvectors, spec.mass, spec.sample))
+                 for a in (spec.eigenvalues, spec.eigenvectors, spec.mass, spec.order))
 
 
 @pytest.fixture(scope="module")

@@ -170,8 +170,8 @@ def test_compute_spectrum_takes_settings_or_overrides(bumpy):
     for other in (b, c):
         np.testing.assert_array_equal(other.eigenvalues, a.eigenvalues)
         np.testing.assert_array_equal(other.eigenvectors, a.eigenvectors)
-        np.testing.assert_array_equal(other.sample, a.sample)
-    assert a.settings == settings.as_dict() and a.sample.shape == (50,)
+        np.testing.assert_array_equal(other.order, a.order)
+    assert a.settings == settings.as_dict() and a.order.shape == (50,)
     with pytest.raises(TypeError, match="unexpected keyword"):
         compute_spectrum(bumpy, n_eig=6)
     with pytest.raises(TypeError, match="SpectrumSettings"):

@@ -31,7 +31,9 @@ from rmvm.spectrum import Spectrum, SpectrumSettings
 
 logger = logging.getLogger(__name__)
 
-_ARRAYS = ("eigenvalues", "eigenvectors", "mass", "sample")
+_ARRAYS = ("eigenvalues", "eigenvectors", "mass", "order")
+#: What rmvm 0.1.0 before the rename called the farthest-point order in an entry.
+_LEGACY_NAMES = {"order": "sample"}
 
 #: Version of what :func:`rmvm.spectrum.compute_spectrum` does around the operator
 #: (normalisation, eigensolver and its acceptance checks, mass-orthonormalisation, sign
@@ -106,6 +108,8 @@ class SpectrumCache:
 
 
 def _spectrum_from_record(arrays: dict[str, np.ndarray], meta: dict) -> Spectrum:
+    arrays = {**{new: arrays[old] for new, old in _LEGACY_NAMES.items() if old in arrays},
+              **arrays}
     missing = [name for name in _ARRAYS if name not in arrays]
     if missing:
         raise KeyError(f"missing arrays {missing}")
@@ -114,7 +118,7 @@ def _spectrum_from_record(arrays: dict[str, np.ndarray], meta: dict) -> Spectrum
         raise ValueError("inconsistent array shapes")
     return Spectrum(
         eigenvalues=lam.astype(np.float64), eigenvectors=phi.astype(np.float64),
-        mass=arrays["mass"].astype(np.float64), sample=arrays["sample"].astype(np.int64),
+        mass=arrays["mass"].astype(np.float64), order=arrays["order"].astype(np.int64),
         settings=meta["settings"], faces_digest=meta.get("faces_digest", ""),
         source=meta.get("source"), info=meta.get("info", {}),
     )

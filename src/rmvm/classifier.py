@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
-from rmvm.model import COMPONENTS, ClassModel, embedding_of, fit_class_model
+from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
 from rmvm.stats import (
@@ -82,7 +82,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         ``n_samples``).
     refine_iter : int
         Closest-point iterations of the ``refined`` strategy.
-    components : {"both", "eigenvalues", "eigenvectors"}
+    terms : {"both", "eigenvalues", "eigenvectors"}
         Score terms used (``"eigenvalues"`` / ``"eigenvectors"`` for ablations).
     correspondence : bool
         Use vertex correspondence where meshes share a triangulation.
@@ -138,7 +138,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         match_iter: int = 5,
         n_refine: int = 1000,
         refine_iter: int = 10,
-        components: str = "both",
+        terms: str = "both",
         correspondence: bool = True,
         fit_iter: int = 20,
         min_sigma: float = 1e-2,
@@ -158,7 +158,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.match_iter = match_iter
         self.n_refine = n_refine
         self.refine_iter = refine_iter
-        self.components = components
+        self.terms = terms
         self.correspondence = correspondence
         self.fit_iter = fit_iter
         self.min_sigma = min_sigma
@@ -199,8 +199,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             :meth:`spectrum_settings` (the first such spectrum is named).
         """
         own = self.spectrum_settings()  # invalid laplacian / n_eigs fail here
-        if self.components not in COMPONENTS:
-            raise ValueError(f"components must be one of {COMPONENTS}, got {self.components!r}")
+        if self.terms not in TERMS:
+            raise ValueError(f"terms must be one of {TERMS}, got {self.terms!r}")
         if self.priors not in ("uniform", "empirical"):
             raise ValueError(f"priors must be 'uniform' or 'empirical', got {self.priors!r}")
         if self.gamma_model not in ("class", "pooled"):
@@ -224,7 +224,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         params = self._matcher_params()
         tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
                   str(label), params, self.correspondence, self.fit_iter, self.min_sigma,
-                  self.components) for label in self.classes_]
+                  self.terms) for label in self.classes_]
         with self._backend() as backend:
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
@@ -241,7 +241,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             self.models_ = [dataclasses.replace(m, eigen=f)
                             for m, f in zip(self.models_, fits, strict=True)]
             logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
-        if self.gamma_model == "pooled" and self.components != "eigenvalues":
+        if self.gamma_model == "pooled" and self.terms != "eigenvalues":
             gamma = fit_gamma(np.concatenate([m.train_distances for m in self.models_]))
             self.models_ = [dataclasses.replace(m, gamma=gamma) for m in self.models_]
         counts = np.array([np.sum(labels == c) for c in self.classes_], dtype=np.float64)
@@ -366,7 +366,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             blocks = chunks(len(spectra), 4 * backend.workers if backend.workers > 1 else 1)
             parts = backend.map(
                 _score_task,
-                [([spectra[i] for i in block], models, params, self.components,
+                [([spectra[i] for i in block], models, params, self.terms,
                   self.correspondence, float(self.vector_weight)) for block in blocks],
                 desc="score", unit="block",
             )
@@ -462,16 +462,16 @@ def posteriors(scores: np.ndarray, log_prior: np.ndarray) -> np.ndarray:
 
 def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,
               correspondence: bool, fit_iter: int, min_sigma: float,
-              components: str) -> ClassModel:
+              terms: str) -> ClassModel:
     """Task: learn one class (see :func:`rmvm.model.fit_class_model`)."""
     with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
         return fit_class_model(members, label, make_matcher(**matcher_params),
                                correspondence=correspondence, max_iter=fit_iter,
-                               min_sigma=min_sigma, components=components)
+                               min_sigma=min_sigma, terms=terms)
 
 
 def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
-                components: str, correspondence: bool, vector_weight: float) -> np.ndarray:
+                terms: str, correspondence: bool, vector_weight: float) -> np.ndarray:
     """Task: ``log p(M | S)`` of a block of meshes against every model, shape (n, n_models)."""
     matcher = make_matcher(**matcher_params)
     out = np.empty((len(spectra), len(models)))
@@ -479,7 +479,7 @@ def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_param
         for i, spec in enumerate(spectra):
             view = matcher.view(embedding_of(spec))
             for j, model in enumerate(models):
-                out[i, j] = model.score(spec, matcher, components=components, view=view,
+                out[i, j] = model.score(spec, matcher, terms=terms, view=view,
                                         correspondence=correspondence,
                                         vector_weight=vector_weight)
     return out

@@ -22,7 +22,7 @@ from rmvm.stats import EigenFit, GammaFit, fit_gamma, fit_lognormal
 logger = logging.getLogger(__name__)
 
 #: Which parts of the score are used: both (the model), or one of them (ablations).
-COMPONENTS = ("both", "eigenvalues", "eigenvectors")
+TERMS = ("both", "eigenvalues", "eigenvectors")
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,23 +85,23 @@ class ClassModel:
             view = matcher.view(embedding_of(spectrum))
         return matcher.match(view, matcher.view(self.centroid)).d2
 
-    def score(self, spectrum: Spectrum, matcher: Matcher, *, components: str = "both",
+    def score(self, spectrum: Spectrum, matcher: Matcher, *, terms: str = "both",
               view: Embedding | None = None, correspondence: bool = True,
               vector_weight: float = 1.0) -> float:
         """``log p(M | class)`` (docs/method.md §4.7), or one of its two terms.
 
-        ``components="both"`` adds ``log Gamma(d^2; k, theta)`` and
+        ``terms="both"`` adds ``log Gamma(d^2; k, theta)`` and
         ``sum_i log LogNormal(lambda_i; mu_i, sigma_i)``; ``"eigenvalues"`` /
         ``"eigenvectors"`` keep one term (ablations). ``vector_weight`` multiplies the
         Gamma term of ``"both"`` (1: the paper's plain sum of log-densities).
         """
-        _check_components(components)
+        _check_terms(terms)
         total = 0.0
-        if components in ("both", "eigenvalues"):
+        if terms in ("both", "eigenvalues"):
             total += float(self.eigen.logpdf(spectrum.eigenvalues[: self.n_eigs]))
-        if components in ("both", "eigenvectors"):
+        if terms in ("both", "eigenvectors"):
             d2 = self.distance(spectrum, matcher, view, correspondence=correspondence)
-            weight = vector_weight if components == "both" else 1.0
+            weight = vector_weight if terms == "both" else 1.0
             total += weight * float(self.gamma.logpdf(d2))
         return total
 
@@ -111,7 +111,7 @@ def embedding_of(spectrum: Spectrum) -> Embedding:
 
     Its ``vertices`` are ``arange(n_vertices)`` (every row is its own vertex).
     """
-    return Embedding(spectrum.eigenvectors, spectrum.mass, spectrum.sample)
+    return Embedding(spectrum.eigenvectors, spectrum.mass, spectrum.order)
 
 
 def fit_class_model(
@@ -123,7 +123,7 @@ def fit_class_model(
     max_iter: int = 20,
     tol: float = 1e-6,
     min_sigma: float = 1e-2,
-    components: str = "both",
+    terms: str = "both",
 ) -> ClassModel:
     """Learn one class from the spectra of its meshes.
 
@@ -144,14 +144,14 @@ def fit_class_model(
         Alternation cap, and the change of the centroid (Frobenius norm) that stops it.
     min_sigma : float
         Floor of the log-normal spreads (see :func:`rmvm.stats.fit_lognormal`).
-    components : {"both", "eigenvalues", "eigenvectors"}
+    terms : {"both", "eigenvalues", "eigenvectors"}
         ``"eigenvalues"`` skips the centroid altogether (an ablation that needs no matching).
 
     Returns
     -------
     ClassModel
     """
-    _check_components(components)
+    _check_terms(terms)
     if len(spectra) == 0:
         raise ValueError(f"class {label!r} has no meshes")
     p = spectra[0].n_eigs
@@ -162,7 +162,7 @@ def fit_class_model(
     ref = int(np.argmin(((np.log(lam) - eigen.mu) ** 2).sum(axis=1)))
     shared = (correspondence and bool(spectra[0].faces_digest)
               and len({s.faces_digest for s in spectra}) == 1)
-    if components == "eigenvalues":
+    if terms == "eigenvalues":
         centroid = matcher.view(embedding_of(spectra[ref]))
         x, n_iter, converged, digest = np.zeros(len(spectra)), 0, True, ""
     elif shared:
@@ -177,7 +177,7 @@ def fit_class_model(
         logger.warning("class %r: centroid did not converge in %d iterations", label, max_iter)
     logger.info("class %r: %d meshes, centroid in %d iterations%s", label, len(spectra),
                 n_iter, " (vertex correspondence)" if shared else "")
-    gamma = fit_gamma(x) if components != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)
+    gamma = fit_gamma(x) if terms != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
 
 
@@ -210,10 +210,10 @@ def _centroid_in_correspondence(
     x = np.array([max(0.0, 2 * p - 2 * float(np.einsum("ij,ij->", phi @ r, phi0)))
                   for phi, r in zip(phis, rots, strict=True)])
     weights = np.mean([s.mass for s in spectra], axis=0)
-    centroid = Embedding(phi0 / np.sqrt(weights)[:, None], weights, spectra[ref].sample)
+    centroid = Embedding(phi0 / np.sqrt(weights)[:, None], weights, spectra[ref].order)
     return centroid, x, n_iter, converged
 
 
-def _check_components(components: str) -> None:
-    if components not in COMPONENTS:
-        raise ValueError(f"components must be one of {COMPONENTS}, got {components!r}")
+def _check_terms(terms: str) -> None:
+    if terms not in TERMS:
+        raise ValueError(f"terms must be one of {TERMS}, got {terms!r}")

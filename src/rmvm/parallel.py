@@ -7,7 +7,7 @@ rmvm's heavy work is embarrassingly parallel: one eigensolve per mesh
 task order. Three implementations:
 
 - :class:`SerialBackend`: in this process, in order (the reference).
-- :class:`ProcessBackend`: a :class:`concurrent.futures.ProcessPoolExecutor` of ``jobs``
+- :class:`ProcessBackend`: a :class:`concurrent.futures.ProcessPoolExecutor` of ``n_jobs``
   local processes (``--jobs N``).
 - :class:`DaskBackend`: a ``dask.distributed`` cluster (``--scheduler tcp://host:port``,
   ``--dask-local N`` for a :class:`distributed.LocalCluster`, or an existing ``Client``);
@@ -138,35 +138,35 @@ class _ExecutorBackend(Backend):
 
 
 class ProcessBackend(_ExecutorBackend):
-    """``jobs`` local worker processes (a :class:`~concurrent.futures.ProcessPoolExecutor`).
+    """``n_jobs`` local worker processes (a :class:`~concurrent.futures.ProcessPoolExecutor`).
 
     The pool starts on first use and lives until :meth:`close` (or the end of a ``with``
     block), so that many small maps (one per fold) do not pay for process start-up.
 
     Parameters
     ----------
-    jobs : int
+    n_jobs : int
         Worker processes, at least 1.
     """
 
     name = "processes"
 
-    def __init__(self, jobs: int) -> None:
-        if int(jobs) < 1:
-            raise ValueError(f"jobs must be at least 1, got {jobs}")
-        self.jobs = int(jobs)
+    def __init__(self, n_jobs: int) -> None:
+        if int(n_jobs) < 1:
+            raise ValueError(f"n_jobs must be at least 1, got {n_jobs}")
+        self.n_jobs = int(n_jobs)
         self._pool: ProcessPoolExecutor | None = None
 
     @property
     def workers(self) -> int:
-        return self.jobs
+        return self.n_jobs
 
     def _executor(self) -> Executor:
         if self._pool is None:
             # Workers ignore Ctrl-C (a terminal sends it to the whole process group): the
             # parent raises KeyboardInterrupt, cancels what has not started, and the
             # workers finish their current task instead of dying mid-write.
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=signal.signal,
+            self._pool = ProcessPoolExecutor(max_workers=self.n_jobs, initializer=signal.signal,
                                              initargs=(signal.SIGINT, signal.SIG_IGN))
         return self._pool
 
@@ -176,7 +176,7 @@ class ProcessBackend(_ExecutorBackend):
             self._pool = None
 
     def describe(self) -> str:
-        return f"{self.jobs} local processes"
+        return f"{self.n_jobs} local processes"
 
 
 class DaskBackend(_ExecutorBackend):
@@ -275,19 +275,19 @@ def borrowed(backend: Backend) -> Backend:
     return _Borrowed(backend)
 
 
-def using(backend: Backend | None, jobs: int = 1) -> Backend:
+def using(backend: Backend | None, n_jobs: int = 1) -> Backend:
     """What a library call runs on: the caller's ``backend`` (left open at the end of a
-    ``with`` block), or a fresh one of ``jobs`` local processes (closed at the end)."""
-    return borrowed(backend) if backend is not None else make_backend(max(1, int(jobs)))
+    ``with`` block), or a fresh one of ``n_jobs`` local processes (closed at the end)."""
+    return borrowed(backend) if backend is not None else make_backend(max(1, int(n_jobs)))
 
 
-def make_backend(jobs: int = 1, *, scheduler: str | None = None,
+def make_backend(n_jobs: int = 1, *, scheduler: str | None = None,
                  dask_local: int | None = None, client: Any = None) -> Backend:
     """The backend that CLI-style options describe.
 
     Parameters
     ----------
-    jobs : int
+    n_jobs : int
         Local processes when no Dask option is given (``1``: serial; ``0`` or negative:
         one per CPU core).
     scheduler : str, optional
@@ -303,10 +303,10 @@ def make_backend(jobs: int = 1, *, scheduler: str | None = None,
     """
     if client is not None or scheduler is not None or dask_local is not None:
         return DaskBackend(client, scheduler=scheduler, local_workers=dask_local)
-    jobs = int(jobs)
-    if jobs <= 0:
-        jobs = os.cpu_count() or 1
-    return SerialBackend() if jobs == 1 else ProcessBackend(jobs)
+    n_jobs = int(n_jobs)
+    if n_jobs <= 0:
+        n_jobs = os.cpu_count() or 1
+    return SerialBackend() if n_jobs == 1 else ProcessBackend(n_jobs)
 
 
 def chunks(n: int, n_chunks: int) -> list[range]:

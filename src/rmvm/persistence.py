@@ -1,7 +1,7 @@
 """Saving and loading fitted classifiers without pickle.
 
 A model file is an ``.npz`` container (:mod:`rmvm._npzio`) holding, per class ``i``, the
-arrays ``c{i}.values``, ``c{i}.weights``, ``c{i}.order``, ``c{i}.vertices`` (the centroid),
+arrays ``c{i}.values``, ``c{i}.mass``, ``c{i}.order``, ``c{i}.vertices`` (the centroid),
 ``c{i}.mu``, ``c{i}.sigma`` (log-normal model) and ``c{i}.train_distances``, plus one JSON
 record: the format name and version (:data:`FORMAT_VERSION`, the only one read), the package
 version that wrote it, the estimator parameters, the spectrum settings, and per class its
@@ -47,7 +47,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
     classes = []
     for i, m in enumerate(classifier.models_):
         arrays[f"c{i}.values"] = m.centroid.values
-        arrays[f"c{i}.weights"] = m.centroid.weights
+        arrays[f"c{i}.mass"] = m.centroid.mass
         arrays[f"c{i}.order"] = m.centroid.order
         arrays[f"c{i}.vertices"] = m.centroid.vertices
         arrays[f"c{i}.mu"] = m.eigen.mu
@@ -121,7 +121,7 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
 
 def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> ClassModel:
     get = lambda name: arrays[f"c{i}.{name}"]  # noqa: E731
-    values, weights, order = get("values"), get("weights"), get("order")
+    values, weights, order = get("values"), get("mass"), get("order")
     vertices = get("vertices")
     mu, sigma = get("mu"), get("sigma")
     p = mu.shape[0]
@@ -135,11 +135,11 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             or (vertices.size and vertices.min() < 0):
         raise ValueError(f"class {i}: centroid vertex ids are not {values.shape[0]} "
                          "non-negative integers")
-    for name, arr in (("values", values), ("weights", weights), ("mu", mu), ("sigma", sigma)):
+    for name, arr in (("values", values), ("mass", weights), ("mu", mu), ("sigma", sigma)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"class {i}: non-finite {name}")
     if np.any(sigma <= 0) or np.any(weights <= 0):
-        raise ValueError(f"class {i}: non-positive sigma or weights")
+        raise ValueError(f"class {i}: non-positive sigma or mass")
     eigen: EigenFit
     if f"c{i}.cov" in arrays:
         cov = get("cov").astype(np.float64)

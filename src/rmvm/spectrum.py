@@ -15,7 +15,7 @@ Conventions
   ``sum_j a_j phi_j^3`` is positive; when that moment is negligible
   (below ``1e-6`` of ``sum_j a_j |phi_j|^3``) the value of largest magnitude is made
   positive. Both rules ignore vertex order, so permuted copies of a mesh get the same signs.
-- **Sampling order.** ``Spectrum.sample`` is a farthest-point ordering of the vertices
+- **Sampling order.** ``Spectrum.order`` is a farthest-point ordering of the vertices
   (Euclidean, on the normalised mesh, or the mesh as given with ``normalize=False``,
   starting at the vertex farthest from the plain mean of the vertex positions, not from the
   area-weighted centroid; :func:`farthest_point_order`):
@@ -86,7 +86,7 @@ class Spectrum:
         Mass-orthonormal: ``eigenvectors.T @ (mass[:, None] * eigenvectors) = I``.
     mass : numpy.ndarray, shape (n_vertices,), float64
         Lumped vertex areas of the (normalised) mesh; they sum to 1 when normalised.
-    sample : numpy.ndarray, shape (n_sample,), int64
+    order : numpy.ndarray, shape (n_order,), int64
         Farthest-point order of the vertices (a prefix of it is a spread-out sample).
     settings : dict
         How it was computed: ``laplacian``, ``laplacian_params``, ``n_eigs``, ``normalize``
@@ -103,7 +103,7 @@ class Spectrum:
     eigenvalues: np.ndarray
     eigenvectors: np.ndarray
     mass: np.ndarray
-    sample: np.ndarray
+    order: np.ndarray
     settings: dict
     faces_digest: str = ""
     source: str | None = None
@@ -129,7 +129,7 @@ class Spectrum:
             raise ValueError(f"cannot truncate a spectrum of {self.n_eigs} eigenpairs to {p}")
         settings = dict(self.settings, n_eigs=p)
         return Spectrum(
-            self.eigenvalues[:p], self.eigenvectors[:, :p], self.mass, self.sample,
+            self.eigenvalues[:p], self.eigenvectors[:, :p], self.mass, self.order,
             settings, self.faces_digest, self.source, dict(self.info),
         )
 
@@ -172,7 +172,7 @@ class SpectrumSettings:
     normalize : bool
         Centre the mesh and scale it to unit area first (default).
     sample_size : int
-        Length of the farthest-point order stored in ``Spectrum.sample`` (at least 1;
+        Length of the farthest-point order stored in ``Spectrum.order`` (at least 1;
         default 1000, enough for any sampled matching).
 
     Raises
@@ -353,7 +353,7 @@ def compute_spectrum(
         eigenvalues=evals,
         eigenvectors=np.ascontiguousarray(evecs),
         mass=np.asarray(op.mass, dtype=np.float64),
-        sample=farthest_point_order(vertices, min(settings.sample_size, n)),
+        order=farthest_point_order(vertices, min(settings.sample_size, n)),
         settings=settings.as_dict(),
         faces_digest=mesh.faces_digest(),
         source=mesh.source,

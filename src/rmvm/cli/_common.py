@@ -21,7 +21,7 @@ from rmvm.evaluation.errors import AugmentationError
 from rmvm.evaluation.testsets import compute_batch, failure_rows  # noqa: F401 (subcommands)
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
-from rmvm.model import COMPONENTS
+from rmvm.model import TERMS
 from rmvm.parallel import Backend, make_backend
 from rmvm.presets import PRESETS, preset_params
 from rmvm.spectrum import Spectrum, SpectrumSettings
@@ -116,7 +116,7 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    "(default 1000)")
     g.add_argument("--refine-iter", type=int, default=None,
                    help="closest-point iterations of the refined strategy (default 10)")
-    g.add_argument("--components", choices=COMPONENTS, default="both",
+    g.add_argument("--terms", choices=TERMS, default="both",
                    help="score terms: both, or one of them for ablations")
     g.add_argument("--no-correspondence", action="store_true",
                    help="match every mesh even when meshes share a triangulation")

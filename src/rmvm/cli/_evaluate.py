@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--train", help="cross-collection: train on this dataset (needs --test)")
     p.add_argument("--test", help="cross-collection: test on this dataset (needs --train)")
     p.add_argument("--methods", default=None,
-                   help="comma-separated methods (default: rmvm with --components); "
+                   help="comma-separated methods (default: rmvm with --terms); "
                    "available: " + ", ".join(available_methods()))
     p.add_argument("--transform", action="append", default=[], metavar="NAME[:K]",
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
@@ -153,11 +153,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 # -- running ------------------------------------------------------------------------------
 def methods_from_args(args: argparse.Namespace) -> dict[str, Method]:
-    """The methods to compare: ``--methods``, or RMVM with ``--components``."""
+    """The methods to compare: ``--methods``, or RMVM with ``--terms``."""
     params = classifier_from_args(args).get_params()
     if args.methods is None:
         names = [{"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
-                  "eigenvectors": "rmvm-eigenvectors"}[args.components]]
+                  "eigenvectors": "rmvm-eigenvectors"}[args.terms]]
     else:
         names = [n.strip() for n in args.methods.split(",") if n.strip()]
         if not names:
@@ -213,7 +213,7 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
                      "train_per_class": getattr(args, "train_per_class", None)},
         "settings": {"laplacian": args.laplacian, "n_eigs": args.n_eigs,
                      "matching": args.matching, "n_samples": args.n_samples,
-                     "components": args.components},
+                     "terms": args.terms},
         "failures": run.failures, **(extra or {}),
     }
     if args.json:

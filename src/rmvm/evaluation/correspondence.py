@@ -36,7 +36,7 @@ Conventions
   matching turns the two spectral embeddings into a point-to-point map.
 - **View rows to vertices**: every view carries the mesh vertex of each of its rows
   (:attr:`rmvm.matching.Embedding.vertices`: all vertices for ``exact``, the farthest-point
-  prefix ``spectrum.sample[:k]`` for ``sampled`` and ``refined``).
+  prefix ``spectrum.order[:k]`` for ``sampled`` and ``refined``).
 """
 
 from __future__ import annotations
@@ -529,14 +529,14 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
         ``start="identity"``), a map at full resolution whatever the view.
     dense_points : int, optional
         With ``dense``: map only the first ``dense_points`` query vertices of the
-        farthest-point order ``query.sample`` (evaluating every vertex of a 5k mesh costs
+        farthest-point order ``query.order`` (evaluating every vertex of a 5k mesh costs
         thousands of Dijkstra runs); all vertices when ``None``.
     n_eigs : int, optional
         Eigenpairs the matching uses (the first; default all of the spectra's).
     upsample : bool
         With ``dense``: refine the map with all the spectra's eigenpairs by
         :func:`rmvm.matching.upsample_map` (ZoomOut), starting from the matching's rotation,
-        iterated on the stored farthest-point samples (``spectrum.sample``); the last
+        iterated on the stored farthest-point samples (``spectrum.order``); the last
         orthogonal map then maps the evaluated vertices at full resolution.
 
     Returns
@@ -561,7 +561,7 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
         raise ValueError(f"start must be 'matcher' or 'identity', got {start!r}")
     if dense:
         ids = (np.arange(query.n_vertices, dtype=np.int64) if dense_points is None
-               else np.asarray(query.sample[:dense_points], dtype=np.int64))
+               else np.asarray(query.order[:dense_points], dtype=np.int64))
         if upsample:
             # ZoomOut on the stored farthest-point samples (ZoomOut's own speed-up), then
             # the last map applied to the evaluated vertices at full resolution.
@@ -578,7 +578,7 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
 
 def _sample_view(spectrum: Spectrum) -> Embedding:
     """The stored farthest-point sample of a spectrum, vertex areas renormalised to sum 1."""
-    idx = np.asarray(spectrum.sample, dtype=np.int64)
+    idx = np.asarray(spectrum.order, dtype=np.int64)
     w = spectrum.mass[idx]
     return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
 
@@ -716,7 +716,7 @@ def evaluate_correspondence(
     corres_dir: str | os.PathLike[str] | None = None,
     references: Sequence[str] = ("ground_truth", "random", "identity_start", "view_oracle"),
     flip_min_separation: float = 0.1,
-    jobs: int = 1,
+    n_jobs: int = 1,
     dense: bool = False,
     dense_points: int | None = DENSE_POINTS,
     spectra: Sequence[Spectrum] | None = None,
@@ -746,7 +746,7 @@ def evaluate_correspondence(
     flip_min_separation : float
         Minimum distance (unit-area target) between a vertex's true and mirrored partners
         for it to count in :attr:`PairCorrespondence.flip_fraction`.
-    jobs : int
+    n_jobs : int
         Worker processes for the spectra.
     dense : bool
         Measure the full-resolution map at each matching's rotation instead of the
@@ -758,7 +758,7 @@ def evaluate_correspondence(
         default ``sampled`` strategy's own pairs are evaluated on), or all (``None``).
     spectra : sequence of Spectrum, optional
         Spectra already computed, one per item of ``dataset`` in its order (``cache``,
-        ``laplacian`` and ``jobs`` are then unused; ``n_eigs`` still sets the mesh check).
+        ``laplacian`` and ``n_jobs`` are then unused; ``n_eigs`` still sets the mesh check).
     upsample : int, optional
         ``K > n_eigs``: spectra of ``K`` eigenpairs; the matching uses the first
         ``n_eigs`` and its dense map is refined with all ``K`` (ZoomOut,
@@ -788,7 +788,7 @@ def evaluate_correspondence(
     dense = dense or upsample is not None
     if spectra is None:
         batch = compute_spectra(paths, laplacian=laplacian, n_eigs=upsample or n_eigs,
-                                cache=cache, n_jobs=jobs)
+                                cache=cache, n_jobs=n_jobs)
         if batch.failures:
             raise DatasetError("; ".join(batch.failures[i] for i in sorted(batch.failures)))
         # No failure: every path has its spectrum.

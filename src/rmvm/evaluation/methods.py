@@ -90,7 +90,7 @@ class RMVMMethod(Method):
         self.augment = augment
         self.scores = scores
         self.name = {"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
-                     "eigenvectors": "rmvm-eigenvectors"}[str(params.get("components", "both"))]
+                     "eigenvectors": "rmvm-eigenvectors"}[str(params.get("terms", "both"))]
 
     def get_params(self) -> dict:
         return {**self.params, "augment": self.augment, "scores": self.scores}

@@ -25,9 +25,9 @@ def _n_eigs(kw: dict) -> int:
 #: Method name -> factory taking RMVM classifier parameters (baselines ignore those they
 #: do not use, except ``n_eigs``).
 METHODS: dict[str, Callable[..., Method]] = {
-    "rmvm": lambda **kw: RMVMMethod(**{**kw, "components": "both"}),
-    "rmvm-eigenvalues": lambda **kw: RMVMMethod(**{**kw, "components": "eigenvalues"}),
-    "rmvm-eigenvectors": lambda **kw: RMVMMethod(**{**kw, "components": "eigenvectors"}),
+    "rmvm": lambda **kw: RMVMMethod(**{**kw, "terms": "both"}),
+    "rmvm-eigenvalues": lambda **kw: RMVMMethod(**{**kw, "terms": "eigenvalues"}),
+    "rmvm-eigenvectors": lambda **kw: RMVMMethod(**{**kw, "terms": "eigenvectors"}),
     "shapedna": lambda **kw: ShapeDNA(n_eigs=_n_eigs(kw)),
     "hks": lambda **kw: HKSDescriptor(n_eigs=_n_eigs(kw)),
     "wks": lambda **kw: WKSDescriptor(n_eigs=_n_eigs(kw)),
@@ -44,7 +44,7 @@ def make_method(name: str, **params: object) -> Method:
 def make_methods(names: Iterable[str], **params: object) -> dict[str, Method]:
     """One method per distinct name (first occurrence order), all with ``params``.
 
-    ``params`` are :class:`~rmvm.classifier.RMVMClassifier` parameters; ``components`` is
+    ``params`` are :class:`~rmvm.classifier.RMVMClassifier` parameters; ``terms`` is
     dropped (each RMVM name sets its own).
 
     Raises
@@ -52,7 +52,7 @@ def make_methods(names: Iterable[str], **params: object) -> dict[str, Method]:
     ValueError
         For an unknown name (see :func:`make_method`).
     """
-    kw = {k: v for k, v in params.items() if k != "components"}
+    kw = {k: v for k, v in params.items() if k != "terms"}
     return {n: make_method(n, **kw) for n in dict.fromkeys(names)}
 
 

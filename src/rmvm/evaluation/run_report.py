@@ -134,7 +134,7 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     first = sorted(set(labels))[0]
     members = [i for i, lab in enumerate(labels) if lab == first]
     clf = _copy(classifier)
-    clf.set_params(components="both").fit([spectra[i] for i in members], [first] * len(members))
+    clf.set_params(terms="both").fit([spectra[i] for i in members], [first] * len(members))
     model = clf.models_[0]
     density = DensityExample(
         label=first, gamma_shape=model.gamma.shape, gamma_scale=model.gamma.scale,

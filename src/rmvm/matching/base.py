@@ -202,7 +202,7 @@ def alternate(query: Embedding, target: Embedding, assign: Assign, *, max_iter: 
             break
     rot = procrustes(xq[rows].T @ xt[cols])
     d2 = matched_distance(xq[rows], xt[cols], rot,
-                          np.sqrt(query.weights[rows] * target.weights[cols]).sum())
+                          np.sqrt(query.mass[rows] * target.mass[cols]).sum())
     return MatchResult(rot, rows, cols, d2, n_iter, converged)
 
 
@@ -286,7 +286,7 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
         The centroid keeps the reference view's weights, order and vertices.
     """
     base = views[ref]
-    sqrt_w = np.sqrt(base.weights)[:, None]
+    sqrt_w = np.sqrt(base.mass)[:, None]
     phi0 = base.stiefel()
     centroid = base
     rotations: list[np.ndarray | None] = [None] * len(views)
@@ -301,7 +301,7 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
         new = polar(acc)
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
-        centroid = Embedding(phi0 / sqrt_w, base.weights, base.order, base.vertices)
+        centroid = Embedding(phi0 / sqrt_w, base.mass, base.order, base.vertices)
         if change < tol:
             converged = True
             break

@@ -14,9 +14,9 @@ class Embedding:
     Attributes
     ----------
     values : numpy.ndarray, shape (n_points, p), float64
-        Function values (mass-orthonormal: ``values.T @ diag(weights) @ values ~ I``).
-    weights : numpy.ndarray, shape (n_points,), float64
-        Point weights summing to about 1 (vertex areas of a unit-area mesh, or ``1/n``).
+        Function values (mass-orthonormal: ``values.T @ diag(mass) @ values ~ I``).
+    mass : numpy.ndarray, shape (n_points,), float64
+        Point masses summing to about 1 (vertex areas of a unit-area mesh, or ``1/n``).
     order : numpy.ndarray, shape (n_order,), int64
         Farthest-point order of (some of) the rows, as row indices, for subsampling.
     vertices : numpy.ndarray, shape (n_points,), int64
@@ -27,16 +27,16 @@ class Embedding:
     """
 
     values: np.ndarray
-    weights: np.ndarray
+    mass: np.ndarray
     order: np.ndarray
     vertices: np.ndarray
 
-    def __init__(self, values: np.ndarray, weights: np.ndarray, order: np.ndarray,
+    def __init__(self, values: np.ndarray, mass: np.ndarray, order: np.ndarray,
                  vertices: np.ndarray | None = None) -> None:
         # A hand-written __init__ (not the generated one) so that ``vertices`` may be left
         # out while the attribute is always an array once the object exists.
         object.__setattr__(self, "values", values)
-        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "mass", mass)
         object.__setattr__(self, "order", order)
         n = int(np.shape(self.values)[0])
         if vertices is None:
@@ -54,8 +54,8 @@ class Embedding:
         return int(self.values.shape[0])
 
     def stiefel(self) -> np.ndarray:
-        """``diag(sqrt(weights)) @ values``, shape (n_points, p)."""
-        return np.sqrt(self.weights)[:, None] * self.values
+        """``diag(sqrt(mass)) @ values``, shape (n_points, p)."""
+        return np.sqrt(self.mass)[:, None] * self.values
 
 
 @dataclass(frozen=True, eq=False)

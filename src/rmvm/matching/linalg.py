@@ -127,8 +127,8 @@ def initial_signs(query: Embedding, target: Embedding, *, confidence: bool = Fal
         Only with ``confidence=True``: ``|keep - flip| / (keep + flip)`` in ``[0, 1]``,
         near 0 for (nearly) symmetric distributions whose sign the test cannot tell.
     """
-    qq = weighted_quantiles(query.values, query.weights, _QUANTILES)
-    qt = weighted_quantiles(target.values, target.weights, _QUANTILES)
+    qq = weighted_quantiles(query.values, query.mass, _QUANTILES)
+    qt = weighted_quantiles(target.values, target.mass, _QUANTILES)
     flipped = -qq[::-1]
     keep = ((qq - qt) ** 2).sum(axis=0)
     flip = ((flipped - qt) ** 2).sum(axis=0)

@@ -128,7 +128,7 @@ def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
                          f"got {big} and {target.values.shape[1]}")
     if step < 1:
         raise ValueError(f"step must be at least 1, got {step}")
-    fq, ft, w = query.values, target.values, query.weights
+    fq, ft, w = query.values, target.values, query.mass
     mapping = point_map(fq[:, :p] @ rot, ft[:, :p])
     k = p
     while k < big:

@@ -114,7 +114,7 @@ class RefinedMatcher(Matcher):
         cols = np.arange(target.n_points, dtype=np.int64)
         r, c = self.start.assign(affinity(sq.values @ rot, st.values))
         d2 = matched_distance(sq.stiefel()[r], st.stiefel()[c], rot,
-                              np.sqrt(sq.weights[r] * st.weights[c]).sum())
+                              np.sqrt(sq.mass[r] * st.mass[c]).sum())
         return MatchResult(rot, rows, cols, d2, n_iter, converged)
 
     def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
@@ -143,13 +143,13 @@ class RefinedMatcher(Matcher):
         rotations = start.rotations
         base = views[ref]
         points = base.values @ rotations[ref]
-        frame = Embedding(points, base.weights, base.order, base.vertices)
+        frame = Embedding(points, base.mass, base.order, base.vertices)
         acc = np.zeros_like(points)
         for view, rot in zip(views, rotations, strict=True):
             rot = refine_rotation(view, frame, rot, max_iter=self.refine_iter)
             moved = view.values @ rot
             acc += moved[point_map(points, moved)]
-        centroid = Embedding(orthonormalize(acc / len(views), base.weights), base.weights,
+        centroid = Embedding(orthonormalize(acc / len(views), base.mass), base.mass,
                              base.order, base.vertices)
         final = [self.match(view, centroid) for view in views]
         return CentroidFit(centroid, np.array([m.d2 for m in final]), start.n_iter,

@@ -52,7 +52,7 @@ class SampledMatcher(Matcher):
         weights = np.full(k, 1.0 / k)
         return Embedding(
             values=orthonormalize(embedding.values[idx], weights),
-            weights=weights,
+            mass=weights,
             order=np.arange(k, dtype=np.int64),
             vertices=embedding.vertices[idx],
         )
