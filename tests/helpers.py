@@ -44,3 +44,39 @@ def concat_arrays(*meshes: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, n
         fs.append(f + offset)
         offset += len(v)
     return np.vstack(vs), np.vstack(fs)
+
+
+def perturbed_sphere(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A perturbed icosphere with randomly permuted vertex numbering.
+
+    Coordinates are float32-representable so that every format (PLY and STL store float32)
+    round-trips them exactly.
+    """
+    rng = np.random.default_rng(seed)
+    base = trimesh.creation.icosphere(subdivisions=2)
+    v = np.asarray(base.vertices) * (1.0 + 0.05 * rng.standard_normal((len(base.vertices), 1)))
+    v = v.astype(np.float32).astype(np.float64)
+    perm = rng.permutation(len(v))  # new index of old vertex i is inv[i]
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(len(perm))
+    return v[perm], inv[np.asarray(base.faces)].astype(np.int64)
+
+
+def grid_arrays(nx: int = 4, ny: int = 4, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A flat (nx x ny)-vertex grid of 2 (nx-1)(ny-1) triangles, shifted along x."""
+    xs, ys = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float), indexing="ij")
+    v = np.column_stack([xs.ravel() + offset, ys.ravel(), np.zeros(nx * ny)])
+    f = []
+    for i in range(nx - 1):
+        for j in range(ny - 1):
+            a, b, c, d = i * ny + j, (i + 1) * ny + j, (i + 1) * ny + j + 1, i * ny + j + 1
+            f += [[a, b, c], [a, c, d]]
+    return v, np.array(f, dtype=np.int64)
+
+
+def two_component_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    small_v, small_f = grid_arrays(3, 3)
+    big_v, big_f = grid_arrays(5, 4, offset=10.0)
+    v = np.vstack([small_v, big_v])
+    f = np.vstack([small_f, big_f + len(small_v)])
+    return v, f, big_v, big_f

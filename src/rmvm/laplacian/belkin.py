@@ -217,7 +217,7 @@ def belkin_laplacian(
     are ``lambda - t lambda (lambda - 2) / 2 + O(t^2)`` with ``lambda = l (l + 1)``: the
     eigenvalues come out low, increasingly with ``l``, and halving ``h`` reduces the bias
     about fourfold as long as the kernel still covers enough vertices
-    (``tests/test_laplacian.py`` bounds it on icospheres).
+    (``tests/laplacian/test_laplacian.py`` bounds it on icospheres).
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -1,4 +1,5 @@
-"""The package has no import cycle: modules form a DAG along the data flow.
+"""The package as a whole: no import cycle (modules form a DAG along the data flow), and a
+test layout that mirrors src/rmvm.
 
 Every ``import`` and ``from ... import`` in ``src/rmvm`` counts, at module level or inside a
 function (a lazy import that closes a cycle is still a cycle), except those under
@@ -134,3 +135,25 @@ def test_graph_sees_lazy_and_relative_imports(tmp_path: Path) -> None:
     tree = ast.parse(source)
     known = {"rmvm", "rmvm.a", "rmvm.b", "rmvm.c", "rmvm.d", "rmvm.d.e"}
     assert _imported(tree, "rmvm.a", False, known) == {"rmvm", "rmvm.b", "rmvm.d.e"}
+
+
+def test_tests_mirror_the_package() -> None:
+    """``tests/[SUB/]test_NAME[_ASPECT].py`` tests ``src/rmvm/[SUB/]NAME.py`` (or the
+    subpackage ``SUB`` itself when ``NAME == SUB``); ``tests/test_package.py`` the whole."""
+    tests = Path(__file__).resolve().parent
+    orphans = []
+    for path in sorted(tests.rglob("test_*.py")):
+        rel = path.relative_to(tests)
+        sub = rel.parts[:-1]
+        name = rel.stem[len("test_"):]
+        here = SRC / PACKAGE / Path(*sub)
+        candidates = {p.stem for p in here.glob("*.py") if p.stem != "__init__"}
+        candidates |= {p.name for p in here.iterdir() if (p / "__init__.py").is_file()}
+        if sub:
+            candidates.add(sub[-1])
+        elif name == "package":
+            continue
+        if not here.is_dir() or not any(name == c or name.startswith(c + "_")
+                                        for c in candidates):
+            orphans.append(str(rel))
+    assert not orphans, f"test files that mirror no module of src/{PACKAGE}: {orphans}"
