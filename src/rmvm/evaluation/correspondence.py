@@ -299,8 +299,8 @@ def geodesic_graph(mesh: Mesh, *, normalize: bool = True, refine: bool = True
         every pair of triangles sharing an edge by their distance in the unfolded pair,
         when that straight segment stays inside it (convex quadrilateral): an exact surface
         path. This removes most of the zig-zag excess of edge paths (as bounded by the grid
-        and great-circle tests of ``tests/evaluation/test_correspondence.py``) at the cost of at most
-        one more link per interior edge. With ``refine=False`` only edges are used.
+        and great-circle tests of ``tests/evaluation/test_correspondence.py``) at the cost of
+        at most one more link per interior edge. With ``refine=False`` only edges are used.
 
     Returns
     -------
