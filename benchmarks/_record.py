@@ -31,16 +31,20 @@ def commit() -> str:
     return head + ("+dirty" if dirty else "")
 
 
-def machine() -> str:
-    """CPU model, core count, load average at the start, Python and numerical versions."""
-    cpu = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or what :mod:`platform` knows."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> str:
+    """CPU model, core count, load average at the start, Python and numerical versions."""
+    cpu = cpu_model()
     load = " ".join(f"{v:.1f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
     return (f"{cpu}, {os.cpu_count()} cores (load average at start {load}); "
             f"{platform.platform()}; Python {platform.python_version()}, rmvm "

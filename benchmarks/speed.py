@@ -55,7 +55,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import trimesh
-from _record import commit
+from _record import commit, cpu_model
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -338,14 +338,7 @@ if _have("cholespy"):
 
 # -- machine -------------------------------------------------------------------------------
 def machine() -> dict[str, str]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     blas = "; ".join(f"{i.get('internal_api')} {i.get('version')} "
                      f"({i.get('num_threads')} threads)" for i in threadpool_info())
     try:

@@ -150,6 +150,22 @@ class Matcher(ABC):
         return f"{type(self).__name__}({args})"
 
 
+class AlternatingMatcher(Matcher):
+    """A strategy that matches its views by :func:`alternate` (from the correspondence-free
+    start) and learns a centroid by :func:`fit_centroid_by_matching`; subclasses choose the
+    rows (:meth:`Matcher.view`) and set ``max_iter``."""
+
+    max_iter: int
+
+    def match(self, query: Embedding, target: Embedding,
+              init: np.ndarray | None = None) -> MatchResult:
+        return alternate(query, target, self.assign, max_iter=self.max_iter, init=init)
+
+    def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
+                     tol: float) -> CentroidFit:
+        return fit_centroid_by_matching(self, views, ref, max_iter=max_iter, tol=tol)
+
+
 def alternate(query: Embedding, target: Embedding, assign: Assign, *, max_iter: int,
               init: np.ndarray | None = None) -> MatchResult:
     """Alternating assignment and Procrustes between two embeddings (docs/method.md §4.2).

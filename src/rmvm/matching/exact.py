@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
-import numpy as np
-
-from rmvm.matching.base import Matcher, alternate, fit_centroid_by_matching
-from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
+from rmvm.matching.base import AlternatingMatcher
+from rmvm.matching.embedding import Embedding
 
 
-class ExactMatcher(Matcher):
+class ExactMatcher(AlternatingMatcher):
     """Alternating assignment and Procrustes on the full embeddings (docs/method.md §4.5).
 
     Every vertex takes part with its area weight; the assignment is a dense
@@ -38,11 +34,3 @@ class ExactMatcher(Matcher):
     def view(self, embedding: Embedding) -> Embedding:
         """Every row: the embedding itself."""
         return embedding
-
-    def match(self, query: Embedding, target: Embedding,
-              init: np.ndarray | None = None) -> MatchResult:
-        return alternate(query, target, self.assign, max_iter=self.max_iter, init=init)
-
-    def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
-                     tol: float) -> CentroidFit:
-        return fit_centroid_by_matching(self, views, ref, max_iter=max_iter, tol=tol)

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
-from rmvm.matching.base import Matcher, alternate, fit_centroid_by_matching
-from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
+from rmvm.matching.base import AlternatingMatcher
+from rmvm.matching.embedding import Embedding
 from rmvm.matching.linalg import orthonormalize
 
 
-class SampledMatcher(Matcher):
+class SampledMatcher(AlternatingMatcher):
     """Exact assignment on a fixed farthest-point sample of each embedding.
 
     Each mesh (or centroid) contributes its first ``n_samples`` points in farthest-point
@@ -56,11 +54,3 @@ class SampledMatcher(Matcher):
             order=np.arange(k, dtype=np.int64),
             vertices=embedding.vertices[idx],
         )
-
-    def match(self, query: Embedding, target: Embedding,
-              init: np.ndarray | None = None) -> MatchResult:
-        return alternate(query, target, self.assign, max_iter=self.max_iter, init=init)
-
-    def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
-                     tol: float) -> CentroidFit:
-        return fit_centroid_by_matching(self, views, ref, max_iter=max_iter, tol=tol)
