@@ -11,7 +11,7 @@ as query) ± std over repeats and accuracy.
 Decision it supports: the default preset's ``eigen_model="pooled"`` (class means with one
 pooled, shrunk covariance, :func:`rmvm.stats.fit_pooled_lognormal`) over the paper's
 per-class log-normals, at ``p = 20`` (:data:`rmvm.presets.PRESETS`): pooled is ahead at
-every p and protocol, most with few training meshes. Figures: ``benchmarks/RESULTS.md``,
+every p and protocol, most with few training meshes. Figures: ``experiments/RESULTS.md``,
 section "Eigenvalue models alone, by p". Rerun, from the repository root, with the command
 above.
 """

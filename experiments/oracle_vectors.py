@@ -27,7 +27,7 @@ protocol (``--train-per-class`` meshes per class, ``--repeats`` seeded repeats):
   came out smaller than training ones; with uniform weights the two agree (fixed in the
   library since this benchmark found it: :func:`rmvm.matching.align_identity` now uses no
   normaliser, so both weightings measure the same distance; the mass-weight figures in
-  ``benchmarks/RESULTS.md`` predate the fix and are not quoted there);
+  ``experiments/RESULTS.md`` predate the fix and are not quoted there);
 - eigenvectors only scored by ``-d^2`` (nearest centroid) instead of the Gamma
   log-density, which is not monotone in ``d^2`` (``--nearest``: for the oracle
   collections by default);
@@ -53,7 +53,7 @@ for the eigenvector term, and not chasing the eigenvectors-only ablation further
 ground-truth correspondence it scores no better at ``p = 20`` (the first eigenvectors carry
 little identity), so the matching is not what limits it. It also found the
 correspondence-mode distance bug fixed in :func:`rmvm.matching.align_identity`. Figures:
-``benchmarks/RESULTS.md``, section "Eigenvectors with oracle correspondence" (and the
+``experiments/RESULTS.md``, section "Eigenvectors with oracle correspondence" (and the
 eigenvectors-only rows of "Issue 5 targets (default preset)").
 """
 

@@ -72,7 +72,7 @@ Decision it supports: the options for partial test meshes, ``--eigen-model mixtu
 training meshes, drawn by :func:`rmvm.evaluation.augment.augmentation_plan`, the draw this
 script uses too, so its ``kde16`` row and the library agree) and ``--scores posterior``;
 and leaving the default eigenvalue model as it is (no robust, rescaled or stretched
-variant escapes chance). Figures: ``benchmarks/RESULTS.md``, section "Partial meshes" (and
+variant escapes chance). Figures: ``experiments/RESULTS.md``, section "Partial meshes" (and
 the partiality rows of "Issue 5 targets (default preset)"). Rerun, from the repository
 root, with the command above.
 """

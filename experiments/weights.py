@@ -16,7 +16,7 @@ same meshes it is reported on).
 Decision it supports: the default preset's ``vector_weight = 0.5`` with the pooled Gamma
 (``gamma_model="pooled"``, :data:`rmvm.presets.PRESETS`): weights 0.25-0.5 scored best with
 3 training meshes per class, and a per-class Gamma at weight 1 cost up to 9 mAP. Figures:
-``benchmarks/RESULTS.md``, section "Weight of the eigenvector (Gamma) term" (and the
+``experiments/RESULTS.md``, section "Weight of the eigenvector (Gamma) term" (and the
 "weights.py, w = 0" cell of "Issue 5 targets (default preset)"). Rerun, from the repository
 root, with the command above (``--gamma-model pooled`` and ``class``; ``--repeats 2``
 without ``--train-per-class`` for the 10-fold column).

@@ -157,3 +157,41 @@ def test_tests_mirror_the_package() -> None:
                                         for c in candidates):
             orphans.append(str(rel))
     assert not orphans, f"test files that mirror no module of src/{PACKAGE}: {orphans}"
+
+
+#: The data flow, first to last: a module may import only modules of earlier layers (or of
+#: its own subpackage); ``docs/architecture.md`` draws the same order.
+LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in (
+    "_version _errors _json _npzio _imports _text",
+    "geometry",
+    "mesh",
+    "mesh_io",
+    "laplacian",
+    "spectrum",
+    "cache parallel",
+    "batch",
+    "stats matching",
+    "model",
+    "classifier",
+    "presets persistence",
+    "diagnosis datasets synthetic",
+    "evaluation",
+    "cli",
+    "__main__",
+))
+
+
+def _layer(module: str) -> int:
+    top = module.split(".")[1]
+    return next(i for i, names in enumerate(LAYERS) if top in names)
+
+
+def test_imports_follow_the_data_flow() -> None:
+    graph = import_graph()
+    modules = [m for m in graph if m != PACKAGE]
+    unplaced = sorted({m.split(".")[1] for m in modules} - set().union(*LAYERS))
+    assert not unplaced, f"modules missing from LAYERS: {unplaced}"
+    backward = sorted(f"{m} -> {d}" for m in modules for d in graph[m]
+                      if d != PACKAGE and m.split(".")[1] != d.split(".")[1]
+                      and _layer(d) >= _layer(m))
+    assert not backward, "imports against the data flow: " + "; ".join(backward)

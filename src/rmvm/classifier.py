@@ -70,7 +70,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
         farthest-point vertices (:meth:`rmvm.matching.RefinedMatcher.fit_centroid`);
         ``"sampled"`` is faster over an evaluation, at the same mAP (benchmarks/SPEED.md,
-        "Whole evaluation"; benchmarks/RESULTS.md, "Default matching: refined instead of
+        "Whole evaluation"; experiments/RESULTS.md, "Default matching: refined instead of
         sampled"); ``"exact"`` is the paper's dense assignment, far too slow for 5k-vertex
         meshes (benchmarks/SPEED.md, "Matching").
     n_samples : int

@@ -15,17 +15,17 @@ a command-line option) overrides it. :func:`preset_params` applies one::
   over every vertex (``matching="exact"``) is impractical at 5k vertices and separated
   the measured pairs no better (``benchmarks/SPEED.md``, "Summary", matching).
 - ``default``: the classifier's defaults, which are the best measured choices
-  (``benchmarks/RESULTS.md``, "Presets side by side"): the cotangent operator, ``p = 20``,
+  (``benchmarks/results/presets.md``): the cotangent operator, ``p = 20``,
   the pooled, shrunk covariance of the log-eigenvalues
   (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma of the squared distances pooled
-  over the classes, and the Gamma term at weight 0.5 (``benchmarks/weights.py``;
-  ``benchmarks/RESULTS.md``, "Weight of the eigenvector (Gamma) term"), and the
+  over the classes, and the Gamma term at weight 0.5 (``experiments/weights.py``;
+  ``experiments/RESULTS.md``, "Weight of the eigenvector (Gamma) term"), and the
   ``refined`` matching: the sampled strategy's rotation refined by closest points on 1000
   farthest-point vertices, chosen because its full-resolution assignment objective meets
   the bound of staying within 1 % of the exact strategy's (median over the measured pairs),
   which the sampled strategy's does not on tosca_5k, at the same evaluation mAP
   (``benchmarks/SPEED.md``, "Summary" and "Refined strategy (the default since issue 4)";
-  ``benchmarks/RESULTS.md``, "Default matching: refined instead of sampled").
+  ``experiments/RESULTS.md``, "Default matching: refined instead of sampled").
 """
 
 from __future__ import annotations

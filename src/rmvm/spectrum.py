@@ -160,8 +160,7 @@ class SpectrumSettings:
     ----------
     laplacian : {"cotangent", "belkin", "belkin-geodesic"}
         Operator (:data:`rmvm.laplacian.OPERATORS`); default ``"cotangent"``
-        (docs/method.md §1.3; the operators are compared in benchmarks/RESULTS.md,
-        "RMVM on faust_5k: operators and ablations").
+        (docs/method.md §1.3; the operators are compared in benchmarks/results/core.md).
     n_eigs : int
         ``p``, the number of non-trivial eigenpairs kept (at least 1; default 20).
     laplacian_params : mapping or iterable of (name, value) pairs

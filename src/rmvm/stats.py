@@ -383,7 +383,7 @@ def fit_mixture_lognormal(groups: Sequence[np.ndarray],
     variation of the clean training meshes); ``extra`` spectra (e.g. cut copies of the
     training meshes, for partial test meshes) only add centres. A mixture can follow a
     class whose spectra fall in several clusters (where a cut lands), which one Gaussian
-    cannot (measured on partial test meshes in ``benchmarks/RESULTS.md``, "Partial meshes").
+    cannot (measured on partial test meshes in ``experiments/RESULTS.md``, "Partial meshes").
 
     Parameters
     ----------

@@ -15,7 +15,7 @@ invariant to isometric deformation, which the Euclidean kernel is not (docs/meth
     So the stiffness is multiplied by a *moment calibration* measured on the mesh itself
     (:func:`_moment_calibration`, reported as ``params["calibration"]``), after which the
     unit-sphere eigenvalues converge (``tests/laplacian/test_laplacian.py`` bounds the error;
-    ``docs/method.md`` §1.5 gives the reasoning, ``benchmarks/RESULTS.md`` the accuracy of
+    ``docs/method.md`` §1.5 gives the reasoning, ``benchmarks/results/core.md`` the accuracy of
     each variant).
 
 ``distance="chord"``

@@ -36,7 +36,7 @@ class RefinedMatcher(Matcher):
        alternation, ``d^2 = 2p - 2 Tr(R^T X_*^T P X_0)`` as in the sampled strategy. So
        ``d^2`` has the sampled strategy's scale and comes from a bijection: the residual
        over the nearest-neighbour pairs, which are not one, separated the classes worse
-       (benchmarks/RESULTS.md, "Default matching: refined instead of sampled").
+       (experiments/RESULTS.md, "Default matching: refined instead of sampled").
 
     A class centroid is not accumulated over these pull-back pairs (it keeps drifting):
     :meth:`fit_centroid` learns it by the sampled strategy and one nearest-neighbour pass.
