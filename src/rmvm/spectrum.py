@@ -187,9 +187,11 @@ class SpectrumSettings:
     normalize: bool = True
     sample_size: int = 1000
 
-    def __init__(self, laplacian: str = "cotangent", n_eigs: int = 20,
-                 laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]] = (),
-                 normalize: bool = True, sample_size: int = 1000) -> None:
+    # The defaults are the fields' above (class-scope names, read when ``def`` runs).
+    def __init__(self, laplacian: str = laplacian, n_eigs: int = n_eigs,
+                 laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]]
+                 = laplacian_params,
+                 normalize: bool = normalize, sample_size: int = sample_size) -> None:
         # Hand-written (the generated one would type laplacian_params as the stored pairs
         # only): a mapping is accepted too, and __post_init__ normalises every field.
         object.__setattr__(self, "laplacian", laplacian)
