@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -30,6 +31,17 @@ from rmvm.datasets import load_dataset
 from rmvm.evaluation.methods import augmented_fit_params
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import SpectrumSettings
+
+
+class _ClassRow(TypedDict):
+    """One learnt class model as ``rmvm fit`` reports it."""
+
+    label: str
+    n_meshes: int
+    iterations: int
+    converged: bool
+    gamma_shape: float
+    gamma_scale: float
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,23 +79,24 @@ def cmd_fit(args: argparse.Namespace) -> int:
     labels = [dataset.labels[i] for i in ok]
     if len(set(labels)) < 1:
         raise CommandError(f"{args.dataset}: no mesh could be used")
-    spectra = [batch.spectra[i] for i in ok]
+    spectra = [s for i in ok if (s := batch.spectra[i]) is not None]  # all of them
     copies = augment_copies(args, dataset, ok) if args.augment_copies > 0 else None
     extra = augmented_fit_params(copies, spectra, labels)
     t0 = time.perf_counter()
     clf = classifier_from_args(args).fit(spectra, labels, **extra)
     seconds = time.perf_counter() - t0
     save_model(clf, args.output)
-    summary = {"model": str(args.output), "classes": [
+    classes: list[_ClassRow] = [
         {"label": m.label, "n_meshes": labels.count(m.label),
          "iterations": m.n_iter, "converged": m.converged,
          "gamma_shape": m.gamma.shape, "gamma_scale": m.gamma.scale}
-        for m in clf.models_], "fit_seconds": seconds,
-        "failures": failure_rows(batch, dataset.paths)}
+        for m in clf.models_]
+    summary = {"model": str(args.output), "classes": classes, "fit_seconds": seconds,
+               "failures": failure_rows(batch, dataset.paths)}
     if args.json:
         out_json(summary)
     else:
-        for c in summary["classes"]:
+        for c in classes:
             out(f"class {c['label']:>12}: {c['n_meshes']:3d} meshes, centroid in "
                    f"{c['iterations']} iterations{'' if c['converged'] else ' (not converged)'}"
                    f", Gamma k={c['gamma_shape']:.3g} theta={c['gamma_scale']:.3g}\n")

@@ -63,6 +63,7 @@ factories take the RMVM classifier's keyword parameters and use only ``n_eigs``.
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
@@ -296,6 +297,9 @@ def _as_spectra(spectra: Sequence[Spectrum], n_eigs: int) -> list[Spectrum]:
 class _NearestMean(Method):
     """Nearest class mean over :meth:`descriptors` (Euclidean)."""
 
+    #: Eigenpairs used (set by each subclass's constructor).
+    n_eigs: int
+
     def fit(self, spectra: Sequence[Spectrum], labels: Sequence[str]) -> _NearestMean:
         """Learn the descriptor settings, then each class's mean descriptor.
 
@@ -309,16 +313,16 @@ class _NearestMean(Method):
         -------
         self
         """
-        labels = np.asarray([str(v) for v in labels])
-        if len(labels) != len(spectra):
-            raise ValueError(f"{len(spectra)} spectra but {len(labels)} labels")
-        if len(labels) == 0:
+        y = np.asarray([str(v) for v in labels])
+        if len(y) != len(spectra):
+            raise ValueError(f"{len(spectra)} spectra but {len(y)} labels")
+        if len(y) == 0:
             raise ValueError("cannot fit on an empty collection")
-        spectra = _as_spectra(spectra, self.n_eigs)
+        checked = _as_spectra(spectra, self.n_eigs)
         with threadpool_limits(limits=1, user_api="blas"):
-            x = self._fit_descriptors(spectra)
-        self.classes_ = np.unique(labels)
-        self.class_means_ = np.stack([x[labels == c].mean(axis=0) for c in self.classes_])
+            x = self._fit_descriptors(checked)
+        self.classes_ = np.unique(y)
+        self.class_means_ = np.stack([x[y == c].mean(axis=0) for c in self.classes_])
         return self
 
     def decision_function(self, spectra: Sequence[Spectrum]) -> np.ndarray:
@@ -336,6 +340,10 @@ class _NearestMean(Method):
     def descriptor_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Euclidean distances between descriptor rows, shape (len(a), len(b))."""
         return cdist(np.atleast_2d(a), np.atleast_2d(b))
+
+    @abstractmethod
+    def descriptors(self, spectra: Sequence[Spectrum]) -> np.ndarray:
+        """Descriptors, shape (n_meshes, n_features), in the space of the distance."""
 
     def _fit_descriptors(self, spectra: list[Spectrum]) -> np.ndarray:
         """Learn what :meth:`descriptors` needs from the training spectra (no labels);
@@ -405,6 +413,10 @@ class ShapeDNA(_NearestMean):
 
 class _PooledSignature(_NearestMean):
     """Shared machinery of the HKS and WKS descriptors (grid, pooling, standardisation)."""
+
+    #: Pooling rule and histogram bins (set by each subclass's constructor).
+    pooling: str
+    n_bins: int
 
     def _make_grid(self, lambda_min: float, lambda_max: float) -> None:
         raise NotImplementedError

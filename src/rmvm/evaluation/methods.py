@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +35,7 @@ class Method(ABC):
     """
 
     name: str = "method"
+    classes_: np.ndarray
 
     @abstractmethod
     def fit(self, spectra: Sequence[Spectrum], labels: Sequence[str]) -> Method:
@@ -82,8 +84,10 @@ class RMVMMethod(Method):
         :class:`~rmvm.classifier.RMVMClassifier` parameters.
     """
 
-    def __init__(self, *, augment: dict | None = None, scores: str = "density",
-                 **params: object) -> None:
+    # ``params`` are forwarded unchanged to RMVMClassifier, whose constructor states and
+    # checks their types: Any here rather than a second copy of that signature.
+    def __init__(self, *, augment: Mapping[str, Sequence[Spectrum]] | None = None,
+                 scores: str = "density", **params: Any) -> None:
         if scores not in ("density", "posterior"):
             raise ValueError(f"scores must be 'density' or 'posterior', got {scores!r}")
         self.params = dict(params)

@@ -25,6 +25,7 @@ import logging
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -55,6 +56,15 @@ class QueryOutcome:
     relevant: np.ndarray
 
 
+class RepeatRecord(TypedDict):
+    """One repeat of a protocol: its seed, mAP and accuracy (percent), and query count."""
+
+    seed: int
+    map: float
+    accuracy: float
+    n_queries: int
+
+
 @dataclass
 class EvaluationResult:
     """Outcome of :func:`evaluate` for one method. Percentages are in ``[0, 100]``.
@@ -70,8 +80,8 @@ class EvaluationResult:
         Counts summed over repeats; rows are true classes, columns predicted ones.
     ap_per_class, ap_per_class_std : numpy.ndarray, shape (n_classes,)
         Mean AP (percent) of each class model as query; standard deviation over repeats.
-    per_repeat : list of dict
-        ``{"seed", "map", "accuracy"}`` per repeat.
+    per_repeat : list of RepeatRecord
+        ``{"seed", "map", "accuracy", "n_queries"}`` per repeat.
     n_folds, n_repeats, seed, n_queries : int
     fit_seconds, score_seconds : float
         Time spent fitting and scoring, summed over folds.
@@ -90,7 +100,7 @@ class EvaluationResult:
     classes: list[str]
     confusion: np.ndarray
     ap_per_class: np.ndarray
-    per_repeat: list[dict] = field(default_factory=list)
+    per_repeat: list[RepeatRecord] = field(default_factory=list)
     n_folds: int = 10
     n_repeats: int = 1
     seed: int = 0
@@ -130,13 +140,13 @@ def kfold_splits(
     """
     if n_folds < 2:
         raise ValueError(f"n_folds must be at least 2, got {n_folds}")
-    labels = np.asarray([str(v) for v in labels])
+    y = np.asarray([str(v) for v in labels])
     parts: list[list[np.ndarray]] = [[] for _ in range(n_folds)]
-    for label in np.unique(labels):
-        members = rng.permutation(np.flatnonzero(labels == label))
+    for label in np.unique(y):
+        members = rng.permutation(np.flatnonzero(y == label))
         for f, chunk in enumerate(np.array_split(members, n_folds)):
             parts[f].append(chunk)
-    everything = np.arange(len(labels))
+    everything = np.arange(len(y))
     out = []
     for f in range(n_folds):
         test = np.sort(np.concatenate(parts[f])).astype(np.int64)
@@ -161,16 +171,16 @@ def few_shot_split(
     """
     if train_per_class < 1:
         raise ValueError(f"train_per_class must be at least 1, got {train_per_class}")
-    labels = np.asarray([str(v) for v in labels])
+    y = np.asarray([str(v) for v in labels])
     train = []
-    for label in np.unique(labels):
-        members = np.flatnonzero(labels == label)
+    for label in np.unique(y):
+        members = np.flatnonzero(y == label)
         if members.size <= train_per_class:
             raise ValueError(f"class {str(label)!r} has {members.size} meshes: not enough to "
                              f"train on {train_per_class} and test the others")
         train.append(rng.choice(members, size=train_per_class, replace=False))
     train_idx = np.sort(np.concatenate(train)).astype(np.int64)
-    return train_idx, np.setdiff1d(np.arange(len(labels)), train_idx).astype(np.int64)
+    return train_idx, np.setdiff1d(np.arange(len(y)), train_idx).astype(np.int64)
 
 
 def evaluate(
@@ -273,17 +283,17 @@ def compare_test_sets(
     dict of str to dict of str to EvaluationResult
         ``result[test_set][method]``.
     """
-    labels = np.asarray([str(v) for v in labels])
-    if len(labels) != len(spectra):
-        raise ValueError(f"{len(spectra)} spectra but {len(labels)} labels")
+    y = np.asarray([str(v) for v in labels])
+    if len(y) != len(spectra):
+        raise ValueError(f"{len(spectra)} spectra but {len(y)} labels")
     for name, tested in test_sets.items():
         if len(tested) != len(spectra):
             raise ValueError(f"test set {name!r} has {len(tested)} spectra, expected "
                              f"{len(spectra)}")
-    classes = list(np.unique(labels))
+    classes = list(np.unique(y))
     if len(classes) < 2:
         raise ValueError("evaluation needs at least two classes")
-    sizes = {c: int(np.sum(labels == c)) for c in classes}
+    sizes = {c: int(np.sum(y == c)) for c in classes}
     if any(n < 2 for n in sizes.values()):
         raise ValueError("every class needs at least 2 meshes (one to train, one to test)")
     if train_per_class is not None:
@@ -292,7 +302,7 @@ def compare_test_sets(
     if small:
         logger.warning("%d classes have fewer meshes than the %d folds (%s): some folds test "
                        "none of their meshes", len(small), n_folds, ", ".join(small[:5]))
-    accs = {(t, m): _Accumulator(m, classes, n_repeats, len(labels))
+    accs = {(t, m): _Accumulator(m, classes, n_repeats, len(y))
             for t in test_sets for m in methods}
     bar = tqdm(total=max(n_folds, 1) * n_repeats * len(methods), desc="folds", unit="fold",
                disable=not progress, leave=False)
@@ -304,11 +314,11 @@ def compare_test_sets(
             for m, template in methods.items():
                 if test.size:
                     t0 = time.perf_counter()
-                    fitted = template.clone().fit([spectra[i] for i in train], labels[train])
+                    fitted = template.clone().fit([spectra[i] for i in train], y[train])
                     fit_s = time.perf_counter() - t0
                     for t, tested in test_sets.items():
                         accs[t, m].fit_s += fit_s
-                        accs[t, m].score(r, fitted, tested, labels, test)
+                        accs[t, m].score(r, fitted, tested, y, test)
                 bar.update()
         for acc in accs.values():
             acc.end_repeat(r, seed + r)
@@ -328,25 +338,25 @@ def evaluate_split(
     Every class model of the training collection ranks all test meshes; test labels
     unknown to the training collection are errors. One split, so standard deviations are 0.
     """
-    train_labels = np.asarray([str(v) for v in train_labels])
-    test_labels = np.asarray([str(v) for v in test_labels])
-    unknown = sorted(set(test_labels) - set(train_labels))
+    train_y = np.asarray([str(v) for v in train_labels])
+    test_y = np.asarray([str(v) for v in test_labels])
+    unknown = sorted(set(test_y) - set(train_y))
     if unknown:
         raise ValueError(f"test labels not in the training collection: {unknown[:5]}")
-    classes = list(np.unique(train_labels))
+    classes = list(np.unique(train_y))
     both = list(train_spectra) + list(test_spectra)
-    labels = np.concatenate([train_labels, test_labels])
-    test = np.arange(len(train_labels), len(labels), dtype=np.int64)
+    labels = np.concatenate([train_y, test_y])
+    test = np.arange(len(train_y), len(labels), dtype=np.int64)
     out = {}
     for name, method in methods.items():
         acc = _Accumulator(name, classes, 1, len(labels))
         t0 = time.perf_counter()
-        fitted = method.clone().fit(list(train_spectra), train_labels)
+        fitted = method.clone().fit(list(train_spectra), list(train_y))
         acc.fit_s = time.perf_counter() - t0
         acc.score(0, fitted, both, labels, test)
         acc.end_repeat(0, 0)
         res = acc.result(1, 0)
-        res.oof_scores = res.oof_scores[:, len(train_labels):]
+        res.oof_scores = acc.oof[:, len(train_y):]  # the test collection's rows
         out[name] = res
     return out
 
@@ -358,10 +368,10 @@ class _Accumulator:
         self.name, self.classes = name, classes
         self.index = {c: k for k, c in enumerate(classes)}
         self.confusion = np.zeros((len(classes), len(classes)), dtype=np.int64)
-        self.ap = [[[] for _ in classes] for _ in range(n_repeats)]
+        self.ap: list[list[list[float]]] = [[[] for _ in classes] for _ in range(n_repeats)]
         self.queries: list[QueryOutcome] = []
         self.oof = np.full((n_repeats, n_meshes, len(classes)), np.nan)
-        self.per_repeat: list[dict] = []
+        self.per_repeat: list[RepeatRecord] = []
         self.correct = self.tested = 0
         self.fit_s = self.score_s = 0.0
 
@@ -379,7 +389,7 @@ class _Accumulator:
         scores = method.decision_function([tested[i] for i in test])
         self.score_s += time.perf_counter() - t1
         cols = [self.index[str(c)] for c in method.classes_]
-        self.oof[r][np.ix_(test, cols)] = scores
+        self.oof[r][np.ix_(test, np.array(cols, dtype=np.intp))] = scores
         truth = labels[test]
         for j, c in enumerate(method.classes_):
             positives = truth == c
