@@ -59,8 +59,8 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
         g.add_argument("--rho", type=float, help="Belkin truncation radius in units of "
                        "h = 2 sqrt(t) (default 3)")
         g.add_argument("--kernel-distance", dest="distance", choices=("chord", "graph"),
-                       help="belkin-geodesic: kernel on the chord length of surface-near "
-                       "pairs (default) or on the edge-graph distance itself")
+                       help="belkin-geodesic: kernel on the edge-graph distance itself "
+                       "(default) or on the chord length of surface-near pairs")
     g.add_argument("--cache", type=Path, default=None,
                    help=f"spectra cache folder (default: {default_cache_dir()})")
     g.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
@@ -107,7 +107,8 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (preset default: "
-                   f"{_DEFAULTS['matching']}; sampled is about 2.2x faster)")
+                   f"{_DEFAULTS['matching']}; sampled is faster, see benchmarks/SPEED.md, "
+                   "'Whole evaluation')")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
                    "strategy's start (default 300)")
@@ -121,9 +122,10 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-correspondence", action="store_true",
                    help="match every mesh even when meshes share a triangulation")
     g.add_argument("--eigen-model", choices=EIGEN_MODELS, default=None,
-                   help="eigenvalue model: per-class log-normals (the paper's) or class "
-                   "means with a pooled, shrunk covariance (preset default: "
-                   f"{_DEFAULTS['eigen_model']})")
+                   help="eigenvalue model: per-class log-normals (the paper's), class "
+                   "means with a pooled, shrunk covariance, or a per-class mixture of "
+                   "normals, one centred on each training spectrum (and each copy of "
+                   f"--augment-copies) (preset default: {_DEFAULTS['eigen_model']})")
     g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "
