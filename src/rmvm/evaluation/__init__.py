@@ -1,4 +1,4 @@
-"""Evaluation protocols and metrics (METHOD.md section 5).
+"""Evaluation protocols and metrics (docs/method.md §5).
 
 :func:`run_evaluation` / :func:`run_cross_collection` are what ``rmvm evaluate`` runs, and
 :func:`write_run_report` its report.

@@ -25,37 +25,25 @@ and standard deviations learnt in ``fit`` from the training meshes only; their t
 energy grids are learnt there too (see :class:`HKSDescriptor`), so their
 :meth:`descriptors` need a fitted method, while ShapeDNA's do not.
 
-Measured choices. Cotangent spectra, ``p = 20``, the cached FAUST (``faust_5k``, 10
-subjects x 10 poses) and TOSCA (``tosca_5k``, 76 meshes, 8 classes) collections. "model":
-the 10-fold model-as-query protocol (seed 0; each class mean ranks the fold's test meshes
-by its score), mAP / accuracy; "mesh": mesh-as-query mAP over the whole collection
-(:func:`rmvm.evaluation.retrieval.retrieval_measures`, descriptors fitted on the whole
-collection). Percentages; ``*`` marks the defaults.
+Choices (docs/method.md §5.7). The variants below were compared with cotangent spectra,
+``p = 20``, on the cached FAUST (``faust_5k``) and TOSCA (``tosca_5k``) collections, by
+the 10-fold model-as-query protocol (mAP, accuracy) and by mesh-as-query mAP over the
+whole collection (:func:`rmvm.evaluation.retrieval.retrieval_measures`, descriptors
+fitted on the whole collection). That comparison is not in a benchmark record; the
+defaults' figures on every collection are in ``benchmarks/results/collections.md``,
+"Every method on every collection".
 
-==============================  =====================  =====================
-variant                         FAUST model / mesh     TOSCA model / mesh
-==============================  =====================  =====================
-ShapeDNA ``log`` *              94.9 / 93.0 / 81.0     99.2 / 100. / 96.0
-ShapeDNA ``index`` (l_i / i)    92.7 / 93.0 / 78.5     99.2 / 98.7 / 97.1
-ShapeDNA ``raw``                90.5 / 90.0 / 66.3     98.4 / 98.7 / 97.1
-HKS moments, 16 times           90.8 / 87.0 / 75.0     97.1 / 89.5 / 89.8
-HKS moments, 100 times          90.8 / 85.0 / 74.4     97.9 / 89.5 / 90.1
-HKS histogram 16 x 8 *          99.0 / 98.0 / 91.5     97.9 / 96.1 / 93.4
-HKS histogram 32 x 8            98.5 / 98.0 / 91.2     97.9 / 96.1 / 93.7
-HKS histogram 100 x 8           98.5 / 98.0 / 91.1     97.9 / 96.1 / 93.6
-WKS moments, 100 energies       87.7 / 83.0 / 67.3     98.4 / 98.7 / 97.0
-WKS histogram 100 x 8 *         92.7 / 97.0 / 81.1     99.2 / 98.7 / 96.3
-WKS histogram 100 x 16          94.3 / 96.0 / 83.6     97.6 / 97.4 / 95.8
-==============================  =====================  =====================
-
-Log eigenvalues beat Reuter's ``lambda_i / i`` on FAUST (the harder set: one body shape
-per class) and tie on TOSCA's model-as-query protocol, so ShapeDNA uses them. A
-mass-weighted histogram of the log signature beats its mean and standard deviation for
-both signatures on FAUST (HKS by 8 mAP points, WKS by 5) and for HKS on TOSCA: the
-distribution of the signature over the surface says more than its first two moments.
-With 20 eigenpairs more than 16 heat times add nothing (HKS is smooth in ``log t``);
-WKS keeps the paper's 100 energies, which its ``sigma = 7 delta`` rule needs (with fewer
-energies the band gets wide and the margins eat the range: 32 energies lose 4-30 points).
+- ShapeDNA uses log eigenvalues: they beat Reuter's ``lambda_i / i`` and the raw
+  eigenvalues on FAUST (the harder set: one body shape per class) and tie with
+  ``lambda_i / i`` on TOSCA's model-as-query protocol.
+- HKS and WKS pool a mass-weighted histogram of the log signature: it beats its mean and
+  standard deviation (``"moments"``) for both signatures on FAUST and for HKS on TOSCA;
+  the distribution of the signature over the surface says more than its first two
+  moments.
+- HKS uses 16 heat times: with 20 eigenpairs more add nothing (HKS is smooth in
+  ``log t``).
+- WKS keeps the paper's 100 energies, which its ``sigma = 7 delta`` rule needs: with fewer
+  energies the band gets wide and the margins eat the range.
 
 :data:`rmvm.evaluation.registry.METHODS` names them ``shapedna``, ``hks`` and ``wks``; its
 factories take the RMVM classifier's keyword parameters and use only ``n_eigs``.
@@ -93,8 +81,9 @@ SHAPEDNA_TRANSFORMS = ("log", "index", "raw")
 _LOG_FLOOR = 1e-12
 
 # The per-mesh products are small ((n_vertices, p) by (p, n_times)): multithreaded BLAS
-# only adds synchronisation there, 3-10x slower on a loaded 2-core machine (measured), so
-# the signatures are computed with one BLAS thread (as RMVMClassifier does).
+# only adds synchronisation there and is slower on a loaded machine, as in matching
+# (benchmarks/SPEED.md, "Summary", BLAS threads in matching), so the signatures are
+# computed with one BLAS thread (as RMVMClassifier does).
 
 
 # --------------------------------------------------------------------------- signatures
@@ -367,10 +356,8 @@ class ShapeDNA(_NearestMean):
       each coordinate ~ ``4 pi / area``).
     - ``"raw"``: the eigenvalues themselves (the 2006 paper's plain Euclidean distance).
 
-    ``"log"`` is the default: on FAUST, 10-fold model-as-query mAP / accuracy 94.9 / 93.0
-    and mesh-as-query mAP 81.0, against 92.7 / 93.0 / 78.5 for ``"index"`` and
-    90.5 / 90.0 / 66.3 for ``"raw"``; on TOSCA 99.2 / 100 / 96.0 against 99.2 / 98.7 / 97.1
-    (module table).
+    ``"log"`` is the default: it beats ``"index"`` and ``"raw"`` on FAUST and ties with
+    ``"index"`` on TOSCA's model-as-query protocol (module docstring, "Choices").
 
     Parameters
     ----------
@@ -497,9 +484,8 @@ class HKSDescriptor(_PooledSignature):
     entry the share of the surface area in the bin; ``"moments"`` gives the weighted mean
     and standard deviation per time instead. Each feature is then standardised with
     training statistics and classes are compared by Euclidean distance to their mean.
-    Defaults (16 times, 8 bins, histogram) measured: FAUST 10-fold model-as-query
-    mAP / accuracy 99.0 / 98.0, mesh-as-query mAP 91.5, against 90.8 / 87.0 / 75.0 for
-    moments; TOSCA 97.9 / 96.1 / 93.4 against 97.1 / 89.5 / 89.8 (module table).
+    The defaults (16 times, 8 bins, histogram) beat moments on FAUST and TOSCA in both
+    protocols (module docstring, "Choices").
 
     Parameters
     ----------
@@ -558,10 +544,8 @@ class WKSDescriptor(_PooledSignature):
     ``1e-12``) is pooled with the masses as weights like :class:`HKSDescriptor`'s, by
     default into an 8-bin histogram per energy (the mass-weighted mean of ``wks`` itself
     is 1 at every energy, so the raw values' mean would carry nothing), standardised with
-    training statistics, and classified by the nearest class mean. Defaults measured:
-    FAUST 10-fold model-as-query mAP / accuracy 92.7 / 97.0, mesh-as-query mAP 81.1,
-    against 87.7 / 83.0 / 67.3 for moments; TOSCA 99.2 / 98.7 / 96.3 against
-    98.4 / 98.7 / 97.0 (module table).
+    training statistics, and classified by the nearest class mean. The default histogram
+    beats moments on FAUST (module docstring, "Choices").
 
     Parameters
     ----------

@@ -195,7 +195,7 @@ def evaluate(
     test_spectra: Sequence[Spectrum] | None = None,
     train_per_class: int | None = None,
 ) -> EvaluationResult:
-    """Run the k-fold protocol of METHOD.md section 5 for one RMVM classifier.
+    """Run the k-fold protocol (docs/method.md §5.1) for one RMVM classifier.
 
     Parameters
     ----------
