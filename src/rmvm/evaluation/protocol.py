@@ -1,13 +1,15 @@
-"""The paper's protocol: stratified k-fold, class model as query, repeated with seeds.
+"""The paper's protocol: stratified k-fold, class model as query, repeated with seeds
+(docs/method.md §5.1; the few-shot variant is §5.3, the cross-collection one §5.4).
 
 For each repeat (seed ``seed + r``) the meshes of every class are shuffled and split into
 ``n_folds`` nearly equal parts (``numpy.array_split``); fold ``f`` trains each class model on
 the other parts and tests on part ``f`` of every class. Each class model then ranks all test
 meshes of the fold by its score (``log p(M | S)`` for RMVM) and its average precision is
 recorded (a query with no positive in the fold, which happens when a class has fewer meshes
-than folds, is skipped). mAP is the mean over all queries of all folds and repeats; accuracy
-is the share of test meshes whose best score is their own class. Standard deviations are
-over repeats. Every method compared in one call sees the same folds.
+than folds, is skipped). mAP is the mean over repeats of each repeat's mean AP over all its
+queries (all its folds); accuracy is the share of test meshes whose best score is their own
+class. Standard deviations are over repeats. Every method compared in one call sees the
+same folds.
 
 Test meshes may differ from the training ones (``test_spectra``): the spectra of
 transformed copies (noise, partiality...), so training uses clean meshes and testing the
