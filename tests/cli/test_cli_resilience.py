@@ -60,8 +60,9 @@ def _entries(cache: Path) -> list[Path]:
     return sorted(cache.rglob("*.npz"))
 
 
-def _interrupt_after_first_entry(proc: subprocess.Popen, cache: Path, send) -> None:
-    """Call ``send()`` as soon as ``cache`` holds a finished entry (or the child exits)."""
+def _interrupt_after_first_entry(proc: subprocess.Popen, cache: Path, send) -> bool:
+    """Call ``send()`` as soon as ``cache`` holds a finished entry; ``False`` when the child
+    exited before that could happen (on a loaded machine this process may be starved)."""
     deadline = time.monotonic() + _HANG
     while proc.poll() is None and not _entries(cache):
         if time.monotonic() > deadline:
@@ -70,6 +71,8 @@ def _interrupt_after_first_entry(proc: subprocess.Popen, cache: Path, send) -> N
         time.sleep(0.002)
     if proc.poll() is None:
         send()
+        return True
+    return False
 
 
 def _communicate(proc: subprocess.Popen) -> tuple[str, str]:
@@ -131,11 +134,14 @@ def _assert_cache_equals_reference(cache: Path, keys, reference, expected=None) 
 def test_sigkill_mid_run_leaves_complete_entries_and_the_rerun_reuses_them(collection,
                                                                           reference):
     root, paths, keys = collection
-    cache = root / "killed-cache"
     env = _env(root)
-    proc = _start(paths, cache, env, "--jobs", "1")
-    _interrupt_after_first_entry(proc, cache, proc.kill)
-    _communicate(proc)
+    for attempt in range(3):  # as in the Ctrl-C test: a run that finished first tests nothing
+        cache = root / f"killed-cache-{attempt}"
+        proc = _start(paths, cache, env, "--jobs", "1")
+        sent = _interrupt_after_first_entry(proc, cache, proc.kill)
+        _communicate(proc)
+        if sent:
+            break
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     before = _entries(cache)
     assert 1 <= len(before) < len(paths), "the kill did not come mid-way"
@@ -222,11 +228,17 @@ def test_racing_puts_of_one_key_never_expose_a_partial_entry(collection, referen
 def test_ctrl_c_exits_130_with_one_line_and_keeps_finished_entries(collection, reference,
                                                                    jobs):
     root, paths, keys = collection
-    cache = root / f"interrupted-cache-{jobs}"
-    # A terminal's Ctrl-C signals the whole process group (workers too, with --jobs 2).
-    proc = _start(paths, cache, _env(root), "--jobs", jobs, start_new_session=True)
-    _interrupt_after_first_entry(proc, cache, lambda: os.killpg(proc.pid, signal.SIGINT))
-    out, err = _communicate(proc)
+    # A terminal's Ctrl-C signals the whole process group (workers too, with --jobs 2). A
+    # run that finished before the signal could be sent tests nothing: run it again (with
+    # a fresh cache), at most three times.
+    for attempt in range(3):
+        cache = root / f"interrupted-cache-{jobs}-{attempt}"
+        proc = _start(paths, cache, _env(root), "--jobs", jobs, start_new_session=True)
+        sent = _interrupt_after_first_entry(
+            proc, cache, lambda proc=proc: os.killpg(proc.pid, signal.SIGINT))
+        out, err = _communicate(proc)
+        if sent:
+            break
     assert proc.returncode == 130, f"exit {proc.returncode} (finished before Ctrl-C?): {err}"
     assert "Traceback" not in err
     assert err.splitlines() == ["rmvm: interrupted"]
