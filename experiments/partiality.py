@@ -2,7 +2,7 @@
 
 ``rmvm evaluate DATASET --transform partiality:K`` trains on the clean meshes of each fold
 and tests on copies of the test meshes with one geodesic ball of 5/10/20/30/40 % of the
-area cut off (strength K = 1..5, :func:`rmvm.evaluation.transforms.partiality`). On
+area cut off (strength K = 1..5, :func:`rmvm.transforms.partiality`). On
 faust_5k at K = 4 every method is at chance (mAP 32 / accuracy 13). This script
 
 1. **Diagnoses** it: per eigenvalue index k, the median ``|log lambda_k(partial) - log
@@ -98,8 +98,8 @@ from rmvm.evaluation.augment import AUGMENT_LEVELS, augmentation_plan
 from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import compare_test_sets, kfold_splits
 from rmvm.evaluation.registry import make_method
-from rmvm.evaluation.transforms import PARTIALITY_FRACTIONS, apply_transform
 from rmvm.stats import fit_pooled_lognormal
+from rmvm.transforms import PARTIALITY_FRACTIONS, apply_transform
 
 DEFAULT_METHODS = ("default,default-post,logspace,first-5,first-10,student-3,trim-5,centred,"
                    "shift,stretch,aug2,aug8,aug8-shift,augS8,kde2,kde4,kde8,kde8-post,"

@@ -20,6 +20,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
+from rmvm.damage import DamageSettings, damage_profile
 from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
 from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model
@@ -27,8 +28,10 @@ from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
 from rmvm.stats import (
     EIGEN_MODELS,
+    DamageMixtureFit,
     MixtureLogNormalFit,
     PooledLogNormalFit,
+    fit_damage_mixture,
     fit_gamma,
     fit_mixture_lognormal,
     fit_pooled_lognormal,
@@ -92,14 +95,17 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Floor of the log-normal spreads.
     priors : {"uniform", "empirical"}
         Class priors added to the log-densities in ``predict``/``predict_proba``.
-    eigen_model : {"pooled", "lognormal", "mixture"}
-        ``"pooled"`` (default): class means with one covariance of the log-eigenvalues
-        shared by all classes, shrunk towards its diagonal
-        (:func:`rmvm.stats.fit_pooled_lognormal`); ``"lognormal"``: independent
-        log-normals per class and index (the paper's); ``"mixture"``: per class, a mixture
-        with that shared covariance centred on every training spectrum and on the
-        ``extra_X`` given to :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`; for
-        partial meshes, with cut copies of the training meshes as ``extra_X``).
+    eigen_model : {"damage", "pooled", "lognormal", "mixture"}
+        ``"damage"`` (default): per class, a mixture centred on every training spectrum
+        with one covariance of the log-eigenvalues shared by all classes, plus the same
+        centres moved by the damage displacements of the training meshes (holes, cuts,
+        noise, glued parts: :mod:`rmvm.damage`) with a wider kernel
+        (:func:`rmvm.stats.fit_damage_mixture`), so that damaged meshes are still
+        recognised; ``"pooled"`` (the default before): class means with that shared
+        covariance, shrunk towards its diagonal (:func:`rmvm.stats.fit_pooled_lognormal`);
+        ``"lognormal"``: independent log-normals per class and index (the paper's);
+        ``"mixture"``: the clean mixture, plus centres on the ``extra_X`` given to
+        :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`).
     shrinkage : float, optional
         Shrinkage of the pooled covariance; ``None``: Ledoit-Wolf.
     gamma_model : {"pooled", "class"}
@@ -109,6 +115,15 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     vector_weight : float
         Weight of the eigenvector (Gamma) term against the eigenvalue term in the score
         (1: the paper's plain sum; default 0.5; :meth:`rmvm.model.ClassModel.score`).
+    damage_copies : int
+        Damaged copies per training mesh of ``eigen_model="damage"``
+        (:class:`rmvm.damage.DamageSettings`).
+    damage_vertices : int
+        Working resolution of those copies (vertices; 0: full resolution).
+    damage_bandwidth : float
+        Kernel width of the damaged centres, in units of the clean kernel's (at least 1).
+    damage_weight : float
+        Prior weight of the damaged part of the mixture, in [0, 1].
     n_jobs : int
         Local worker processes for fitting (one task per class) and scoring (blocks of
         meshes against every class) when ``backend`` is not given; ``1`` runs in this
@@ -143,10 +158,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         fit_iter: int = 20,
         min_sigma: float = 1e-2,
         priors: str = "uniform",
-        eigen_model: str = "pooled",
+        eigen_model: str = "damage",
         shrinkage: float | None = None,
         gamma_model: str = "pooled",
         vector_weight: float = 0.5,
+        damage_copies: int = 8,
+        damage_vertices: int = 1000,
+        damage_bandwidth: float = 3.0,
+        damage_weight: float = 0.5,
         n_jobs: int = 1,
         backend: Backend | None = None,
     ) -> None:
@@ -167,13 +186,18 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.shrinkage = shrinkage
         self.gamma_model = gamma_model
         self.vector_weight = vector_weight
+        self.damage_copies = damage_copies
+        self.damage_vertices = damage_vertices
+        self.damage_bandwidth = damage_bandwidth
+        self.damage_weight = damage_weight
         self.n_jobs = n_jobs
         self.backend = backend
 
     # -- fitting -------------------------------------------------------------------------
     def fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str], *,
             extra_X: Sequence[Spectrum | Mesh] | None = None,
-            extra_y: Sequence[str] | None = None) -> RMVMClassifier:
+            extra_y: Sequence[str] | None = None,
+            damage: Sequence[np.ndarray | None] | None = None) -> RMVMClassifier:
         """Learn one model per class.
 
         Parameters
@@ -181,6 +205,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         X : sequence of Spectrum or Mesh, length n_meshes
         y : sequence of labels, length n_meshes
             Converted to ``str``.
+        damage : sequence of numpy.ndarray (n_copies, >= p) or None, optional
+            The damage profile of each training mesh (:func:`rmvm.damage.damage_profiles`
+            with :meth:`damage_settings`; rows of NaN are skipped), for
+            ``eigen_model="damage"``. When not given, profiles are computed for the
+            items of ``X`` that are meshes; spectra have none (a warning says so, and
+            the model is then the clean mixture).
         extra_X, extra_y : sequences, optional
             Eigenvalue-only training spectra and their labels (e.g. cut copies of the
             training meshes): more centres of their class's ``eigen_model="mixture"``; they
@@ -211,6 +241,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         if self.matching not in MATCHERS:
             raise ValueError(f"matching must be one of {sorted(MATCHERS)}, "
                              f"got {self.matching!r}")
+        displacements = self._displacements(X, damage)
         spectra = self._spectra(X)
         _check_training_settings(spectra, own)
         labels = np.asarray([str(v) for v in y])
@@ -228,13 +259,18 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         with self._backend() as backend:
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
-        if self.eigen_model in ("pooled", "mixture"):
+        if self.eigen_model in ("pooled", "mixture", "damage"):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
-            fits: list[PooledLogNormalFit | MixtureLogNormalFit]
+            fits: list[PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit]
             if self.eigen_model == "pooled":
                 fits = list(fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
                                                  min_sigma=self.min_sigma))
+            elif self.eigen_model == "damage":
+                fits = list(fit_damage_mixture(
+                    groups, displacements, bandwidth=float(self.damage_bandwidth),
+                    weight=float(self.damage_weight), shrinkage=self.shrinkage,
+                    min_sigma=self.min_sigma))
             else:
                 fits = list(fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
                                                   min_sigma=self.min_sigma))
@@ -319,6 +355,49 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
                                 laplacian_params=self.laplacian_params or {})
+
+    def damage_settings(self) -> DamageSettings:
+        """How the damage profiles of ``eigen_model="damage"`` are made: compute them with
+        ``rmvm.damage.damage_profiles(paths, clf.spectrum_settings(),
+        clf.damage_settings())`` and pass them to :meth:`fit` as ``damage``.
+
+        Raises
+        ------
+        ValueError
+            For ``damage_copies < 1`` or a bad ``damage_vertices``.
+        """
+        return DamageSettings(n_copies=self.damage_copies, n_vertices=self.damage_vertices)
+
+    def _displacements(self, X: Sequence[Spectrum | Mesh],
+                       damage: Sequence[np.ndarray | None] | None) -> np.ndarray | None:
+        """The finite damage displacements of the training set, ``(n, n_eigs)``."""
+        if self.eigen_model != "damage":
+            if damage is not None:
+                raise ValueError(f"damage profiles are used by eigen_model='damage' only, "
+                                 f"not {self.eigen_model!r}")
+            return None
+        settings = self.damage_settings()
+        if damage is None:
+            damage = [damage_profile(item, self.spectrum_settings(), settings)
+                      if isinstance(item, Mesh) else None for item in X]
+        if len(damage) != len(X):
+            raise ValueError(f"X has {len(X)} meshes but damage has {len(damage)} profiles")
+        rows = []
+        for i, profile in enumerate(damage):
+            if profile is None:
+                continue
+            arr = np.asarray(profile, dtype=np.float64)
+            if arr.ndim != 2 or arr.shape[1] < self.n_eigs:
+                raise ValueError(f"damage profile {i} has shape {arr.shape}, expected "
+                                 f"(n_copies, >= {self.n_eigs})")
+            arr = arr[:, :self.n_eigs]
+            rows.append(arr[np.isfinite(arr).all(axis=1)])
+        if not rows:
+            logger.warning("eigen_model='damage' without damage profiles (the training set "
+                           "holds spectra): the model will not expect damaged meshes; "
+                           "pass damage=rmvm.damage.damage_profiles(...)")
+            return None
+        return np.concatenate(rows)
 
     def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | Mesh] | None,
                            extra_y: Sequence[str] | None, settings_key: str

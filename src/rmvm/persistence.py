@@ -23,7 +23,14 @@ from rmvm._version import __version__
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
 from rmvm.model import ClassModel
-from rmvm.stats import EigenFit, GammaFit, LogNormalFit, MixtureLogNormalFit, PooledLogNormalFit
+from rmvm.stats import (
+    DamageMixtureFit,
+    EigenFit,
+    GammaFit,
+    LogNormalFit,
+    MixtureLogNormalFit,
+    PooledLogNormalFit,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -31,7 +38,7 @@ FORMAT_NAME = "rmvm-model"
 #: The one format this version reads and writes; a file of any other version is refused
 #: (0.x keeps no readers of older layouts: refit the model). 5: per-class ``vertices``
 #: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -52,10 +59,13 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         arrays[f"c{i}.vertices"] = m.centroid.vertices
         arrays[f"c{i}.mu"] = m.eigen.mu
         arrays[f"c{i}.sigma"] = m.eigen.sigma
-        if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit):
+        if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit):
             arrays[f"c{i}.cov"] = m.eigen.cov
-        if isinstance(m.eigen, MixtureLogNormalFit):
+        if isinstance(m.eigen, MixtureLogNormalFit | DamageMixtureFit):
             arrays[f"c{i}.centres"] = m.eigen.centres
+        if isinstance(m.eigen, DamageMixtureFit):
+            if i == 0:  # shared by the classes: stored once
+                arrays["damage.displacements"] = m.eigen.displacements
         arrays[f"c{i}.train_distances"] = m.train_distances
         classes.append({
             "label": m.label, "faces_digest": m.faces_digest,
@@ -63,7 +73,10 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
             "gamma_n": m.gamma.n_samples, "gamma_steps": m.gamma.newton_steps,
             "n_iter": m.n_iter, "converged": bool(m.converged),
             **({"eigen_shrinkage": m.eigen.shrinkage}
-               if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit) else {}),
+               if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit
+                             | DamageMixtureFit) else {}),
+            **({"damage_bandwidth": m.eigen.bandwidth, "damage_weight": m.eigen.weight}
+               if isinstance(m.eigen, DamageMixtureFit) else {}),
         })
     meta = {
         "format": FORMAT_NAME, "rmvm_version": __version__,
@@ -154,7 +167,15 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             if centres.ndim != 2 or centres.shape[1] != p or centres.shape[0] == 0 \
                     or not np.all(np.isfinite(centres)):
                 raise ValueError(f"class {i}: mixture centres are not a finite (n, {p}) array")
-            eigen = MixtureLogNormalFit(centres, cov, shrinkage)
+            if "damage_bandwidth" in rec:
+                disp = arrays["damage.displacements"].astype(np.float64)
+                if disp.ndim != 2 or disp.shape[1] != p or not np.all(np.isfinite(disp)):
+                    raise ValueError(f"damage displacements are not a finite (n, {p}) array")
+                disp.setflags(write=False)
+                eigen = DamageMixtureFit(centres, disp, cov, float(rec["damage_bandwidth"]),
+                                         float(rec["damage_weight"]), shrinkage)
+            else:
+                eigen = MixtureLogNormalFit(centres, cov, shrinkage)
         else:
             eigen = PooledLogNormalFit(mu.astype(np.float64), cov, shrinkage)
     else:

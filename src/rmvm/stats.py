@@ -186,7 +186,7 @@ def _log_eigenvalues(eigenvalues: np.ndarray, shape_error: str) -> np.ndarray:
 #: Eigenvalue models: the paper's independent per-class log-normals, one shared (pooled,
 #: shrunk) covariance of the log-eigenvalues across classes, or a mixture with that
 #: covariance centred on every training spectrum (:func:`fit_mixture_lognormal`).
-EIGEN_MODELS = ("lognormal", "pooled", "mixture")
+EIGEN_MODELS = ("lognormal", "pooled", "mixture", "damage")
 
 
 @dataclass(frozen=True)
@@ -329,8 +329,130 @@ class MixtureLogNormalFit:
         return _kernel_logpdf(eigenvalues, self.centres, self.cov)
 
 
-#: The eigenvalue model of one class: whichever of the three fits ``eigen_model`` chose.
-EigenFit = LogNormalFit | PooledLogNormalFit | MixtureLogNormalFit
+@dataclass(frozen=True)
+class DamageMixtureFit:
+    """Eigenvalue model of one class that expects damaged meshes (see
+    :func:`fit_damage_mixture`).
+
+    ``p(log lambda) = (1 - w) mean_i N(c_i, cov) + w mean_{i,j} N(c_i + d_j, h^2 cov)``:
+    a mixture on the clean training spectra ``c_i`` of the class, and the same centres
+    moved by every damage displacement ``d_j`` with a kernel ``h`` times wider.
+
+    Attributes
+    ----------
+    centres : numpy.ndarray, shape (n_centres, p)
+        ``log lambda`` of the class's training spectra.
+    displacements : numpy.ndarray, shape (n_displacements, p)
+        Damage displacements of ``log lambda`` (:mod:`rmvm.damage`), shared by the classes.
+    cov : numpy.ndarray, shape (p, p)
+        Kernel covariance of ``log lambda`` (the pooled within-class covariance).
+    bandwidth : float
+        ``h``.
+    weight : float
+        ``w``, the prior weight of the damaged part.
+    shrinkage : float
+        Of ``cov``.
+    """
+
+    centres: np.ndarray
+    displacements: np.ndarray
+    cov: np.ndarray
+    bandwidth: float
+    weight: float
+    shrinkage: float
+
+    @property
+    def mu(self) -> np.ndarray:
+        """Mean of the clean centres, shape (p,)."""
+        return self.centres.mean(axis=0)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Kernel standard deviations of the clean part ``sqrt(diag(cov))``, shape (p,)."""
+        return np.sqrt(np.diag(self.cov))
+
+    def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
+        """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
+
+        Parameters
+        ----------
+        eigenvalues : array_like, shape (p,) or (n_meshes, p)
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (n_meshes,)
+        """
+        clean = _kernel_logpdf(eigenvalues, self.centres, self.cov)
+        if not len(self.displacements) or self.weight == 0:
+            return clean
+        moved = (self.centres[:, None, :] + self.displacements[None]).reshape(
+            -1, self.centres.shape[1])
+        damaged = _kernel_logpdf(eigenvalues, moved, self.bandwidth**2 * self.cov)
+        if self.weight == 1:
+            return damaged
+        return np.logaddexp(np.log1p(-self.weight) + clean, np.log(self.weight) + damaged)
+
+
+def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray | None, *,
+                       bandwidth: float = 3.0, weight: float = 0.5,
+                       shrinkage: float | None = None, min_sigma: float = 1e-2,
+                       max_displacements: int = 2048) -> list[DamageMixtureFit]:
+    """Per class, a mixture on its training spectra and on their damaged versions.
+
+    The kernel covariance is that of :func:`fit_pooled_lognormal` on ``groups`` (the pose
+    variation of the clean training meshes). Every displacement (pooled over the training
+    meshes of *all* classes: where a cut or a hole lands moves a body's spectrum the same
+    way whichever body it is, far more than the bodies differ) moves every clean centre of
+    a class; those centres get the kernel ``bandwidth`` times wider, since one mesh's
+    displacement only approximates another's. Measured against the alternatives in
+    ``experiments/RESULTS.md``, "Damaged meshes".
+
+    Parameters
+    ----------
+    groups : sequence of numpy.ndarray, each shape (n_c, p)
+        Positive eigenvalues of each class's training meshes.
+    displacements : numpy.ndarray, shape (n, p), or None
+        ``log lambda(damaged) - log lambda(clean)`` rows (finite); ``None`` or empty: the
+        model is :func:`fit_mixture_lognormal`'s.
+    bandwidth : float
+        At least 1.
+    weight : float in [0, 1]
+        Prior weight of the damaged part (0: the clean mixture only).
+    shrinkage, min_sigma
+        As :func:`fit_pooled_lognormal`.
+    max_displacements : int
+        More displacements than this are subsampled (seeded, without replacement), which
+        bounds the cost of a score on large collections.
+
+    Returns
+    -------
+    list of DamageMixtureFit
+        One per group, in order, sharing ``cov`` and ``displacements``.
+    """
+    if not np.isfinite(bandwidth) or bandwidth < 1:
+        raise ValueError(f"bandwidth must be at least 1, got {bandwidth}")
+    if not 0.0 <= weight <= 1.0:
+        raise ValueError(f"weight must be in [0, 1], got {weight}")
+    pooled = fit_pooled_lognormal(groups, shrinkage=shrinkage, min_sigma=min_sigma)
+    p = pooled[0].mu.shape[0]
+    d = np.zeros((0, p)) if displacements is None else np.array(displacements, np.float64)
+    if d.ndim != 2 or d.shape[1] != p:
+        raise ValueError(f"displacements must have shape (n, {p}), got {d.shape}")
+    if not np.isfinite(d).all():
+        raise ValueError("displacements must be finite")
+    if len(d) > max_displacements:  # bounded scoring cost on large collections
+        keep = np.sort(np.random.default_rng(0).choice(len(d), max_displacements,
+                                                       replace=False))
+        d = d[keep]
+    d.setflags(write=False)
+    return [DamageMixtureFit(_log_eigenvalues(lam, "every group needs an (n_meshes, p) "
+                                                    "array"), d, fit.cov, float(bandwidth),
+                             float(weight) if len(d) else 0.0, fit.shrinkage)
+            for lam, fit in zip(groups, pooled, strict=True)]
+
+
+#: The eigenvalue model of one class: whichever fit ``eigen_model`` chose.
+EigenFit = LogNormalFit | PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit
 
 
 #: Centres per block of :func:`_kernel_logpdf` (a block is ``n x block x p`` floats).

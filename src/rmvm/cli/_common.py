@@ -123,9 +123,15 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    help="match every mesh even when meshes share a triangulation")
     g.add_argument("--eigen-model", choices=EIGEN_MODELS, default=None,
                    help="eigenvalue model: per-class log-normals (the paper's), class "
-                   "means with a pooled, shrunk covariance, or a per-class mixture of "
+                   "means with a pooled, shrunk covariance, a per-class mixture of "
                    "normals, one centred on each training spectrum (and each copy of "
-                   f"--augment-copies) (preset default: {_DEFAULTS['eigen_model']})")
+                   "--augment-copies), or that mixture plus the same centres moved by "
+                   "the damage seen on damaged copies of the training meshes (damage) "
+                   f"(preset default: {_DEFAULTS['eigen_model']})")
+    g.add_argument("--damage-copies", type=int, default=None, metavar="N",
+                   help="damaged copies per training mesh of --eigen-model damage "
+                   f"(preset default: {_DEFAULTS['damage_copies']}; computed once per mesh "
+                   "and cached)")
     g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "

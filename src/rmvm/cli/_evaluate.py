@@ -65,9 +65,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
                    f"same-class pairs (default {CORRESPONDENCE_PAIRS}; 0: none)")
     augment_args(p)
-    p.add_argument("--scores", choices=("density", "posterior"), default="density",
-                   help="what a class model ranks test meshes by for mAP: the class "
-                   "log-density (default) or the log-posterior (RMVM methods)")
+    p.add_argument("--scores", choices=("density", "posterior"), default=None,
+                   help="what a class model ranks test meshes by for mAP (RMVM methods): "
+                   "the log-posterior (default) or the class log-density")
     p.add_argument("--train-per-class", type=int, metavar="K",
                    help="few-shot protocol: each repeat trains on K random meshes per class "
                    "and tests the others (instead of --folds)")
@@ -172,7 +172,7 @@ def _run_args(args: argparse.Namespace, settings: SpectrumSettings) -> dict:
     """The keywords of :func:`rmvm.evaluation.run_evaluation` that every run shares: the
     spectra as :func:`~rmvm.cli._common.load_spectra` computes them, ``--scores``."""
     return {"settings": settings, "cache": spectrum_cache(args), "backend": backend_of(args),
-            "progress": show_progress(args), "scores": getattr(args, "scores", "density"),
+            "progress": show_progress(args), "scores": getattr(args, "scores", None),
             "check": functools.partial(check_spectra, args)}
 
 

@@ -25,8 +25,11 @@ from rmvm.cli._common import (
     output_args,
     resolve_inputs,
     settings_from_args,
+    show_progress,
     spectrum_args,
+    spectrum_cache,
 )
+from rmvm.damage import damage_profiles
 from rmvm.datasets import load_dataset
 from rmvm.evaluation.methods import augmented_fit_params
 from rmvm.persistence import load_model, save_model
@@ -82,8 +85,13 @@ def cmd_fit(args: argparse.Namespace) -> int:
     spectra = [s for i in ok if (s := batch.spectra[i]) is not None]  # all of them
     copies = augment_copies(args, dataset, ok) if args.augment_copies > 0 else None
     extra = augmented_fit_params(copies, spectra, labels)
+    clf = classifier_from_args(args)
+    if clf.eigen_model == "damage":
+        extra["damage"] = damage_profiles(
+            [dataset.paths[i] for i in ok], clf.spectrum_settings(), clf.damage_settings(),
+            cache=spectrum_cache(args), backend=backend_of(args), progress=show_progress(args))
     t0 = time.perf_counter()
-    clf = classifier_from_args(args).fit(spectra, labels, **extra)
+    clf = clf.fit(spectra, labels, **extra)
     seconds = time.perf_counter() - t0
     save_model(clf, args.output)
     classes: list[_ClassRow] = [

@@ -21,12 +21,13 @@ import numpy as np
 
 from rmvm.batch import BatchResult
 from rmvm.evaluation.errors import AugmentationError
-from rmvm.evaluation.transforms import MAX_STRENGTH, apply_transform, parse_transform
 from rmvm.mesh import Mesh
 from rmvm.spectrum import Spectrum
+from rmvm.transforms import MAX_STRENGTH, apply_transform, parse_transform
 
-__all__ = ["AUGMENT_LEVELS", "Augmentation", "AugmentationGroup", "augment_copies",
-           "augmentation_plan", "augmentation_strengths", "copy_seed"]
+__all__ = ["AUGMENT_LEVELS", "Augmentation", "AugmentationGroup", "DamageGroup",
+           "augment_copies", "augmentation_plan", "augmentation_strengths", "copy_seed",
+           "damage_plan"]
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +50,7 @@ class Augmentation:
     n_copies : int
         Copies per training mesh (0: none).
     transform : str
-        A name of :data:`rmvm.evaluation.transforms.TRANSFORMS`.
+        A name of :data:`rmvm.transforms.TRANSFORMS`.
     """
 
     n_copies: int
@@ -64,6 +65,43 @@ class AugmentationGroup:
     strength: int
     seed: int
     rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class DamageGroup:
+    """The meshes ``rows`` whose copy ``copy`` is made by transform ``spec`` with ``seed``."""
+
+    copy: int
+    spec: str
+    seed: int
+    rows: np.ndarray
+
+
+def damage_plan(n_meshes: int, n_copies: int, seed: int = 0, *,
+                kinds: Sequence[str] = ("partiality", "holes", "noise", "topology"),
+                rows: Sequence[int] | None = None) -> list[DamageGroup]:
+    """Copies of mixed damage: copy ``c`` of mesh ``i`` is one transform of ``kinds`` at a
+    strength in ``1..AUGMENT_LEVELS``, both drawn by ``default_rng([seed, 11])`` for every
+    (copy, mesh), made with seed :func:`copy_seed`.
+
+    Returns
+    -------
+    list of DamageGroup
+        By copy, then kind, then strength; groups without meshes are left out.
+    """
+    rng = np.random.default_rng([seed, 11])
+    size = (max(n_copies, _MIN_DRAWS), n_meshes)
+    kind = rng.integers(0, len(kinds), size=size)
+    level = rng.integers(1, AUGMENT_LEVELS + 1, size=size)
+    chosen = np.arange(n_meshes) if rows is None else np.asarray(rows, dtype=np.int64)
+    plan = []
+    for c in range(n_copies):
+        for j, name in enumerate(kinds):
+            for k in range(1, AUGMENT_LEVELS + 1):
+                members = chosen[(kind[c, chosen] == j) & (level[c, chosen] == k)]
+                if members.size:
+                    plan.append(DamageGroup(c, f"{name}:{k}", copy_seed(seed, c), members))
+    return plan
 
 
 def copy_seed(seed: int, copy: int) -> int:

@@ -80,6 +80,10 @@ class RMVMMethod(Method):
         training set, its copies are passed to ``fit`` as ``extra_X`` of its class (needs
         ``eigen_model="mixture"``).
     scores : {"density", "posterior"}
+    damage : mapping of str to numpy.ndarray, optional
+        Damage profiles of the meshes (:func:`rmvm.damage.damage_profiles`), by the
+        ``source`` of the mesh's spectrum: passed to ``fit`` for the training meshes
+        (``eigen_model="damage"``, the default).
     **params
         :class:`~rmvm.classifier.RMVMClassifier` parameters.
     """
@@ -87,20 +91,25 @@ class RMVMMethod(Method):
     # ``params`` are forwarded unchanged to RMVMClassifier, whose constructor states and
     # checks their types: Any here rather than a second copy of that signature.
     def __init__(self, *, augment: Mapping[str, Sequence[Spectrum]] | None = None,
-                 scores: str = "density", **params: Any) -> None:
+                 scores: str = "posterior",
+                 damage: Mapping[str, np.ndarray] | None = None, **params: Any) -> None:
         if scores not in ("density", "posterior"):
             raise ValueError(f"scores must be 'density' or 'posterior', got {scores!r}")
         self.params = dict(params)
         self.augment = augment
         self.scores = scores
+        self.damage = damage
         self.name = {"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
                      "eigenvectors": "rmvm-eigenvectors"}[str(params.get("terms", "both"))]
 
     def get_params(self) -> dict:
-        return {**self.params, "augment": self.augment, "scores": self.scores}
+        return {**self.params, "augment": self.augment, "scores": self.scores,
+                "damage": self.damage}
 
     def fit(self, spectra: Sequence[Spectrum], labels: Sequence[str]) -> RMVMMethod:
         extra = augmented_fit_params(self.augment, spectra, labels)
+        if self.damage is not None:
+            extra["damage"] = [self.damage.get(str(s.source)) for s in spectra]
         self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels, **extra)
         self.classes_ = self.classifier_.classes_
         return self

@@ -17,14 +17,18 @@ from __future__ import annotations
 
 import functools
 import inspect
+import logging
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from rmvm.batch import BatchResult
 from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
+from rmvm.damage import DamageSettings, damage_profiles
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import Augmentation, augment_copies
 from rmvm.evaluation.errors import AugmentationError, EvaluationError
@@ -39,11 +43,13 @@ from rmvm.evaluation.testsets import (
     failure_rows,
     transformed_test_sets,
 )
-from rmvm.evaluation.transforms import transform_specs
 from rmvm.parallel import Backend
 from rmvm.spectrum import Spectrum, SpectrumSettings
+from rmvm.transforms import transform_specs
 
 __all__ = ["CLEAN", "EvaluationRun", "run_cross_collection", "run_evaluation"]
+
+logger = logging.getLogger(__name__)
 
 #: Name of the untransformed test set.
 CLEAN = "clean"
@@ -153,7 +159,7 @@ def run_evaluation(
         :class:`~rmvm.classifier.RMVMClassifier` parameters of methods given by name.
     transforms : iterable of str
         Transformed test sets besides the clean one, as
-        :func:`rmvm.evaluation.transforms.transform_specs` reads them (``"noise:1-3"``);
+        :func:`rmvm.transforms.transform_specs` reads them (``"noise:1-3"``);
         each copy is made with transform seed ``seed``. Training stays on clean meshes.
     folds, repeats, seed, train_per_class
         The protocol (:func:`rmvm.evaluation.protocol.compare_test_sets`).
@@ -205,6 +211,7 @@ def run_evaluation(
         for m in methods.values():
             if isinstance(m, RMVMMethod):
                 m.augment = copies
+    _attach_damage(methods, ok_paths, settings, cache, backend, progress)
     try:
         specs = transform_specs(transforms)
     except ValueError as exc:
@@ -334,6 +341,29 @@ def _prepared(methods: Mapping[str, Method] | Iterable[str],
         made = {n: RMVMMethod(**{**m.get_params(), "scores": scores})
                 if isinstance(m, RMVMMethod) else m for n, m in made.items()}
     return made
+
+
+def _attach_damage(methods: Mapping[str, Method], paths: Sequence[Path],
+                   settings: SpectrumSettings | None, cache: SpectrumCache | None,
+                   backend: Backend | None, progress: bool) -> None:
+    """Damage profiles of ``paths`` for the RMVM methods of ``eigen_model="damage"``, made
+    once per distinct setting (cached like the spectra) and given to each method."""
+    settings = SpectrumSettings() if settings is None else settings
+    made: dict[DamageSettings, dict[str, np.ndarray]] = {}
+    for method in methods.values():
+        if not isinstance(method, RMVMMethod) or _eigen_model(method) != "damage" \
+                or method.damage is not None:
+            continue
+        how = RMVMClassifier(**method.params).damage_settings()
+        if how not in made:
+            start = time.perf_counter()
+            profiles = damage_profiles(paths, settings, how, cache=cache, backend=backend,
+                                       progress=progress)
+            made[how] = {str(p): prof for p, prof in zip(paths, profiles, strict=True)
+                         if prof is not None}
+            logger.info("damage profiles of %d meshes (%d copies each) in %.1f s",
+                        len(made[how]), how.n_copies, time.perf_counter() - start)
+        method.damage = made[how]
 
 
 def _eigen_model(method: RMVMMethod) -> str:

@@ -3,7 +3,7 @@
 :func:`compute_batch` is the one place where an evaluation's spectrum settings reach
 :func:`rmvm.batch.compute_spectra`. A transformed test set holds, for every usable mesh of
 the collection, the spectrum of its copy under one transformation spec (``None`` where the
-copy failed), made with the evaluation's seed (:func:`rmvm.evaluation.transforms.
+copy failed), made with the evaluation's seed (:func:`rmvm.transforms.
 apply_transform`).
 """
 
@@ -17,10 +17,10 @@ from pathlib import Path
 from rmvm.batch import BatchResult, compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.evaluation.errors import EvaluationError
-from rmvm.evaluation.transforms import apply_transform
 from rmvm.mesh import Mesh
 from rmvm.parallel import Backend
 from rmvm.spectrum import SpectrumSettings
+from rmvm.transforms import apply_transform
 
 __all__ = ["BatchCheck", "check_batch", "compute_batch", "failure_rows",
            "transformed_test_sets"]
@@ -86,7 +86,7 @@ def transformed_test_sets(paths: Sequence[Path], specs: Sequence[str], *, seed: 
     paths : sequence of Path
         The usable meshes of the collection.
     specs : sequence of str
-        Canonical ``"name:strength"`` specs (:func:`rmvm.evaluation.transforms.
+        Canonical ``"name:strength"`` specs (:func:`rmvm.transforms.
         transform_specs`).
     seed : int
         Transform seed of every copy.

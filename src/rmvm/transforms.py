@@ -21,7 +21,13 @@ name           strength ``k`` = 1 .. 5
 ``topology``   facing vertex pairs closer than ``TOPOLOGY_RADIUS * k`` (0.5 k) mean edge
                lengths in space but more than ``TOPOLOGY_GEODESIC`` (10) mean edge lengths
                apart along the edge graph are welded (touching parts get connected)
+``scan``       a scan-like combination, :data:`COMPOSITES`: ``holes``, then ``sampling``,
+               then ``noise``, each at strength ``k``
 ============== ===========================================================================
+
+Combined damage: ``"noise:2+holes:2"`` applies ``noise`` at 2, then ``holes`` at 2, to one
+copy (each stage with the generator it would get alone, drawn from the *input* mesh's
+digest, so the first stage is exactly the single transform).
 
 Every transform has the signature ``f(mesh, strength, rng) -> Mesh`` (see
 :data:`TRANSFORMS`); :func:`apply_transform` draws the generator from a seed and the mesh's
@@ -53,6 +59,7 @@ from rmvm import geometry
 from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays
 
 __all__ = [
+    "COMPOSITES",
     "HOLES_PER_STRENGTH",
     "HOLE_AREA",
     "MAX_STRENGTH",
@@ -68,6 +75,8 @@ __all__ = [
     "isometry",
     "noise",
     "parse_transform",
+    "parse_stages",
+    "canonical_spec",
     "partiality",
     "sampling",
     "scale",
@@ -75,7 +84,7 @@ __all__ = [
     "transform_specs",
 ]
 
-log = logging.getLogger("rmvm.evaluation.transforms")
+log = logging.getLogger("rmvm.transforms")
 
 #: Strengths run from 1 to this value.
 MAX_STRENGTH: int = 5
@@ -676,6 +685,12 @@ TRANSFORMS: dict[str, Transform] = {
 }
 
 
+#: Named combinations: name -> the transforms applied in order, each at the given strength.
+COMPOSITES: dict[str, tuple[str, ...]] = {
+    "scan": ("holes", "sampling", "noise"),
+}
+
+
 # ----------------------------------------------------------------------------- entry points
 
 
@@ -690,10 +705,46 @@ def _check_strength(name: str, strength: object) -> int:
 
 def _check_name(name: str) -> str:
     key = name.strip().lower()
-    if key not in TRANSFORMS:
+    if key not in TRANSFORMS and key not in COMPOSITES:
         raise ValueError(f"unknown transform {name.strip()!r}; valid names: "
-                         + ", ".join(TRANSFORMS))
+                         + ", ".join([*TRANSFORMS, *COMPOSITES]))
     return key
+
+
+def parse_stages(spec: str) -> list[tuple[str, int]]:
+    """The single transforms a spec applies, in order.
+
+    Parameters
+    ----------
+    spec : str
+        ``"name[:strength]"`` (a name of :data:`TRANSFORMS` or :data:`COMPOSITES`), or
+        several joined by ``+`` (``"noise:2+holes:2"``).
+
+    Returns
+    -------
+    list of (str, int)
+        E.g. ``[("noise", 2), ("holes", 2)]``; ``"scan:3"`` gives
+        ``[("holes", 3), ("sampling", 3), ("noise", 3)]``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`parse_transform`, for any part, or for an empty part.
+    """
+    if not isinstance(spec, str):
+        raise ValueError(f"transform spec must be a string like 'noise:2', got {spec!r}")
+    stages: list[tuple[str, int]] = []
+    for part in spec.split("+"):
+        if not part.strip():
+            raise ValueError(f"empty part in transform spec {spec!r}")
+        name, level = parse_transform(part)
+        stages += [(n, level) for n in COMPOSITES.get(name, (name,))]
+    return stages
+
+
+def canonical_spec(spec: str) -> str:
+    """``spec`` with each ``+`` part as ``"name:strength"`` (names as given, composites kept)."""
+    return "+".join("{}:{}".format(*parse_transform(part)) for part in spec.split("+"))
 
 
 def parse_transform(spec: str) -> tuple[str, int]:
@@ -754,6 +805,10 @@ def transform_specs(items: Iterable[str]) -> list[str]:
     specs: list[str] = []
     for item in items:
         for part in filter(None, (s.strip() for s in item.split(","))):
+            if "+" in part:  # a combination: no ranges
+                parse_stages(part)
+                specs.append(canonical_spec(part))
+                continue
             name, _, level = part.partition(":")
             lo, dash, hi = level.partition("-")
             levels = range(int(lo), int(hi) + 1) if dash and lo.isdigit() and hi.isdigit() \
@@ -777,7 +832,10 @@ def apply_transform(
     ----------
     mesh : Mesh
     spec_or_name : str
-        ``"name"`` or ``"name:strength"`` (see :func:`parse_transform`).
+        ``"name"`` or ``"name:strength"`` (see :func:`parse_transform`; ``name`` may be a
+        composite such as ``"scan"``), or several joined by ``+``, applied in order
+        (:func:`parse_stages`; each stage's generator is drawn from the input mesh's
+        digest and the stage's name).
     strength : int, optional
         The strength 1..5 when ``spec_or_name`` has none (default 1). Giving a different
         strength in both places is an error.
@@ -798,18 +856,28 @@ def apply_transform(
     ValueError
         Unknown transform, bad strength or negative seed.
     """
-    name, level = parse_transform(spec_or_name)
-    has_level = ":" in spec_or_name
-    if strength is not None:
-        strength = _check_strength(name, strength)
-        if has_level and strength != level:
-            raise ValueError(f"strength given twice: {spec_or_name!r} and strength={strength}")
-        level = strength
+    if "+" in str(spec_or_name):
+        if strength is not None:
+            raise ValueError(f"a combined spec carries its strengths: {spec_or_name!r} "
+                             f"with strength={strength}")
+        stages = parse_stages(spec_or_name)
+        tag = f"[{canonical_spec(spec_or_name)}]"
+    else:
+        name, level = parse_transform(spec_or_name)
+        has_level = ":" in spec_or_name
+        if strength is not None:
+            strength = _check_strength(name, strength)
+            if has_level and strength != level:
+                raise ValueError(f"strength given twice: {spec_or_name!r} and "
+                                 f"strength={strength}")
+            level = strength
+        stages = parse_stages(f"{name}:{level}")
+        tag = f"[{name}:{level}]"
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    rng = np.random.default_rng(
-        [int(seed), int(mesh.digest()[:8], 16), zlib.crc32(name.encode())]
-    )
-    out = TRANSFORMS[name](mesh, level, rng)
-    tag = f"[{name}:{level}]"
+    digest = int(mesh.digest()[:8], 16)
+    out = mesh
+    for name, level in stages:
+        rng = np.random.default_rng([int(seed), digest, zlib.crc32(name.encode())])
+        out = TRANSFORMS[name](out, level, rng)
     return _with_source(out, (mesh.source or "<array>") + tag)

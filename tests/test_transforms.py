@@ -1,4 +1,4 @@
-"""Tests of the SHREC'10 robustness transformations (rmvm.evaluation.transforms)."""
+"""Tests of the SHREC'10 robustness transformations (rmvm.transforms)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import pytest
 import trimesh
 
 from rmvm import geometry
-from rmvm.evaluation import transforms as T
-from rmvm.evaluation.transforms import (
+from rmvm import transforms as T
+from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.transforms import (
     TRANSFORMS,
     apply_transform,
     parse_transform,
     transform_specs,
 )
-from rmvm.mesh import Mesh, mesh_from_arrays
 
 NAMES = list(TRANSFORMS)
 RANDOM = ["noise", "sampling", "holes", "partiality"]  # outputs that depend on the seed
@@ -288,7 +288,7 @@ def test_topology_closes_a_bent_tube():
 
 
 def test_topology_leaves_a_convex_sphere_alone(sphere, caplog):
-    with caplog.at_level(logging.DEBUG, logger="rmvm.evaluation.transforms"):
+    with caplog.at_level(logging.DEBUG, logger="rmvm.transforms"):
         out = apply_transform(sphere, "topology", 5)
     assert np.array_equal(out.vertices, sphere.vertices)
     assert np.array_equal(out.faces, sphere.faces)
@@ -313,3 +313,45 @@ def test_spectrum_of_transformed_mesh(worm, name):
     assert out.n_vertices >= 0.3 * worm.n_vertices
     spec = compute_spectrum(out, n_eigs=10)
     assert np.all(np.isfinite(spec.eigenvalues)) and np.all(spec.eigenvalues > 0)
+
+
+# ----------------------------------------------------------------------------- combined damage
+
+
+def test_combined_specs_parse_in_order():
+    assert T.parse_stages("noise:2+holes:3") == [("noise", 2), ("holes", 3)]
+    assert T.parse_stages("scan:4") == [("holes", 4), ("sampling", 4), ("noise", 4)]
+    assert transform_specs(["noise:2+Holes:2,scan:1-2"]) == [
+        "noise:2+holes:2", "scan:1", "scan:2"]
+
+
+@pytest.mark.parametrize("item", ["noise:2+", "noise:1-3+holes:1", "noise:2+melt:1"])
+def test_combined_specs_refuse_bad_parts(item):
+    with pytest.raises(ValueError, match="empty part|strength|unknown transform"):
+        transform_specs([item])
+
+
+def test_combined_first_stage_is_the_single_transform(sphere):
+    # holes then noise: the hole boundary is exactly that of holes:2 alone, and the noise
+    # moves the surviving vertices off it; area lost as holes:2 loses it
+    alone = apply_transform(sphere, "holes:2", seed=3)
+    both = apply_transform(sphere, "holes:2+noise:1", seed=3)
+    assert both.source == "sphere[holes:2+noise:1]"
+    assert both.vertices.shape == alone.vertices.shape
+    np.testing.assert_array_equal(both.faces, alone.faces)
+    assert not np.allclose(both.vertices, alone.vertices)
+    # the noise stage draws what noise:1 alone draws on the holed mesh's vertex count,
+    # from the input mesh's digest
+    assert both.digest() == apply_transform(sphere, "holes:2+noise:1", seed=3).digest()
+    with pytest.raises(ValueError, match="carries its strengths"):
+        apply_transform(sphere, "holes:2+noise:1", 2)
+
+
+def test_scan_removes_area_and_vertices(sphere):
+    out = apply_transform(sphere, "scan:3", seed=0)
+    _assert_valid(out)
+    assert np.count_nonzero(_edge_face_counts(out) == 1) > 0  # holes have boundaries
+    n_kept = len(out.vertices) / len(sphere.vertices)
+    assert n_kept < T.SAMPLING_FRACTIONS[2] * (1 - 0.5 * 3 * T.HOLES_PER_STRENGTH
+                                               * T.HOLE_AREA) + 0.02
+    assert out.source == "sphere[scan:3]"

@@ -1,0 +1,98 @@
+"""Damage profiles: known displacements, determinism, the cache, the settings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rmvm.cache import SpectrumCache
+from rmvm.damage import DamageSettings, damage_profile, damage_profiles, working_mesh
+from rmvm.mesh import mesh_from_arrays
+from rmvm.mesh_io import load_mesh
+from rmvm.spectrum import SpectrumSettings, compute_spectrum
+from tests.helpers import bumpy_ellipsoid
+
+SETTINGS = SpectrumSettings(n_eigs=8)
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return bumpy_ellipsoid(subdivisions=3)  # 642 vertices
+
+
+def test_identity_damage_moves_nothing(mesh):
+    profile = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3, kinds=("isometry",)))
+    assert profile.shape == (3, 8)
+    np.testing.assert_array_equal(profile, 0.0)
+
+
+def test_scaling_moves_nothing_on_normalised_spectra(mesh):
+    # spectra of unit-area meshes are scale-invariant: at full resolution the displacement
+    # is zero to rounding; at a working resolution the decimation of the scaled mesh is
+    # not exactly the scaled decimation, which moves the spectrum by under 2 %
+    exact = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=4, kinds=("scale",),
+                                                          n_vertices=0))
+    np.testing.assert_allclose(exact, 0.0, atol=1e-8)
+    coarse = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=4, kinds=("scale",),
+                                                           n_vertices=300))
+    assert np.abs(coarse).max() < 0.02
+
+
+def test_cuts_raise_the_first_eigenvalues(mesh):
+    # cutting 20-40 % of a closed surface off leaves a smaller one: at unit area, the
+    # low eigenvalues move by far more than the pose spread (several per cent)
+    profile = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=4, kinds=("partiality",)))
+    assert np.isfinite(profile).all()
+    assert np.abs(profile).max(axis=1).min() > 0.02
+
+
+def test_profiles_are_deterministic_and_seeded(mesh):
+    a = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3))
+    b = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3))
+    c = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3, seed=1))
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+    # copy c does not depend on how many copies are asked for
+    np.testing.assert_array_equal(
+        a[:2], damage_profile(mesh, SETTINGS, DamageSettings(n_copies=2)))
+
+
+def test_working_mesh_decimates_to_about_the_target(mesh):
+    small = working_mesh(mesh, 200)
+    assert 180 <= len(small.vertices) <= 220
+    assert working_mesh(mesh, 0) is mesh and working_mesh(mesh, 10_000) is mesh
+    # the coarse spectrum is close to the fine one: the bias the displacement cancels
+    fine, coarse = (compute_spectrum(m, SETTINGS).eigenvalues for m in (mesh, small))
+    assert np.abs(np.log(coarse / fine)).max() < 0.1
+
+
+def test_batch_uses_the_cache(tmp_path, mesh):
+    path = tmp_path / "m.off"
+    v, f = mesh.vertices, mesh.faces
+    path.write_text("OFF\n" + f"{len(v)} {len(f)} 0\n"
+                    + "".join(f"{x:.17g} {y:.17g} {z:.17g}\n" for x, y, z in v)
+                    + "".join(f"3 {a} {b} {c}\n" for a, b, c in f))
+    bad = tmp_path / "bad.off"
+    bad.write_text("not a mesh")
+    cache = SpectrumCache(tmp_path / "cache")
+    how = DamageSettings(n_copies=2)
+    first = damage_profiles([path, bad], SETTINGS, how, cache=cache)
+    assert first[1] is None  # one bad file never loses the others
+    assert len(list((tmp_path / "cache").rglob("d*.npz"))) == 1
+    again = damage_profiles([path], SETTINGS, how, cache=cache)
+    np.testing.assert_array_equal(first[0], again[0])
+    np.testing.assert_array_equal(first[0], damage_profile(load_mesh(path), SETTINGS, how))
+
+
+@pytest.mark.parametrize("kwargs", [{"n_copies": 0}, {"n_vertices": 50}, {"seed": -1},
+                                    {"kinds": ()}, {"kinds": ("melt",)}])
+def test_settings_are_validated(kwargs):
+    with pytest.raises(ValueError):
+        DamageSettings(**kwargs)
+
+
+def test_small_meshes_are_kept_whole():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    tet = mesh_from_arrays(v, f)
+    assert working_mesh(tet, 100) is tet
