@@ -180,3 +180,33 @@ def test_spectrum_settings_of_the_parameters():
                                                        {"rho": 2.0, "distance": "graph"})
     with pytest.raises(ValueError, match="unknown Laplacian operator 'fem'"):
         RMVMClassifier(laplacian="fem").spectrum_settings()
+
+
+@pytest.mark.parametrize(("params", "match"), [
+    ({"n_eigs": 0}, "n_eigs must be at least 1"),
+    ({"laplacian": "nope"}, "unknown Laplacian operator"),
+    ({"matching": "greedy"}, "matching must be one of"),
+    ({"n_samples": 1}, "n_samples must be at least 2"),
+    ({"n_refine": 100}, r"n_refine \(100\) must be at least n_samples \(300\)"),
+    ({"refine_iter": -1}, "refine_iter must be non-negative"),
+    ({"shrinkage": 1.5}, r"shrinkage must be in \[0, 1\]"),
+    ({"shrinkage": float("nan")}, r"shrinkage must be in \[0, 1\]"),
+    ({"vector_weight": -1.0}, "vector_weight must be a finite number >= 0"),
+    ({"vector_weight": float("inf")}, "vector_weight must be a finite number >= 0"),
+])
+def test_check_params_refuses_bad_values_before_any_work(params, match):
+    clf = RMVMClassifier(**params)
+    with pytest.raises(ValueError, match=match):
+        clf.check_params()
+    with pytest.raises(ValueError, match=match):  # fit checks them before looking at X
+        clf.fit([], [])
+
+
+def test_check_params_accepts_the_presets_and_the_bounds():
+    from rmvm.presets import PRESETS, preset_params
+
+    for name in PRESETS:
+        RMVMClassifier(**preset_params(name)).check_params()
+    for params in ({"shrinkage": 0.0, "vector_weight": 0.0}, {"shrinkage": 1.0},
+                   {"refine_iter": 0, "n_refine": 300}, {"matching": "exact", "n_samples": 1}):
+        RMVMClassifier(**params).check_params()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -101,14 +102,15 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         ``extra_X`` given to :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`; for
         partial meshes, with cut copies of the training meshes as ``extra_X``).
     shrinkage : float, optional
-        Shrinkage of the pooled covariance; ``None``: Ledoit-Wolf.
+        Shrinkage of the pooled covariance, in ``[0, 1]``; ``None``: Ledoit-Wolf.
     gamma_model : {"pooled", "class"}
         ``"pooled"`` (default): one Gamma fitted to the squared distances of all classes'
         training meshes (each to its own centroid), shared by the classes; ``"class"``: a
         Gamma per class (the paper's), which three training meshes cannot pin down.
     vector_weight : float
-        Weight of the eigenvector (Gamma) term against the eigenvalue term in the score
-        (1: the paper's plain sum; default 0.5; :meth:`rmvm.model.ClassModel.score`).
+        Weight (finite, ``>= 0``) of the eigenvector (Gamma) term against the eigenvalue
+        term in the score (1: the paper's plain sum; default 0.5;
+        :meth:`rmvm.model.ClassModel.score`).
     n_jobs : int
         Local worker processes for fitting (one task per class) and scoring (blocks of
         meshes against every class) when ``backend`` is not given; ``1`` runs in this
@@ -194,23 +196,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Raises
         ------
         ValueError
-            For invalid parameters, or training spectra computed with another operator,
-            other operator parameters or another normalisation than
+            For invalid parameters (:meth:`check_params`), or training spectra computed
+            with another operator, other operator parameters or another normalisation than
             :meth:`spectrum_settings` (the first such spectrum is named).
         """
-        own = self.spectrum_settings()  # invalid laplacian / n_eigs fail here
-        if self.terms not in TERMS:
-            raise ValueError(f"terms must be one of {TERMS}, got {self.terms!r}")
-        if self.priors not in ("uniform", "empirical"):
-            raise ValueError(f"priors must be 'uniform' or 'empirical', got {self.priors!r}")
-        if self.gamma_model not in ("class", "pooled"):
-            raise ValueError(f"gamma_model must be 'class' or 'pooled', got {self.gamma_model!r}")
-        if self.eigen_model not in EIGEN_MODELS:
-            raise ValueError(f"eigen_model must be one of {EIGEN_MODELS}, "
-                             f"got {self.eigen_model!r}")
-        if self.matching not in MATCHERS:
-            raise ValueError(f"matching must be one of {sorted(MATCHERS)}, "
-                             f"got {self.matching!r}")
+        self.check_params()
+        own = self.spectrum_settings()
         spectra = self._spectra(X)
         _check_training_settings(spectra, own)
         labels = np.asarray([str(v) for v in y])
@@ -250,6 +241,42 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         else:
             self.log_prior_ = np.full(len(self.classes_), -np.log(len(self.classes_)))
         return self
+
+    def check_params(self) -> None:
+        """Check the model parameters without fitting anything (the first step of :meth:`fit`).
+
+        Callers that do expensive work before fitting (computing spectra) call it first, so
+        that a bad value fails before that work. The execution parameters (``n_jobs``,
+        ``backend``) are not checked here.
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad parameter: an unknown ``laplacian``, ``terms``, ``priors``,
+            ``gamma_model``, ``eigen_model`` or ``matching``; ``n_eigs < 1``; a parameter
+            the matching strategy refuses (``n_samples < 2``, ``n_refine < n_samples``,
+            ``refine_iter < 0``); ``shrinkage`` outside ``[0, 1]``; ``vector_weight``
+            negative or not finite.
+        """
+        self.spectrum_settings()  # invalid laplacian / laplacian_params / n_eigs fail here
+        if self.terms not in TERMS:
+            raise ValueError(f"terms must be one of {TERMS}, got {self.terms!r}")
+        if self.priors not in ("uniform", "empirical"):
+            raise ValueError(f"priors must be 'uniform' or 'empirical', got {self.priors!r}")
+        if self.gamma_model not in ("class", "pooled"):
+            raise ValueError(f"gamma_model must be 'class' or 'pooled', got {self.gamma_model!r}")
+        if self.eigen_model not in EIGEN_MODELS:
+            raise ValueError(f"eigen_model must be one of {EIGEN_MODELS}, "
+                             f"got {self.eigen_model!r}")
+        if self.matching not in MATCHERS:
+            raise ValueError(f"matching must be one of {sorted(MATCHERS)}, "
+                             f"got {self.matching!r}")
+        self.matcher()  # the strategy checks the parameters it declares
+        if self.shrinkage is not None and not _in_unit_interval(self.shrinkage):
+            raise ValueError(f"shrinkage must be in [0, 1], got {self.shrinkage!r}")
+        if not _finite_non_negative(self.vector_weight):
+            raise ValueError(f"vector_weight must be a finite number >= 0, "
+                             f"got {self.vector_weight!r}")
 
     # -- inference -----------------------------------------------------------------------
     def decision_function(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
@@ -390,6 +417,23 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                 )
             out.append(item)
         return out
+
+
+def _in_unit_interval(value: float) -> bool:
+    """Whether ``value`` is a real number in ``[0, 1]`` (anything else, e.g. a string: no)."""
+    try:
+        return 0.0 <= float(value) <= 1.0
+    except (TypeError, ValueError):
+        return False
+
+
+def _finite_non_negative(value: float) -> bool:
+    """Whether ``value`` is a finite real number ``>= 0`` (anything else: no)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(number) and number >= 0.0
 
 
 def _settings_key_of(settings: dict) -> str:
