@@ -105,7 +105,12 @@ def test_bad_files_give_clear_errors(model, tmp_path):
         load_model(tmp_path / "missing.rmvm")
     truncated = tmp_path / "trunc.rmvm"
     truncated.write_bytes(good.read_bytes()[:200])
-    with pytest.raises(ModelFileError, match="trunc.rmvm: not a readable rmvm model"):
+    with pytest.raises(ModelFileError, match="trunc.rmvm: not a readable rmvm model "
+                       r"\(truncated .npz archive") as info:
+        load_model(truncated)
+    assert "pickle" not in str(info.value)
+    truncated.write_bytes(good.read_bytes()[:-30])  # only the end of the archive missing
+    with pytest.raises(ModelFileError, match=r"\(truncated .npz archive"):
         load_model(truncated)
     future = tmp_path / "future.rmvm"
     _rewrite(good, future, edit_meta=lambda m: {**m, "format_version": FORMAT_VERSION + 1})
@@ -116,8 +121,8 @@ def test_bad_files_give_clear_errors(model, tmp_path):
         load_model(future)
     garbage = tmp_path / "garbage.rmvm"
     garbage.write_bytes(b"not a model at all\n" * 20)
-    with pytest.raises(ModelFileError, match="garbage.rmvm: not a readable rmvm model "
-                       r"\(not an .npz archive: not a zip file") as info:
+    with pytest.raises(ModelFileError, match=r"garbage.rmvm: not an rmvm model file "
+                       r"\(not an .npz archive\)$") as info:
         load_model(garbage)
     assert "pickle" not in str(info.value)
     bad_ids = tmp_path / "bad_ids.rmvm"
@@ -134,8 +139,9 @@ def test_bad_files_give_clear_errors(model, tmp_path):
         load_model(missing)
     pickled = tmp_path / "pickled.rmvm"
     _rewrite(good, pickled, replace={"c0.mu.npy": np.array([object()], dtype=object)})
-    with pytest.raises(ModelFileError, match="unsafe or corrupt"):
+    with pytest.raises(ModelFileError, match="holds pickled Python objects") as info:
         load_model(pickled)
+    assert "allow_pickle" not in str(info.value)
     tampered = tmp_path / "tampered.rmvm"
     _rewrite(good, tampered, replace={"c0.sigma.npy": -np.ones(10)})
     with pytest.raises(ModelFileError, match="non-positive sigma"):

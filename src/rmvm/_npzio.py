@@ -46,6 +46,14 @@ def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray], met
     return path
 
 
+class NotNpzError(ValueError):
+    """The file is not an ``.npz`` archive at all (no zip signature), not a damaged one."""
+
+
+#: The first bytes of a zip archive (a local file header), which every ``.npz`` starts with.
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
 def read_npz(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     """Read a file written by :func:`write_npz_atomic`.
 
@@ -53,8 +61,10 @@ def read_npz(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
     ------
     FileNotFoundError
         When the file does not exist.
+    NotNpzError
+        When it is not an ``.npz`` (zip) archive at all: another kind of file.
     ValueError
-        With the reason, when it is not such a file (not a zip archive, truncated, no
+        With the reason, when it is a damaged or foreign archive (truncated, corrupt, no
         metadata, metadata not JSON, an array that would need pickle).
     """
     path = Path(path)
@@ -62,14 +72,25 @@ def read_npz(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
         raise FileNotFoundError(f"{path}: no such file")
     if not zipfile.is_zipfile(path):
         # np.load would try other formats, and its message for those suggests allow_pickle
-        raise ValueError("not an .npz archive: not a zip file, or truncated")
+        with path.open("rb") as fh:
+            head = fh.read(len(_ZIP_MAGIC))
+        if head == _ZIP_MAGIC:
+            raise ValueError("truncated .npz archive: the file ends before the archive's "
+                             "table of contents")
+        raise NotNpzError("not an .npz archive")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise ValueError(f"not a valid array container (truncated or corrupt): {exc}") from None
-    except ValueError as exc:  # includes "Object arrays cannot be loaded when allow_pickle=False"
-        raise ValueError(f"unsafe or corrupt content: {exc}") from None
+        raise ValueError(f"corrupt .npz archive: {exc}") from None
+    except ValueError as exc:
+        if str(exc).startswith("Object arrays cannot be loaded"):  # numpy's words for pickle
+            raise ValueError("the archive holds pickled Python objects, which rmvm never "
+                             "writes and does not load") from None
+        reason = str(exc)
+        if "allow_pickle" in reason:  # numpy's advice to trust the file: never passed on
+            reason = "an array header that cannot be read safely"
+        raise ValueError(f"corrupt array in the .npz archive: {reason}") from None
     if _META_KEY not in arrays:
         raise ValueError("no metadata record")
     try:

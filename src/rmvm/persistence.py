@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rmvm._errors import ModelFileError
-from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm._npzio import NotNpzError, read_npz, write_npz_atomic
 from rmvm._version import __version__
 from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.matching import Embedding
@@ -92,6 +92,8 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
         arrays, meta = read_npz(path)
     except FileNotFoundError:
         raise ModelFileError(f"{where}: no such model file") from None
+    except NotNpzError as exc:
+        raise ModelFileError(f"{where}: not an rmvm model file ({exc})") from None
     except ValueError as exc:
         raise ModelFileError(f"{where}: not a readable rmvm model ({exc})") from None
     if meta.get("format") != FORMAT_NAME:
