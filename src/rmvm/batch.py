@@ -106,8 +106,7 @@ def compute_spectra(
     for i in sorted(result.failures):
         logger.info("failed: %s", result.failures[i])
     if result.failures:
-        logger.warning("%d of %d meshes failed (BatchResult.failures names each)",
-                       len(result.failures), len(paths))
+        logger.warning("%d of %d meshes failed", len(result.failures), len(paths))
     return result
 
 
