@@ -92,7 +92,7 @@ def test_transform_specs_expand_ranges_and_lists():
     assert transform_specs([]) == [] and transform_specs([" , "]) == []
 
 
-@pytest.mark.parametrize("item", ["melt:2", "noise:1-9", "noise:0-2", "noise:a-b"])
+@pytest.mark.parametrize("item", ["melt:2", "noise:1-9", "noise:0-2", "noise:a-b", "noise:3-1"])
 def test_transform_specs_refuse_what_parse_transform_refuses(item):
     with pytest.raises(ValueError, match="unknown transform|strength"):
         transform_specs([item])

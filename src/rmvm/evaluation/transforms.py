@@ -749,15 +749,18 @@ def transform_specs(items: Iterable[str]) -> list[str]:
     Raises
     ------
     ValueError
-        For a spec :func:`parse_transform` refuses.
+        For a spec :func:`parse_transform` refuses, or an empty range (``lo > hi``).
     """
     specs: list[str] = []
     for item in items:
         for part in filter(None, (s.strip() for s in item.split(","))):
             name, _, level = part.partition(":")
             lo, dash, hi = level.partition("-")
-            levels = range(int(lo), int(hi) + 1) if dash and lo.isdigit() and hi.isdigit() \
-                else [None]
+            is_range = bool(dash) and lo.isdigit() and hi.isdigit()
+            if is_range and int(lo) > int(hi):
+                raise ValueError(f"strength range {level!r} in transform spec {part!r} is "
+                                 "empty: give lo-hi with lo <= hi")
+            levels = range(int(lo), int(hi) + 1) if is_range else [None]
             for k in levels:
                 key, strength = parse_transform(part if k is None else f"{name}:{k}")
                 specs.append(f"{key}:{strength}")
