@@ -117,9 +117,9 @@ def test_evaluate_methods_transforms_and_report(capsys, synthetic_manifest, tmp_
     for png in ("pr_curves.png", "densities.png", "correspondence.png", "per_class_ap.png"):
         assert (report / png).stat().st_size > 1000
     code, _, err = _run(capsys, "evaluate", str(synthetic_manifest), "--methods", "nope")
-    assert code == EXIT_ERROR and "unknown method 'nope'" in err
+    assert code == EXIT_USAGE and "unknown method 'nope'" in err
     code, _, err = _run(capsys, "evaluate", str(synthetic_manifest), "--transform", "melt:2")
-    assert code == EXIT_ERROR and "melt" in err
+    assert code == EXIT_USAGE and "melt" in err
 
 
 def test_evaluate_with_augmentation_copies_and_posterior_scores(capsys, synthetic_manifest,

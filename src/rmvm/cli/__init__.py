@@ -10,7 +10,9 @@ Exit codes
 ----------
 0  success.
 1  error: bad input, unreadable dataset or model, failed run (one line on standard error).
-2  usage error (argparse).
+2  usage error: an unknown option, an option value out of range, or options that do not
+   go together; one line ``rmvm CMD: error: ...`` on standard error, before any file is
+   read (:func:`rmvm.cli._common.validate_args`).
 3  finished, but some meshes failed (each named on standard error; the others' results are
    printed). ``--strict`` turns any failed mesh into exit code 1 with no results.
 130  interrupted (Ctrl-C, SIGINT): the one line ``rmvm: interrupted`` on standard error, no
@@ -35,11 +37,12 @@ from rmvm.cli._common import (
     EXIT_OK,
     EXIT_PARTIAL,
     EXIT_USAGE,
+    ArgumentParser,
     CommandError,
     UsageError,
-    apply_preset,
     close_backend,
     configure_logging,
+    validate_args,
 )
 
 __all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE",
@@ -50,16 +53,21 @@ EXIT_INTERRUPTED = 130
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``rmvm`` command; returns the exit code."""
+    """Entry point of the ``rmvm`` command; returns the exit code.
+
+    Argument errors of the parser itself (an unknown option, a value its ``type`` refuses)
+    exit through ``SystemExit(2)`` as argparse does; the checks of :func:`validate_args`
+    return :data:`EXIT_USAGE`. Both print one line ``rmvm CMD: error: ...``.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(args.verbose - args.quiet)
-    apply_preset(args)
     previous = _interrupt_this_process_only()
     try:
+        validate_args(args)  # every option, before any file is read
         return int(args.func(args) or EXIT_OK)
     except UsageError as exc:
-        sys.stderr.write(f"rmvm {args.command}: usage error: {exc}\n")
+        sys.stderr.write(f"rmvm {args.command}: error: {exc}\n")
         return EXIT_USAGE
     except (CommandError, RMVMError, FileNotFoundError) as exc:
         sys.stderr.write(f"rmvm: error: {exc}\n")
@@ -97,7 +105,7 @@ def _interrupt_this_process_only() -> Callable | int | None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="rmvm",
         description="Riemannian Metric Variation Model: learn per-class statistical models "
                     "of Laplace-Beltrami spectra, classify and retrieve deformable shapes.",

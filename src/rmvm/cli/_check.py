@@ -32,7 +32,6 @@ from tqdm.auto import tqdm
 from rmvm.cli._common import (
     EXIT_OK,
     EXIT_PARTIAL,
-    UsageError,
     out,
     out_json,
     output_args,
@@ -69,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("inputs", nargs="+", help="mesh files, a labels.csv manifest or a class folder")
     p.add_argument("-p", "--n-eigs", type=int, default=SpectrumSettings.n_eigs,
-                   help="eigenpairs of the spectrum that is tried (default "
+                   help="eigenpairs of the spectrum that is tried, at least 1 (default "
                    f"{SpectrumSettings.n_eigs})")
     p.add_argument("--no-spectrum", action="store_true",
                    help="do not try the eigensolve (only reading and loading)")
@@ -140,8 +139,6 @@ def _line(report: MeshReport, path: Path) -> str:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    if args.n_eigs < 1:
-        raise UsageError(f"-p/--n-eigs must be at least 1, got {args.n_eigs}")
     paths, labels = resolve_inputs(args.inputs)
     reports = []
     bar = tqdm(paths, desc="check", unit="mesh", disable=not show_progress(args), leave=False)

@@ -1,14 +1,27 @@
-"""Pieces shared by the subcommands: argument groups, input handling, output, exit codes."""
+"""Pieces shared by the subcommands: argument groups, option checks, input handling, output,
+exit codes.
+
+Options are checked in two steps, both before any file is read: ``type=`` helpers
+(:func:`int_at_least`, :func:`positive_float`) and mutually exclusive groups refuse a bad
+value or pair while parsing; :func:`validate_args` then runs the command's own ``validate``
+(combinations), fills the defaults of ``--preset`` and has the library check the resulting
+classifier or spectrum parameters (:meth:`rmvm.classifier.RMVMClassifier.check_params`),
+naming the option in its message. Every refusal is one line ``rmvm CMD: error: ...`` and
+exit code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import math
 import os
+import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -19,8 +32,9 @@ from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import augment_copies as library_augment_copies
 from rmvm.evaluation.errors import AugmentationError
 from rmvm.evaluation.testsets import compute_batch, failure_rows  # noqa: F401 (subcommands)
+from rmvm.evaluation.transforms import parse_transform
 from rmvm.laplacian import OPERATORS
-from rmvm.matching import MATCHERS
+from rmvm.matching import MATCHERS, matcher_params
 from rmvm.model import TERMS
 from rmvm.parallel import Backend, make_backend
 from rmvm.presets import PRESETS, preset_params
@@ -41,6 +55,52 @@ class UsageError(CommandError):
     """Arguments that argparse accepted but that do not make a valid call: exit code 2."""
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """:class:`argparse.ArgumentParser` whose errors are one line, ``PROG: error: MESSAGE``
+    (exit code 2), without the usage text; the subcommand parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+# -- option types (argparse ``type=``): the value, or a one-line reason ------------------
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+
+
+def int_at_least(lo: int) -> Callable[[str], int]:
+    """An argparse ``type``: an integer of at least ``lo``."""
+    def parse(text: str) -> int:
+        value = _integer(text)
+        if value < lo:
+            raise argparse.ArgumentTypeError(
+                f"must be 0 or more, got {value}" if lo == 0 else
+                f"must be at least {lo}, got {value}")
+        return value
+    parse.__name__ = f"integer >= {lo}"
+    return parse
+
+
+#: ``type=`` of counts: at least 1.
+positive_int = int_at_least(1)
+#: ``type=`` of counts where 0 means something (none, all, one per core): 0 or more.
+non_negative_int = int_at_least(0)
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: a finite number greater than 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
 def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
     g = p.add_argument_group("spectra")
     if operator:
@@ -52,32 +112,36 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
                        help="discrete Laplace-Beltrami operator (preset default: "
                        f"{_DEFAULTS['laplacian']}; paper: {PRESETS['paper']['laplacian']})")
         g.add_argument("-p", "--n-eigs", type=int, default=None,
-                       help="number of non-trivial eigenpairs (preset default: "
+                       help="number of non-trivial eigenpairs, at least 1 (preset default: "
                        f"{_DEFAULTS['n_eigs']})")
-        g.add_argument("--t", type=float, help="Belkin kernel parameter t (default: squared "
-                       "mean edge length of the unit-area mesh)")
-        g.add_argument("--rho", type=float, help="Belkin truncation radius in units of "
-                       "h = 2 sqrt(t) (default 3)")
+        g.add_argument("--t", type=positive_float, help="Belkin kernel parameter t > 0 "
+                       "(default: squared mean edge length of the unit-area mesh)")
+        g.add_argument("--rho", type=positive_float, help="Belkin truncation radius > 0 in "
+                       "units of h = 2 sqrt(t) (default 3)")
         g.add_argument("--kernel-distance", dest="distance", choices=("chord", "graph"),
                        help="belkin-geodesic: kernel on the edge-graph distance itself "
                        "(default) or on the chord length of surface-near pairs")
-    g.add_argument("--cache", type=Path, default=None,
-                   help=f"spectra cache folder (default: {default_cache_dir()})")
-    g.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    cache = g.add_mutually_exclusive_group()
+    cache.add_argument("--cache", type=Path, default=None,
+                       help=f"spectra cache folder (default: {default_cache_dir()})")
+    cache.add_argument("--no-cache", action="store_true",
+                       help="do not read or write the cache")
     g.add_argument("--strict", action="store_true", help="any failed mesh is fatal")
     execution_args(p)
 
 
 def execution_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("execution (results do not depend on it)")
-    g.add_argument("--jobs", type=int, default=1,
-                   help="local worker processes for spectra, class fitting and scoring "
-                   "(default 1: this process; 0: one per core)")
-    g.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on a dask.distributed cluster, e.g. tcp://host:8786 "
-                   "(pip install 'rmvm[distributed]')")
-    g.add_argument("--dask-local", type=int, metavar="N",
-                   help="start a local Dask cluster of N single-threaded workers")
+    g = p.add_argument_group("execution (results do not depend on it; one of these)")
+    where = g.add_mutually_exclusive_group()
+    where.add_argument("--jobs", type=non_negative_int, default=None, metavar="N",
+                       help="local worker processes for spectra, class fitting and scoring "
+                       "(default 1: this process; 0: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on a dask.distributed cluster, e.g. tcp://host:8786 "
+                       "(pip install 'rmvm[distributed]')")
+    where.add_argument("--dask-local", type=positive_int, metavar="N",
+                       help="start a local Dask cluster of N (at least 1) single-threaded "
+                       "workers")
 
 
 def backend_of(args: argparse.Namespace) -> Backend:
@@ -89,7 +153,7 @@ def backend_of(args: argparse.Namespace) -> Backend:
             raise UsageError("give --scheduler or --dask-local, not both")
         if args.dask_local is not None and args.dask_local < 1:
             raise UsageError("--dask-local needs at least 1 worker")
-        backend = make_backend(args.jobs, scheduler=args.scheduler,
+        backend = make_backend(1 if args.jobs is None else args.jobs, scheduler=args.scheduler,
                                dask_local=args.dask_local)
         args._backend = backend
     return backend
@@ -111,12 +175,13 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    "'Whole evaluation')")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
-                   "strategy's start (default 300)")
+                   "strategy's start, at least 2 (default 300)")
     g.add_argument("--n-refine", type=int, default=None,
-                   help="points of the refined strategy's closest-point refinement "
-                   "(default 1000)")
+                   help="points of the refined strategy's closest-point refinement, at "
+                   "least --n-samples (default 1000)")
     g.add_argument("--refine-iter", type=int, default=None,
-                   help="closest-point iterations of the refined strategy (default 10)")
+                   help="closest-point iterations of the refined strategy, 0 or more "
+                   "(default 10)")
     g.add_argument("--terms", choices=TERMS, default="both",
                    help="score terms: both, or one of them for ablations")
     g.add_argument("--no-correspondence", action="store_true",
@@ -131,19 +196,39 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    "fitted to all classes' distances (preset default: "
                    f"{_DEFAULTS['gamma_model']})")
     g.add_argument("--vector-weight", type=float, default=None,
-                   help="weight of the eigenvector (Gamma) term against the eigenvalue "
+                   help="weight >= 0 of the eigenvector (Gamma) term against the eigenvalue "
                    "term (1: the paper's plain sum; preset default: "
                    f"{_DEFAULTS['vector_weight']:g})")
     g.add_argument("--shrinkage", type=float,
-                   help="pooled covariance shrinkage in [0, 1] (default: Ledoit-Wolf)")
+                   help="pooled covariance shrinkage in [0, 1] (--eigen-model pooled or "
+                   "mixture; default: Ledoit-Wolf)")
 
 
-def protocol_args(p: argparse.ArgumentParser, folds: int | None = 10) -> None:
+#: Defaults of the protocol options (left ``None`` by the parser, so that an option given
+#: where it does not apply is refused; :func:`protocol_defaults` fills them).
+DEFAULT_FOLDS, DEFAULT_REPEATS, DEFAULT_SEED = 10, 1, 0
+
+
+def protocol_args(p: argparse.ArgumentParser, demo: bool = False) -> None:
     g = p.add_argument_group("protocol")
-    g.add_argument("--folds", type=int, default=folds,
-                   help="folds per class (default 10" + ("" if folds else "; demo: poses") + ")")
-    g.add_argument("--repeats", type=int, default=1, help="repeats with seeds (default 1)")
-    g.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    g.add_argument("--folds", type=int_at_least(2), default=None,
+                   help="folds per class, at least 2 (default "
+                   + (f"--poses, at most {DEFAULT_FOLDS})" if demo else f"{DEFAULT_FOLDS})"))
+    g.add_argument("--repeats", type=positive_int, default=None,
+                   help=f"repeats with seeds (default {DEFAULT_REPEATS})")
+    g.add_argument("--seed", type=non_negative_int, default=None,
+                   help=f"first seed, 0 or more (default {DEFAULT_SEED})")
+
+
+def protocol_defaults(args: argparse.Namespace, folds: int | None = DEFAULT_FOLDS) -> None:
+    """Fill ``--folds`` (with ``folds``; ``None`` leaves it), ``--repeats`` and ``--seed``
+    where they were not given."""
+    if args.folds is None:
+        args.folds = folds
+    if args.repeats is None:
+        args.repeats = DEFAULT_REPEATS
+    if args.seed is None:
+        args.seed = DEFAULT_SEED
 
 
 def output_args(p: argparse.ArgumentParser) -> None:
@@ -179,11 +264,89 @@ def _classifier_params(args: argparse.Namespace) -> dict:
         explicit["laplacian_params"] = operator
     params = preset_params(getattr(args, "preset", None) or "default", **explicit)
     if operator and params["laplacian"] == "cotangent":
-        raise CommandError("--t, --rho and --kernel-distance apply to the belkin operators, "
-                           "not cotangent")
+        raise UsageError("--t, --rho and --kernel-distance apply to the belkin operators, "
+                         "not cotangent")
     if "distance" in operator and params["laplacian"] != "belkin-geodesic":
-        raise CommandError("--kernel-distance applies to belkin-geodesic only")
+        raise UsageError("--kernel-distance applies to belkin-geodesic only")
     return params
+
+
+# -- checking the options before any work -------------------------------------------------
+#: Option of each classifier parameter that library messages name.
+_OPTION_OF_PARAM = {"n_eigs": "-p/--n-eigs", "n_samples": "--n-samples",
+                    "n_refine": "--n-refine", "refine_iter": "--refine-iter",
+                    "shrinkage": "--shrinkage", "vector_weight": "--vector-weight"}
+_PARAM_WORD = re.compile(r"\b(" + "|".join(_OPTION_OF_PARAM) + r")\b")
+
+
+def in_option_words(message: str) -> str:
+    """``message`` of a library ``ValueError`` with parameter names replaced by the options
+    that set them (``n_eigs`` -> ``-p/--n-eigs``)."""
+    return _PARAM_WORD.sub(lambda m: _OPTION_OF_PARAM[m.group(1)], message)
+
+
+def validate_args(args: argparse.Namespace) -> None:
+    """Check the parsed options of a command and fill the defaults that depend on others,
+    before any file is read.
+
+    In order: the command's own ``validate(args)`` (set by its ``register``: combinations,
+    defaults of options left ``None`` to tell given from omitted), the model options that
+    the matching strategy or eigenvalue model would ignore, ``--preset``
+    (:func:`apply_preset`), then the library's checks of the resulting parameters
+    (:meth:`rmvm.classifier.RMVMClassifier.check_params`; :class:`SpectrumSettings` for
+    ``check``'s ``-p``) and ``--augment-copies`` against the eigenvalue model.
+
+    Raises
+    ------
+    UsageError
+        One line naming the option (exit code 2).
+    """
+    command_check = getattr(args, "validate", None)
+    if command_check is not None:
+        command_check(args)
+    options = vars(args)
+    if "matching" in options:
+        _check_model_combinations(args)
+    apply_preset(args)
+    if "jobs" in options and args.jobs is None:
+        args.jobs = 1
+    try:
+        if "preset" in options:
+            RMVMClassifier(**_classifier_params(args)).check_params()
+        elif "n_eigs" in options:
+            SpectrumSettings(n_eigs=args.n_eigs)
+    except ValueError as exc:
+        raise UsageError(in_option_words(str(exc))) from None
+    if getattr(args, "augment_copies", 0) > 0 and args.eigen_model != "mixture":
+        raise UsageError(AUGMENT_NEEDS_MIXTURE)
+
+
+def _check_model_combinations(args: argparse.Namespace) -> None:
+    """Refuse model options given explicitly that the resolved matching strategy or
+    eigenvalue model would ignore (before :func:`apply_preset` fills the others)."""
+    params = _classifier_params(args)
+    matching = params["matching"]
+    for name in ("n_samples", "n_refine", "refine_iter"):
+        value = getattr(args, name)
+        if value is not None and not matcher_params(matching, {name: value}):
+            raise UsageError(f"{_OPTION_OF_PARAM[name]} does not apply to --matching "
+                             f"{matching}")
+    if args.shrinkage is not None and params["eigen_model"] == "lognormal":
+        raise UsageError("--shrinkage applies to --eigen-model pooled or mixture, not "
+                         "lognormal")
+
+
+def check_augment(args: argparse.Namespace) -> None:
+    """``--augment`` only with ``--augment-copies``, naming a known transformation (filled
+    with ``partiality`` when not given)."""
+    if args.augment is not None and args.augment_copies == 0:
+        raise UsageError("--augment needs --augment-copies N (N at least 1)")
+    if args.augment is None:
+        args.augment = DEFAULT_AUGMENT
+    try:
+        parse_transform(f"{args.augment}:1")
+    except ValueError as exc:
+        raise UsageError(f"--augment: {exc}") from None
 
 
 def settings_from_args(args: argparse.Namespace) -> SpectrumSettings:
@@ -278,21 +441,19 @@ def configure_logging(level: int) -> None:
     logging.basicConfig(level=lvl, format="rmvm: %(levelname)s: %(message)s", force=True)
 
 
-def _non_negative(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
+#: Transformation of the ``--augment-copies`` when ``--augment`` is not given.
+DEFAULT_AUGMENT = "partiality"
 
 
 def augment_args(p: argparse.ArgumentParser) -> None:
     """``--augment-copies N`` and ``--augment NAME`` (training copies for partial meshes)."""
-    p.add_argument("--augment-copies", type=_non_negative, default=0, metavar="N",
+    p.add_argument("--augment-copies", type=non_negative_int, default=0, metavar="N",
                    help="train also on N cut copies of every training mesh (a transform at "
                    "seeded random strengths 1-5, see --augment), as eigenvalue-only centres "
                    "of --eigen-model mixture: for partial test meshes (default 0)")
-    p.add_argument("--augment", default="partiality", metavar="NAME",
-                   help="transformation of the --augment-copies (default partiality)")
+    p.add_argument("--augment", default=None, metavar="NAME",
+                   help="transformation of the --augment-copies (default "
+                   f"{DEFAULT_AUGMENT})")
 
 
 #: The usage error of ``--augment-copies`` without ``--eigen-model mixture``.

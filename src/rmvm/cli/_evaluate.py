@@ -13,20 +13,24 @@ import numpy as np
 from rmvm.cli._common import (
     AUGMENT_NEEDS_MIXTURE,
     EXIT_ERROR,
-    CommandError,
     UsageError,
     augment_args,
     augment_usage_error,
     backend_of,
+    check_augment,
     check_spectra,
     classifier_from_args,
     confusion_table,
     exit_code_for,
+    int_at_least,
     model_args,
+    non_negative_int,
     out,
     out_json,
     output_args,
+    positive_int,
     protocol_args,
+    protocol_defaults,
     settings_from_args,
     show_progress,
     spectrum_args,
@@ -39,6 +43,7 @@ from rmvm.evaluation.methods import Method, RMVMMethod
 from rmvm.evaluation.registry import available_methods, make_methods
 from rmvm.evaluation.run import CLEAN, EvaluationRun, run_cross_collection, run_evaluation
 from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS, write_run_report
+from rmvm.evaluation.transforms import transform_specs
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import SpectrumSettings
 
@@ -59,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
                    "comma-separated or repeated); training stays on the clean meshes")
     p.add_argument("--report", type=Path, help="write results.json, summary.md and figures here")
-    p.add_argument("--correspondence-pairs", type=int, default=CORRESPONDENCE_PAIRS,
+    p.add_argument("--correspondence-pairs", type=non_negative_int, default=None,
                    metavar="N",
                    help="with --report, on a collection with ground-truth .vts files "
                    "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
@@ -68,25 +73,76 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scores", choices=("density", "posterior"), default="density",
                    help="what a class model ranks test meshes by for mAP: the class "
                    "log-density (default) or the log-posterior (RMVM methods)")
-    p.add_argument("--train-per-class", type=int, metavar="K",
+    p.add_argument("--train-per-class", type=positive_int, metavar="K",
                    help="few-shot protocol: each repeat trains on K random meshes per class "
                    "and tests the others (instead of --folds)")
     spectrum_args(p)
     model_args(p)
     protocol_args(p)
     output_args(p)
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(func=cmd_evaluate, validate=validate_evaluate)
 
     p = sub.add_parser("demo", help="run the whole pipeline on the embedded synthetic collection")
-    p.add_argument("--classes", type=int, default=5, help="number of classes (default 5)")
-    p.add_argument("--poses", type=int, default=6, help="poses per class (default 6)")
+    p.add_argument("--classes", type=int_at_least(2), default=5,
+                   help="number of classes, at least 2 (default 5)")
+    p.add_argument("--poses", type=int_at_least(2), default=6,
+                   help="poses per class, at least 2 (default 6)")
     p.add_argument("--keep", type=Path, help="write the collection and model here and keep them")
     spectrum_args(p)
     model_args(p)
-    protocol_args(p, folds=None)
+    protocol_args(p, demo=True)
     output_args(p)
-    p.set_defaults(func=cmd_demo, methods=None, transform=[], report=None,
-                   train_per_class=None)
+    p.set_defaults(func=cmd_demo, validate=validate_demo, methods=None, transform=[],
+                   report=None, train_per_class=None)
+
+
+# -- checking the options (before any file is read) --------------------------------------
+#: Options of the k-fold and few-shot protocols, which a cross-collection run does not take.
+_NOT_CROSS = (("--folds", "folds"), ("--train-per-class", "train_per_class"),
+              ("--repeats", "repeats"), ("--seed", "seed"), ("--transform", "transform"),
+              ("--augment", "augment"), ("--correspondence-pairs", "correspondence_pairs"))
+
+
+def validate_evaluate(args: argparse.Namespace) -> None:
+    """The combinations of ``rmvm evaluate``: DATASET or ``--train A --test B``, the options
+    each protocol takes, ``--methods``, ``--transform`` and ``--augment`` names; fills the
+    protocol defaults.
+
+    Raises
+    ------
+    UsageError
+    """
+    if args.train is not None or args.test is not None:
+        if args.train is None or args.test is None or args.dataset:
+            raise UsageError("cross-collection evaluation takes --train A --test B and no "
+                             "DATASET")
+        given = [flag for flag, name in _NOT_CROSS if getattr(args, name) not in (None, [])]
+        if args.augment_copies > 0:
+            given.insert(0, "--augment-copies")
+        if given:
+            raise UsageError(f"{given[0]} does not apply to a cross-collection evaluation "
+                             "(--train/--test)")
+    else:
+        if not args.dataset:
+            raise UsageError("give a DATASET, or --train A --test B")
+        if args.train_per_class is not None and args.folds is not None:
+            raise UsageError("--train-per-class replaces --folds: give one of them")
+        protocol_defaults(args)
+        check_augment(args)
+    if args.correspondence_pairs is not None and args.report is None:
+        raise UsageError("--correspondence-pairs needs --report")
+    if args.correspondence_pairs is None:
+        args.correspondence_pairs = CORRESPONDENCE_PAIRS
+    _method_names(args)
+    try:
+        transform_specs(args.transform)
+    except ValueError as exc:
+        raise UsageError(f"--transform: {exc}") from None
+
+
+def validate_demo(args: argparse.Namespace) -> None:
+    """Fill the protocol defaults of ``rmvm demo`` (``--folds``: from ``--poses`` later)."""
+    protocol_defaults(args, folds=None)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -94,16 +150,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     methods = methods_from_args(args)
     settings = settings_from_args(args)
     common = _run_args(args, settings)
-    if args.train or args.test:
-        if not (args.train and args.test) or args.dataset:
-            raise UsageError("cross-collection evaluation takes --train A --test B and no "
-                             "DATASET")
-        if args.transform:
-            raise UsageError("--transform is not combined with --train/--test")
+    if args.train is not None:  # with --test: validate_evaluate
         run = run_cross_collection(args.train, args.test, methods=methods, **common)
     else:
-        if not args.dataset:
-            raise UsageError("give a DATASET, or --train A --test B")
         run = _kfold(args, methods, common, args.dataset, args.folds)
     seconds = time.perf_counter() - start
     report_results(args, run, seconds)
@@ -111,7 +160,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         path = write_run_report(run, args.report, classifier=classifier_from_args(args),
                                 correspondence_pairs=args.correspondence_pairs,
                                 protocol={"folds": args.folds, "repeats": args.repeats,
-                                          "seed": args.seed})
+                                          "seed": args.seed})  # None for cross-collection
         if not args.json:
             out(f"report written to {path}\n")
     return max(exit_code_for(b) for b in run.batches)
@@ -152,20 +201,34 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 # -- running ------------------------------------------------------------------------------
+def _method_names(args: argparse.Namespace) -> list[str]:
+    """The names of ``--methods`` (default: RMVM with ``--terms``), each registered.
+
+    Raises
+    ------
+    UsageError
+        For an empty list or an unknown name.
+    """
+    if args.methods is None:
+        return [{"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
+                 "eigenvectors": "rmvm-eigenvectors"}[args.terms]]
+    names = [n.strip() for n in args.methods.split(",") if n.strip()]
+    if not names:
+        raise UsageError("--methods is empty")
+    unknown = [n for n in names if n not in available_methods()]
+    if unknown:
+        raise UsageError(f"--methods: unknown method {unknown[0]!r}; choose from "
+                         f"{', '.join(available_methods())}")
+    return names
+
+
 def methods_from_args(args: argparse.Namespace) -> dict[str, Method]:
     """The methods to compare: ``--methods``, or RMVM with ``--terms``."""
     params = classifier_from_args(args).get_params()
-    if args.methods is None:
-        names = [{"both": "rmvm", "eigenvalues": "rmvm-eigenvalues",
-                  "eigenvectors": "rmvm-eigenvectors"}[args.terms]]
-    else:
-        names = [n.strip() for n in args.methods.split(",") if n.strip()]
-        if not names:
-            raise CommandError("--methods is empty")
     try:
-        return make_methods(names, **params)
+        return make_methods(_method_names(args), **params)
     except ValueError as exc:
-        raise CommandError(str(exc)) from None
+        raise UsageError(f"--methods: {exc}") from None
 
 
 def _run_args(args: argparse.Namespace, settings: SpectrumSettings) -> dict:
@@ -222,9 +285,9 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
     out(f"dataset: {name}  ({n_meshes} meshes, {len(first['classes'])} classes)\n")
     few = getattr(args, "train_per_class", None)
     scheme = f"{few} training meshes per class" if few else f"{first['n_folds']}-fold"
-    out(f"protocol: {scheme} x {first['n_repeats']} repeat(s), seed "
-        f"{first['seed']}; laplacian={args.laplacian} p={args.n_eigs} matching={args.matching}"
-        f" n_samples={args.n_samples}\n")
+    points = "" if args.matching == "exact" else f" on {args.n_samples} points"
+    out(f"protocol: {scheme} x {first['n_repeats']} repeat(s), seed {first['seed']}; "
+        f"laplacian {args.laplacian}, p = {args.n_eigs}, matching {args.matching}{points}\n")
     header = (f"{'method':<18} {'test set':<13} {'mAP':>13} {'accuracy':>13}   mesh-as-query:"
               f" {'NN':>5} {'FT':>5} {'ST':>5} {'DCG':>5} {'mAP':>5}\n")
     out(header)

@@ -15,11 +15,13 @@ from rmvm.cli._common import (
     augment_args,
     augment_copies,
     backend_of,
+    check_augment,
     classifier_from_args,
     exit_code_for,
     failure_rows,
     load_spectra,
     model_args,
+    non_negative_int,
     out,
     out_json,
     output_args,
@@ -53,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     spectrum_args(p)
     model_args(p)
     output_args(p)
-    p.set_defaults(func=cmd_fit)
+    p.set_defaults(func=cmd_fit, validate=check_augment)
 
     p = sub.add_parser("predict", help="classify meshes with a saved model")
     p.add_argument("model", type=Path)
@@ -66,7 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", type=Path)
     p.add_argument("inputs", nargs="+", help="mesh files or a dataset")
     p.add_argument("--label", required=True, help="the query class")
-    p.add_argument("--top", type=int, default=0, help="show only the best K (0: all)")
+    p.add_argument("--top", type=non_negative_int, default=0, metavar="K",
+                   help="show only the best K (default 0: all)")
     spectrum_args(p, operator=False)
     output_args(p)
     p.set_defaults(func=cmd_retrieve)
