@@ -115,7 +115,7 @@ def test_evaluated_rmvm_method_forwards_the_refine_parameters():
     method = make_method("rmvm", n_eigs=10, n_refine=400, refine_iter=4)
     copy = method.clone()
     clf = RMVMClassifier(**{k: v for k, v in copy.get_params().items()
-                            if k not in ("augment", "scores")})
+                            if k not in ("augment", "scores", "damage")})
     assert clf.matcher().params() == {"max_iter": 5, "n_samples": 300, "n_refine": 400,
                                       "refine_iter": 4}
 

@@ -9,8 +9,9 @@ from rmvm.presets import PRESETS, preset, preset_params
 from rmvm.spectrum import SpectrumSettings
 
 #: The best measured choices, which the defaults are.
-BEST = {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "pooled", "gamma_model": "pooled",
-        "vector_weight": 0.5, "matching": "refined", "n_samples": 300}
+BEST = {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "damage", "gamma_model": "pooled",
+        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 8,
+        "damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5}
 
 
 def _args(*argv):

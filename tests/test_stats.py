@@ -70,3 +70,64 @@ def test_lognormal_floor_and_errors():
         fit_lognormal(np.array([[1.0, -2.0]]))
     with pytest.raises(ValueError, match="model has 2"):
         fit.logpdf([1.0, 2.0, 3.0])
+
+
+# ----------------------------------------------------------------------------- damage mixture
+
+
+def _damage_groups(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    base = np.log(np.arange(1.0, 7.0))
+    return [np.exp(base + 0.2 * c + 0.01 * rng.standard_normal((5, 6))) for c in range(3)]
+
+
+def test_damage_mixture_without_damage_is_the_pooled_model():
+    from rmvm.stats import fit_damage_mixture, fit_pooled_lognormal
+
+    groups = _damage_groups()
+    probe = np.exp(np.log(np.arange(1.0, 7.0)) + 0.1)
+    for none in (None, np.zeros((0, 6))):
+        fits = fit_damage_mixture(groups, none)
+        for f, g in zip(fits, fit_pooled_lognormal(groups), strict=True):
+            assert f.weight == 0.0
+            np.testing.assert_allclose(f.logpdf(probe), g.logpdf(probe), rtol=1e-12)
+
+
+def test_damage_mixture_recognises_a_displaced_mesh():
+    from rmvm.stats import fit_damage_mixture, fit_pooled_lognormal
+
+    groups = _damage_groups()
+    shift = np.array([0.5, -0.3, 0.4, 0.0, 0.2, -0.1])  # far beyond the 1 % pose spread
+    damaged = np.exp(np.log(groups[1][0]) + shift)
+    pooled = fit_pooled_lognormal(groups)
+    fits = fit_damage_mixture(groups, shift[None, :] + 0.01, bandwidth=2.0, weight=0.5)
+    scores = [f.logpdf(damaged) for f in fits]
+    assert int(np.argmax(scores)) == 1
+    assert scores[1] > pooled[1].logpdf(damaged) + 100  # hundreds of sigmas out, for it
+    # a clean mesh still goes to its class, at no less than the pooled density + log(1 - w)
+    clean = groups[2][0]
+    assert int(np.argmax([f.logpdf(clean) for f in fits])) == 2
+    assert fits[2].logpdf(clean) >= np.log(0.5) + pooled[2].logpdf(clean) - 1e-9
+
+
+@pytest.mark.parametrize("kwargs", [{"bandwidth": 0.5}, {"weight": 1.5},
+                                    {"displacements": np.zeros((2, 5))},
+                                    {"displacements": np.full((2, 6), np.nan)}])
+def test_damage_mixture_refuses_bad_arguments(kwargs):
+    from rmvm.stats import fit_damage_mixture
+
+    args = {"displacements": np.zeros((2, 6)), **kwargs}
+    with pytest.raises(ValueError):
+        fit_damage_mixture(_damage_groups(), args.pop("displacements"), **args)
+
+
+def test_damage_mixture_subsamples_many_displacements():
+    from rmvm.stats import fit_damage_mixture
+
+    d = np.random.default_rng(1).normal(0, 0.1, (50, 6))
+    fits = fit_damage_mixture(_damage_groups(), d, max_displacements=20)
+    assert fits[0].displacements.shape == (20, 6)
+    assert fits[0].displacements is fits[2].displacements
+    np.testing.assert_array_equal(
+        fits[0].displacements, fit_damage_mixture(_damage_groups(), d,
+                                                  max_displacements=20)[0].displacements)

@@ -97,13 +97,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     priors : {"uniform", "empirical"}
         Class priors added to the log-densities in ``predict``/``predict_proba``.
     eigen_model : {"damage", "pooled", "lognormal", "mixture"}
-        ``"damage"`` (default): per class, a mixture centred on every training spectrum
-        with one covariance of the log-eigenvalues shared by all classes, plus the same
-        centres moved by the damage displacements of the training meshes (holes, cuts,
-        noise, glued parts: :mod:`rmvm.damage`) with a wider kernel
+        ``"damage"`` (default): the pooled model below, in a mixture with itself moved
+        by every damage displacement of the training meshes (holes, cuts, noise, glued
+        parts: :mod:`rmvm.damage`) with a wider kernel
         (:func:`rmvm.stats.fit_damage_mixture`), so that damaged meshes are still
-        recognised; ``"pooled"`` (the default before): class means with that shared
-        covariance, shrunk towards its diagonal (:func:`rmvm.stats.fit_pooled_lognormal`);
+        recognised, while clean ones score almost as under ``"pooled"``; ``"pooled"`` (the
+        default before): class means with one covariance of the log-eigenvalues shared
+        by all classes, shrunk towards its diagonal
+        (:func:`rmvm.stats.fit_pooled_lognormal`);
         ``"lognormal"``: independent log-normals per class and index (the paper's);
         ``"mixture"``: the clean mixture, plus centres on the ``extra_X`` given to
         :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`).
@@ -166,7 +167,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         vector_weight: float = 0.5,
         damage_copies: int = 8,
         damage_vertices: int = 1000,
-        damage_bandwidth: float = 3.0,
+        damage_bandwidth: float = 6.0,
         damage_weight: float = 0.5,
         n_jobs: int = 1,
         backend: Backend | None = None,

@@ -61,7 +61,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         arrays[f"c{i}.sigma"] = m.eigen.sigma
         if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit):
             arrays[f"c{i}.cov"] = m.eigen.cov
-        if isinstance(m.eigen, MixtureLogNormalFit | DamageMixtureFit):
+        if isinstance(m.eigen, MixtureLogNormalFit):
             arrays[f"c{i}.centres"] = m.eigen.centres
         if isinstance(m.eigen, DamageMixtureFit):
             if i == 0:  # shared by the classes: stored once
@@ -169,15 +169,15 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             if centres.ndim != 2 or centres.shape[1] != p or centres.shape[0] == 0 \
                     or not np.all(np.isfinite(centres)):
                 raise ValueError(f"class {i}: mixture centres are not a finite (n, {p}) array")
-            if "damage_bandwidth" in rec:
-                disp = arrays["damage.displacements"].astype(np.float64)
-                if disp.ndim != 2 or disp.shape[1] != p or not np.all(np.isfinite(disp)):
-                    raise ValueError(f"damage displacements are not a finite (n, {p}) array")
-                disp.setflags(write=False)
-                eigen = DamageMixtureFit(centres, disp, cov, float(rec["damage_bandwidth"]),
-                                         float(rec["damage_weight"]), shrinkage)
-            else:
-                eigen = MixtureLogNormalFit(centres, cov, shrinkage)
+            eigen = MixtureLogNormalFit(centres, cov, shrinkage)
+        elif "damage_bandwidth" in rec:
+            disp = arrays["damage.displacements"].astype(np.float64)
+            if disp.ndim != 2 or disp.shape[1] != p or not np.all(np.isfinite(disp)):
+                raise ValueError(f"damage displacements are not a finite (n, {p}) array")
+            disp.setflags(write=False)
+            eigen = DamageMixtureFit(mu.astype(np.float64), disp, cov,
+                                     float(rec["damage_bandwidth"]),
+                                     float(rec["damage_weight"]), shrinkage)
         else:
             eigen = PooledLogNormalFit(mu.astype(np.float64), cov, shrinkage)
     else:

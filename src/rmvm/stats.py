@@ -334,18 +334,18 @@ class DamageMixtureFit:
     """Eigenvalue model of one class that expects damaged meshes (see
     :func:`fit_damage_mixture`).
 
-    ``p(log lambda) = (1 - w) mean_i N(c_i, cov) + w mean_{i,j} N(c_i + d_j, h^2 cov)``:
-    a mixture on the clean training spectra ``c_i`` of the class, and the same centres
-    moved by every damage displacement ``d_j`` with a kernel ``h`` times wider.
+    ``p(log lambda) = (1 - w) N(mu, cov) + w mean_j N(mu + d_j, h^2 cov)``: the pooled
+    log-normal of the class (:class:`PooledLogNormalFit`), and the same moved by every
+    damage displacement ``d_j`` with an ``h`` times wider kernel.
 
     Attributes
     ----------
-    centres : numpy.ndarray, shape (n_centres, p)
-        ``log lambda`` of the class's training spectra.
+    mu : numpy.ndarray, shape (p,)
+        Class mean of ``log lambda``.
     displacements : numpy.ndarray, shape (n_displacements, p)
         Damage displacements of ``log lambda`` (:mod:`rmvm.damage`), shared by the classes.
     cov : numpy.ndarray, shape (p, p)
-        Kernel covariance of ``log lambda`` (the pooled within-class covariance).
+        Shared (pooled, shrunk) covariance of ``log lambda``.
     bandwidth : float
         ``h``.
     weight : float
@@ -354,7 +354,7 @@ class DamageMixtureFit:
         Of ``cov``.
     """
 
-    centres: np.ndarray
+    mu: np.ndarray
     displacements: np.ndarray
     cov: np.ndarray
     bandwidth: float
@@ -362,13 +362,8 @@ class DamageMixtureFit:
     shrinkage: float
 
     @property
-    def mu(self) -> np.ndarray:
-        """Mean of the clean centres, shape (p,)."""
-        return self.centres.mean(axis=0)
-
-    @property
     def sigma(self) -> np.ndarray:
-        """Kernel standard deviations of the clean part ``sqrt(diag(cov))``, shape (p,)."""
+        """Standard deviations of the clean part ``sqrt(diag(cov))``, shape (p,)."""
         return np.sqrt(np.diag(self.cov))
 
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
@@ -382,28 +377,27 @@ class DamageMixtureFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
-        clean = _kernel_logpdf(eigenvalues, self.centres, self.cov)
+        clean = _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
         if not len(self.displacements) or self.weight == 0:
             return clean
-        moved = (self.centres[:, None, :] + self.displacements[None]).reshape(
-            -1, self.centres.shape[1])
-        damaged = _kernel_logpdf(eigenvalues, moved, self.bandwidth**2 * self.cov)
+        damaged = _kernel_logpdf(eigenvalues, self.mu[None, :] + self.displacements,
+                                 self.bandwidth**2 * self.cov)
         if self.weight == 1:
             return damaged
         return np.logaddexp(np.log1p(-self.weight) + clean, np.log(self.weight) + damaged)
 
 
 def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray | None, *,
-                       bandwidth: float = 3.0, weight: float = 0.5,
+                       bandwidth: float = 6.0, weight: float = 0.5,
                        shrinkage: float | None = None, min_sigma: float = 1e-2,
-                       max_displacements: int = 2048) -> list[DamageMixtureFit]:
-    """Per class, a mixture on its training spectra and on their damaged versions.
+                       max_displacements: int = 4096) -> list[DamageMixtureFit]:
+    """Per class, the pooled log-normal and its damaged versions.
 
-    The kernel covariance is that of :func:`fit_pooled_lognormal` on ``groups`` (the pose
-    variation of the clean training meshes). Every displacement (pooled over the training
-    meshes of *all* classes: where a cut or a hole lands moves a body's spectrum the same
-    way whichever body it is, far more than the bodies differ) moves every clean centre of
-    a class; those centres get the kernel ``bandwidth`` times wider, since one mesh's
+    The clean part is :func:`fit_pooled_lognormal` on ``groups`` (class means, the pose
+    covariance pooled over the classes). Every displacement, pooled over the training
+    meshes of *all* classes (a cut or a hole moves a spectrum in much the same way
+    whichever mesh it lands on, and far more than the classes differ), moves every class
+    mean; those components get a kernel ``bandwidth`` times wider, since one mesh's
     displacement only approximates another's. Measured against the alternatives in
     ``experiments/RESULTS.md``, "Damaged meshes".
 
@@ -413,11 +407,11 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
         Positive eigenvalues of each class's training meshes.
     displacements : numpy.ndarray, shape (n, p), or None
         ``log lambda(damaged) - log lambda(clean)`` rows (finite); ``None`` or empty: the
-        model is :func:`fit_mixture_lognormal`'s.
+        model is :func:`fit_pooled_lognormal`'s.
     bandwidth : float
         At least 1.
     weight : float in [0, 1]
-        Prior weight of the damaged part (0: the clean mixture only).
+        Prior weight of the damaged part (0: the clean model only).
     shrinkage, min_sigma
         As :func:`fit_pooled_lognormal`.
     max_displacements : int
@@ -440,15 +434,14 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
         raise ValueError(f"displacements must have shape (n, {p}), got {d.shape}")
     if not np.isfinite(d).all():
         raise ValueError("displacements must be finite")
-    if len(d) > max_displacements:  # bounded scoring cost on large collections
+    if len(d) > max_displacements:
         keep = np.sort(np.random.default_rng(0).choice(len(d), max_displacements,
                                                        replace=False))
         d = d[keep]
     d.setflags(write=False)
-    return [DamageMixtureFit(_log_eigenvalues(lam, "every group needs an (n_meshes, p) "
-                                                    "array"), d, fit.cov, float(bandwidth),
-                             float(weight) if len(d) else 0.0, fit.shrinkage)
-            for lam, fit in zip(groups, pooled, strict=True)]
+    w = float(weight) if len(d) else 0.0
+    return [DamageMixtureFit(fit.mu, d, fit.cov, float(bandwidth), w, fit.shrinkage)
+            for fit in pooled]
 
 
 #: The eigenvalue model of one class: whichever fit ``eigen_model`` chose.

@@ -32,7 +32,6 @@ from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import augment_copies as library_augment_copies
 from rmvm.evaluation.errors import AugmentationError
 from rmvm.evaluation.testsets import compute_batch, failure_rows  # noqa: F401 (subcommands)
-from rmvm.evaluation.transforms import parse_transform
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS, matcher_params
 from rmvm.model import TERMS
@@ -40,6 +39,7 @@ from rmvm.parallel import Backend, make_backend
 from rmvm.presets import PRESETS, preset_params
 from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.stats import EIGEN_MODELS
+from rmvm.transforms import parse_transform
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
 

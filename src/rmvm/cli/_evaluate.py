@@ -43,9 +43,9 @@ from rmvm.evaluation.methods import Method, RMVMMethod
 from rmvm.evaluation.registry import available_methods, make_methods
 from rmvm.evaluation.run import CLEAN, EvaluationRun, run_cross_collection, run_evaluation
 from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS, write_run_report
-from rmvm.evaluation.transforms import transform_specs
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import SpectrumSettings
+from rmvm.transforms import transform_specs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
