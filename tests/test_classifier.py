@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 from sklearn.base import clone
@@ -210,3 +212,24 @@ def test_check_params_accepts_the_presets_and_the_bounds():
     for params in ({"shrinkage": 0.0, "vector_weight": 0.0}, {"shrinkage": 1.0},
                    {"refine_iter": 0, "n_refine": 300}, {"matching": "exact", "n_samples": 1}):
         RMVMClassifier(**params).check_params()
+
+
+def test_confidence_flags_damaged_and_far_meshes(synthetic_spectra):
+    from rmvm.stats import DamageMixtureFit
+
+    spectra, labels = synthetic_spectra
+    # displacements: the first eigenvalues raised by 30 %, as a cut would
+    shift = np.zeros((4, 12))
+    shift[:, :4] = np.log(1.3) + 0.01 * np.arange(4)[:, None]
+    clf = RMVMClassifier(n_eigs=12, matching="sampled", n_samples=60, terms="eigenvalues")
+    clf.fit(spectra, labels, damage=[shift] * len(spectra))
+    assert isinstance(clf.models_[0].eigen, DamageMixtureFit)
+    clean = clf.confidence(spectra)
+    assert list(clean["predicted"]) == labels  # the training meshes themselves
+    assert np.all(clean["damaged"] < 0.5) and np.all(clean["p_value"] > 1e-3)
+    damaged = dataclasses.replace(spectra[0], eigenvalues=spectra[0].eigenvalues
+                                  * np.exp(shift[1]))
+    far = dataclasses.replace(spectra[0], eigenvalues=spectra[0].eigenvalues * 3.0)
+    conf = clf.confidence([damaged, far])
+    assert conf["predicted"][0] == labels[0] and conf["damaged"][0] > 0.5
+    assert conf["p_value"][1] < 1e-3 and conf["low_confidence"][1]

@@ -10,8 +10,9 @@ from rmvm.spectrum import SpectrumSettings
 
 #: The best measured choices, which the defaults are.
 BEST = {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "damage", "gamma_model": "pooled",
-        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 8,
-        "damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5}
+        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 8}
+#: Defaults of the damage model that no option sets (experiments/RESULTS.md, "Damaged meshes").
+DAMAGE = {"damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5}
 
 
 def _args(*argv):
@@ -42,6 +43,7 @@ def test_the_defaults_are_the_default_preset_and_the_spectrum_settings():
     defaults = RMVMClassifier().get_params()
     assert preset_params() == preset_params("default") == defaults
     assert {k: defaults[k] for k in BEST} == BEST
+    assert {k: defaults[k] for k in DAMAGE} == DAMAGE
     assert RMVMClassifier().spectrum_settings() == SpectrumSettings()
     for key in ("laplacian", "n_eigs"):
         assert defaults[key] == getattr(SpectrumSettings(), key)
@@ -51,7 +53,7 @@ def test_preset_params_applies_a_preset_under_explicit_values():
     paper = preset_params("paper")
     assert {k: paper[k] for k in BEST} == {
         "laplacian": "belkin", "n_eigs": 20, "eigen_model": "lognormal", "gamma_model": "class",
-        "vector_weight": 1.0, "matching": "sampled", "n_samples": 300}
+        "vector_weight": 1.0, "matching": "sampled", "n_samples": 300, "damage_copies": 8}
     assert set(paper) == set(RMVMClassifier().get_params())
     mine = preset_params("paper", laplacian="cotangent", n_eigs=30, shrinkage=None,
                          laplacian_params={"t": 1e-3})

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.special import logsumexp
+from scipy.stats import chi2
 from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
@@ -32,6 +33,8 @@ from rmvm.stats import (
     DamageMixtureFit,
     MixtureLogNormalFit,
     PooledLogNormalFit,
+    clean_mahalanobis2,
+    damage_responsibility,
     fit_damage_mixture,
     fit_gamma,
     fit_mixture_lognormal,
@@ -39,6 +42,12 @@ from rmvm.stats import (
 )
 
 logger = logging.getLogger(__name__)
+
+#: :meth:`RMVMClassifier.confidence`: a prediction whose posterior is below this is flagged.
+LOW_PROBABILITY = 0.9
+#: :meth:`RMVMClassifier.confidence`: a mesh whose eigenvalues are this unlikely under the
+#: nearest class's clean model (chi-square p-value) is flagged as far from every class.
+FAR_P_VALUE = 1e-3
 
 #: Parameters that say where the work runs, not what the model is (not saved with it).
 EXECUTION_PARAMS = ("n_jobs", "backend")
@@ -351,6 +360,52 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """Class of largest posterior, shape (n_meshes,)."""
         joint = self.decision_function(X) + self.log_prior_
         return self.classes_[np.argmax(joint, axis=1)]
+
+    def confidence(self, X: Sequence[Spectrum | Mesh], *,
+                   scores: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """When not to trust a prediction: posterior, distance to the classes, damage.
+
+        Parameters
+        ----------
+        X : sequence of Spectrum or Mesh, length n_meshes
+        scores : numpy.ndarray, shape (n_meshes, n_classes), optional
+            :meth:`decision_function` of ``X``, if already computed.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray, each of length n_meshes
+            ``predicted`` (class), ``probability`` (its posterior), ``distance`` (the
+            smallest Mahalanobis distance of ``log lambda`` to a class mean under the clean
+            pose covariance, :func:`rmvm.stats.clean_mahalanobis2`), ``p_value`` (of that
+            distance under the clean model: chi-square, ``p`` degrees of freedom, for the
+            nearest class; tiny values mean unlike every clean training mesh), ``damaged``
+            (posterior weight of the damaged part of the predicted class's
+            ``eigen_model="damage"`` model; 0 for the other models) and
+            ``low_confidence`` (``probability < LOW_PROBABILITY`` or ``p_value <
+            FAR_P_VALUE``).
+        """
+        check_is_fitted(self, "models_")
+        spectra = self._spectra(X, check=True)
+        if scores is None:
+            scores = self.decision_function(spectra)
+        proba = posteriors(scores, self.log_prior_)
+        best = np.argmax(proba, axis=1) if len(spectra) else np.zeros(0, dtype=np.int64)
+        lam = np.stack([s.eigenvalues for s in spectra]) if spectra else \
+            np.zeros((0, self.n_eigs))
+        m2 = np.stack([clean_mahalanobis2(m.eigen, lam) for m in self.models_], axis=1) \
+            if spectra else np.zeros((0, len(self.models_)))
+        nearest = m2.min(axis=1) if spectra else np.zeros(0)
+        damaged = np.zeros(len(spectra))
+        for j, m in enumerate(self.models_):
+            rows = best == j
+            if isinstance(m.eigen, DamageMixtureFit) and rows.any():
+                damaged[rows] = damage_responsibility(m.eigen, lam[rows])
+        p_value = chi2.sf(nearest, df=self.n_eigs)
+        probability = proba.max(axis=1) if spectra else np.zeros(0)
+        return {"predicted": self.classes_[best] if spectra else np.zeros(0, dtype=str),
+                "probability": probability, "distance": np.sqrt(nearest),
+                "p_value": p_value, "damaged": damaged,
+                "low_confidence": (probability < LOW_PROBABILITY) | (p_value < FAR_P_VALUE)}
 
     def rank(self, X: Sequence[Spectrum | Mesh], label: str) -> tuple[np.ndarray, np.ndarray]:
         """Retrieval with a class model as the query.

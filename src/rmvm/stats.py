@@ -448,6 +448,54 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
 EigenFit = LogNormalFit | PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit
 
 
+def damage_responsibility(fit: DamageMixtureFit, eigenvalues: np.ndarray) -> np.ndarray:
+    """Posterior weight of the damaged part of ``fit`` for each spectrum, in [0, 1].
+
+    Near 1: under this class, the eigenvalues are far likelier as a damaged mesh's than as
+    a clean one's.
+
+    Parameters
+    ----------
+    fit : DamageMixtureFit
+    eigenvalues : array_like, shape (n_meshes, p)
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_meshes,)
+    """
+    lam = np.atleast_2d(np.asarray(eigenvalues, dtype=np.float64))
+    if fit.weight == 0 or not len(fit.displacements):
+        return np.zeros(len(lam))
+    clean = np.log1p(-fit.weight) + _kernel_logpdf(lam, fit.mu[None, :], fit.cov) \
+        if fit.weight < 1 else np.full(len(lam), -np.inf)
+    total = fit.logpdf(lam)
+    return np.clip(1.0 - np.exp(clean - total), 0.0, 1.0)
+
+
+def clean_mahalanobis2(fit: EigenFit, eigenvalues: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distance of ``log lambda`` to the class mean under the clean
+    covariance of ``fit`` (diagonal ``sigma**2`` for the paper's independent log-normals).
+
+    Under the clean model this is chi-square distributed with ``p`` degrees of freedom, so
+    a large value says the mesh is unlike every clean training mesh of the class.
+
+    Parameters
+    ----------
+    fit : EigenFit
+    eigenvalues : array_like, shape (n_meshes, p)
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_meshes,)
+    """
+    lam = np.atleast_2d(np.asarray(eigenvalues, dtype=np.float64))
+    diff = np.log(np.maximum(lam, np.finfo(float).tiny)) - fit.mu
+    cov = fit.cov if hasattr(fit, "cov") else np.diag(fit.sigma**2)
+    chol = np.linalg.cholesky(cov)
+    w = scipy.linalg.solve_triangular(chol, diff.T, lower=True)
+    return np.einsum("ij,ij->j", w, w)
+
+
 #: Centres per block of :func:`_kernel_logpdf` (a block is ``n x block x p`` floats).
 _CENTRE_BLOCK = 256
 

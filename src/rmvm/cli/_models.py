@@ -9,7 +9,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from rmvm.classifier import posteriors
+from rmvm.classifier import FAR_P_VALUE, LOW_PROBABILITY, posteriors
 from rmvm.cli._common import (
     CommandError,
     augment_args,
@@ -125,8 +125,13 @@ def cmd_predict(args: argparse.Namespace) -> int:
     scores = clf.decision_function(spectra) if spectra else np.zeros((0, len(clf.classes_)))
     proba = posteriors(scores, clf.log_prior_)
     pred = clf.classes_[np.argmax(scores + clf.log_prior_, axis=1)] if spectra else []
+    conf = clf.confidence(spectra, scores=scores) if spectra else None
     rows = [{"path": str(paths[i]), "predicted": str(pred[k]),
              "probability": float(proba[k].max()),
+             "low_confidence": bool(conf["low_confidence"][k]) if conf else False,
+             "distance": float(conf["distance"][k]) if conf else 0.0,
+             "p_value": float(conf["p_value"][k]) if conf else 1.0,
+             "damaged": float(conf["damaged"][k]) if conf else 0.0,
              "scores": dict(zip(map(str, clf.classes_), map(float, scores[k]), strict=True))}
             for k, i in enumerate(ok)]
     result: dict = {"predictions": rows, "failures": failure_rows(batch, paths)}
@@ -138,10 +143,26 @@ def cmd_predict(args: argparse.Namespace) -> int:
         out_json(result)
     else:
         for r in rows:
-            out(f"{r['path']}  ->  {r['predicted']}  (p={r['probability']:.3f})\n")
+            out(f"{r['path']}  ->  {r['predicted']}  (p={r['probability']:.3f})"
+                f"{_doubts(r)}\n")
         if "accuracy" in result:
             out(f"accuracy: {result['accuracy']:.1f}% over {len(rows)} meshes\n")
     return exit_code_for(batch)
+
+
+def _doubts(row: dict) -> str:
+    """``"  low confidence: ..."`` with the reasons of a flagged prediction, else ``""``."""
+    if not row["low_confidence"] and row["damaged"] < 0.5:
+        return ""
+    why = []
+    if row["probability"] < LOW_PROBABILITY:
+        why.append("another class is nearly as likely")
+    if row["p_value"] < FAR_P_VALUE:
+        why.append(f"far from every class (distance {row['distance']:.1f})")
+    if row["damaged"] >= 0.5:
+        why.append("the spectrum looks like a damaged mesh's (holes, missing parts, noise "
+                   "or glued parts)")
+    return ("  low confidence: " if row["low_confidence"] else "  note: ") + "; ".join(why)
 
 
 def cmd_retrieve(args: argparse.Namespace) -> int:
