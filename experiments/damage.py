@@ -1,63 +1,59 @@
-"""Damaged test meshes: which eigenvalue model and augmentation survive every damage.
+"""Damaged test meshes: which eigenvalue model survives holes, cuts, noise and glued parts.
 
-Trains on the clean meshes of each fold (10 folds, seeded as ``rmvm evaluate``) and tests on
-damaged copies of the test meshes (:mod:`rmvm.transforms`, seed ``--seed``, as
-``rmvm evaluate --transform`` makes them). Eigenvalues only (the eigenvalue term decides
-the default preset's ranking on damaged meshes, ``experiments/RESULTS.md``), so a variant
-takes seconds once the spectra are cached.
+Trains on the clean meshes of each fold (10 folds, or ``--train-per-class K`` with 10
+repeats, seeded as ``rmvm evaluate``) and tests on damaged copies of the test meshes
+(:mod:`rmvm.transforms`, seed ``--seed``, as ``rmvm evaluate --transform`` makes them).
+Eigenvalues only: the eigenvalue term decides the ranking of damaged meshes, and a variant
+then takes seconds once the spectra and the damage profiles (:mod:`rmvm.damage`, the
+library's, cached) are there. Every variant ranks by posterior (uniform priors), as
+``rmvm evaluate`` does by default, except ``pooled-density`` (the previous default).
 
-Variants (``--variants``): ``pooled`` (the previous default's eigenvalue model),
-``kdeN`` (a mixture centred on every clean training spectrum and on ``N`` damaged copies of
-each, the kernel the pooled pose covariance; copies of mixed damage, see
-:func:`rmvm.evaluation.augment.damage_plan`), suffix ``-post``: ranked by posterior.
+Variants (``--variants``, comma-separated):
 
-    python experiments/damage.py --dataset ../shared/data/faust_5k/labels.csv \
-        --tests partiality:4,holes:4,noise:5,topology:3 --variants pooled,kde16-post
+=====================  ==============================================================
+``pooled-density``     the previous default: pooled log-normal, ranked by density
+``pooled``             the same, ranked by posterior
+``nuis:K``             pooled, plus damaged components ``N(mu_c + m_k, Sigma + C_k)`` with
+                       ``(m_k, C_k)`` the mean and covariance of K k-means clusters of the
+                       pooled damage displacements (a parametric nuisance model)
+``devg:H``             mixture on every clean training spectrum of the class, plus each of
+                       them moved by every pooled displacement, kernel ``H^2 Sigma``
+``pdev:H``             **the library's ``eigen_model="damage"``**: pooled, plus the class
+                       mean moved by every pooled displacement, kernel ``H^2 Sigma``
+                       (:func:`rmvm.stats.fit_damage_mixture`)
+=====================  ==============================================================
+
+    python experiments/damage.py --dataset ../shared/data/faust_5k/labels.csv \\
+        --tests partiality:4,holes:4,noise:5,topology:3 --copies 8 \\
+        --variants pooled-density,pooled,nuis:16,devg:4,pdev:4,pdev:6
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import re
 import time
-from pathlib import Path
 
 import numpy as np
+from scipy.cluster.vq import kmeans2
 from scipy.special import logsumexp
 
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
+from rmvm.damage import DamageSettings, damage_profiles
 from rmvm.datasets import load_dataset
-from rmvm.evaluation.augment import damage_plan
 from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import few_shot_split, kfold_splits
-from rmvm.mesh import Mesh, mesh_from_arrays
 from rmvm.spectrum import SpectrumSettings
-from rmvm.stats import _kernel_logpdf, fit_mixture_lognormal, fit_pooled_lognormal
+from rmvm.stats import _kernel_logpdf, fit_damage_mixture, fit_pooled_lognormal
 from rmvm.transforms import apply_transform
 
 
-def decimated(mesh: Mesh, n_vertices: int) -> Mesh:
-    """``mesh`` brought down to about ``n_vertices`` by quadric decimation."""
-    import fast_simplification
-
-    if n_vertices <= 0 or len(mesh.vertices) <= n_vertices:
-        return mesh
-    v, f = fast_simplification.simplify(mesh.vertices.astype(np.float32),
-                                        mesh.faces.astype(np.int32),
-                                        target_reduction=1 - n_vertices / len(mesh.vertices))
-    return mesh_from_arrays(v.astype(np.float64), f.astype(np.int64), source=mesh.source)
-
-
-def _hook(mesh: Mesh, spec: str | None, seed: int, low: int) -> Mesh:
-    mesh = decimated(mesh, low)
-    return mesh if spec is None else apply_transform(mesh, spec, seed=seed)
-
-
-def log_eigs(paths, settings, cache, workers, spec=None, seed=0, low=0):
-    hook = None if spec is None and not low else functools.partial(_hook, spec=spec, seed=seed,
-                                                                   low=low)
+def log_eigs(paths, settings, cache, workers, spec=None, seed=0) -> np.ndarray:
+    """``(n, p)`` log-eigenvalues of the meshes (transformed by ``spec``); NaN rows where a
+    mesh or copy failed."""
+    hook = None if spec is None else functools.partial(apply_transform, spec_or_name=spec,
+                                                        seed=seed)
     batch = compute_spectra(paths, settings, cache=cache, n_jobs=workers, mesh_hook=hook)
     out = np.full((len(paths), settings.n_eigs), np.nan)
     for i, s in enumerate(batch.spectra):
@@ -66,115 +62,109 @@ def log_eigs(paths, settings, cache, workers, spec=None, seed=0, low=0):
     return out
 
 
+def _gauss(x, mu, cov):
+    """Log-density of ``log lambda`` (no Jacobian: it is the same for every class)."""
+    return _kernel_logpdf(np.exp(x), np.atleast_2d(mu), cov) + x.sum(axis=1)
+
+
+def _shrunk(c: np.ndarray, a: float) -> np.ndarray:
+    return (1 - a) * c + a * np.diag(np.diag(c))
+
+
+def scorer(name: str):
+    """``score(fits, own, d, x) -> (n_test, n_classes)`` log-densities of a variant."""
+    kind, _, arg = name.partition(":")
+    if kind in ("pooled", "pooled-density"):  # the library's density (Jacobian included)
+        return lambda fits, own, d, x: np.stack([f.logpdf(np.exp(x)) for f in fits], 1)
+    if kind == "pdev":
+        h = float(arg)
+
+        def pdev(fits, own, d, x):
+            groups = [np.exp(o) for o in own]
+            return np.stack([f.logpdf(np.exp(x)) + x.sum(axis=1) for f in
+                             fit_damage_mixture(groups, d, bandwidth=h)], 1)
+        return pdev
+    if kind == "devg":
+        h = float(arg)
+
+        def devg(fits, own, d, x):
+            out = []
+            for f, o in zip(fits, own, strict=True):
+                moved = (o[:, None, :] + d[None]).reshape(-1, o.shape[1])
+                out.append(np.logaddexp(_gauss(x, o, f.cov), _gauss(x, moved, h * h * f.cov)))
+            return np.stack(out, 1)
+        return devg
+    if kind == "nuis":
+        k = int(arg)
+
+        def nuis(fits, own, d, x):
+            _, lab = kmeans2(d, k, seed=0, minit="++")
+            comps = [(np.mean(lab == j), d[lab == j].mean(0),
+                      _shrunk(np.cov(d[lab == j].T) + 1e-6 * np.eye(d.shape[1]), 0.2))
+                     for j in range(k) if np.sum(lab == j) >= 5]
+            out = []
+            for f in fits:
+                terms = [_gauss(x, f.mu, f.cov) + np.log(0.5)]
+                terms += [_gauss(x, f.mu + m, f.cov + c) + np.log(0.5 * w) for w, m, c in comps]
+                out.append(logsumexp(np.stack(terms), axis=0))
+            return np.stack(out, 1)
+        return nuis
+    raise SystemExit(f"unknown variant {name!r}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", required=True)
     ap.add_argument("--tests", default="partiality:4,holes:4,noise:5,topology:3")
-    ap.add_argument("--variants", default="pooled,kde16-post")
-    ap.add_argument("--kinds", default="partiality,holes,noise,topology")
+    ap.add_argument("--variants", default="pooled-density,pooled,pdev:6")
+    ap.add_argument("--copies", type=int, default=8, help="damage copies per mesh")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--train-per-class", type=int, default=0)
     ap.add_argument("--cache", default=None)
-    ap.add_argument("--low", type=int, default=0, help="copies made on meshes decimated to "
-                    "about this many vertices (0: full resolution)")
-    ap.add_argument("--store", default=None, help="npz of the test sets' log-eigenvalues")
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
-    paths = list(ds.paths)
-    y = np.asarray(ds.labels)
+    paths, y = list(ds.paths), np.asarray(ds.labels)
     settings = SpectrumSettings()
     cache = SpectrumCache(args.cache) if args.cache else SpectrumCache()
     t0 = time.perf_counter()
     clean = log_eigs(paths, settings, cache, args.workers)
     tests = {"clean": clean}
-    stored = dict(np.load(args.store)) if args.store and Path(args.store).exists() else {}
     for spec in filter(None, args.tests.split(",")):
-        if spec not in stored:
-            stored[spec] = log_eigs(paths, settings, cache, args.workers, spec, args.seed)
-        tests[spec] = stored[spec]
-    if args.store:
-        np.savez(args.store, **stored)
-    copy_settings = settings.replace(sample_size=1)
-    base = clean if not args.low else log_eigs(paths, copy_settings, cache, args.workers,
-                                               low=args.low)
-    print(f"# test sets ready in {time.perf_counter() - t0:.0f} s", flush=True)
-    kinds = args.kinds.split(",")
-    n = len(paths)
-    copies_cache: dict[int, np.ndarray] = {}
-
-    def copies(n_copies: int) -> np.ndarray:
-        if n_copies not in copies_cache:
-            out = np.full((n_copies, n, settings.n_eigs), np.nan)
-            t = time.perf_counter()
-            for g in damage_plan(n, n_copies, args.seed, kinds=kinds):
-                out[g.copy, g.rows] = log_eigs([paths[i] for i in g.rows], copy_settings,
-                                               cache, args.workers, g.spec, g.seed, args.low)
-            print(f"# {n_copies} copies in {time.perf_counter() - t:.0f} s", flush=True)
-            copies_cache[n_copies] = out
-        return copies_cache[n_copies]
-
+        tests[spec] = log_eigs(paths, settings, cache, args.workers, spec, args.seed)
+    t1 = time.perf_counter()
+    profiles = damage_profiles(paths, settings, DamageSettings(n_copies=args.copies),
+                               cache=cache, n_jobs=args.workers)
+    prof = np.stack([np.full((args.copies, settings.n_eigs), np.nan) if p is None else p
+                     for p in profiles])
+    print(f"# test sets {t1 - t0:.0f} s, damage profiles {time.perf_counter() - t1:.0f} s "
+          f"({args.copies} copies per mesh)", flush=True)
     classes = np.unique(y)
     rng = np.random.default_rng(args.seed)
-    if args.train_per_class:
-        splits = [few_shot_split(y, args.train_per_class, rng) for _ in range(10)]
-    else:
-        splits = kfold_splits(y, 10, rng)
-    print("| variant | " + " | ".join(tests) + " |")
+    splits = [few_shot_split(y, args.train_per_class, rng) for _ in range(10)] \
+        if args.train_per_class else kfold_splits(y, 10, rng)
+    print("| variant | " + " | ".join(tests) + " |\n|---|" + "---|" * len(tests))
     for variant in args.variants.split(","):
-        m = re.fullmatch(r"(pooled|kde(\d+)|dev(\d+)|devg(\d+))(?:-h(?P<h>[\d.]+))?"
-                         r"(?P<post>-post)?", variant)
-        assert m, variant
-        n_copies = int(m.group(2) or m.group(3) or m.group(4) or 0)
-        extra_all = copies(n_copies) if n_copies else None
+        score = scorer(variant)
         row = []
-        t_v = time.perf_counter()
         for tx in tests.values():
             aps, correct, total = [], 0, 0
             for train, test in splits:
-                groups = [np.exp(clean[train][y[train] == c]) for c in classes]
-                if m.group(1) == "pooled":
-                    fits = fit_pooled_lognormal(groups)
-                elif m.group(2):
-                    extra = []
-                    for c in classes:
-                        e = extra_all[:, train][:, y[train] == c].reshape(-1, clean.shape[1])
-                        extra.append(np.exp(e[np.isfinite(e).all(axis=1)]))
-                    fits = fit_mixture_lognormal(groups, extra)
-                else:  # damage deviations of the copies, moved onto every clean centre
-                    dev = extra_all - base[None]
-                    pool_all = dev[:, train].reshape(-1, clean.shape[1])
-                    pool_all = pool_all[np.isfinite(pool_all).all(axis=1)]
-                    extra = []
-                    for c in classes:
-                        own = clean[train][y[train] == c]
-                        if m.group(3):
-                            d = dev[:, train][:, y[train] == c].reshape(-1, clean.shape[1])
-                            d = d[np.isfinite(d).all(axis=1)]
-                        else:
-                            d = pool_all
-                        extra.append(np.exp((own[:, None, :] + d[None]).reshape(-1, own.shape[1])))
-                    fits = fit_mixture_lognormal(groups, extra)
+                own = [clean[train][y[train] == c] for c in classes]
+                fits = fit_pooled_lognormal([np.exp(o) for o in own])
+                d = prof[train].reshape(-1, settings.n_eigs)
+                d = d[np.isfinite(d).all(axis=1)]
                 ok = test[np.isfinite(tx[test]).all(axis=1)]
-                lam = np.exp(tx[ok])
-                if m.group("h") and m.group(1) != "pooled":
-                    h2 = float(m.group("h")) ** 2
-                    scores = np.stack([np.logaddexp(
-                        _kernel_logpdf(lam, np.log(g), f.cov),
-                        _kernel_logpdf(lam, np.log(e), h2 * f.cov)) - np.log(2)
-                        for f, g, e in zip(fits, groups, extra, strict=True)], axis=1)
-                else:
-                    scores = np.stack([f.logpdf(lam) for f in fits], axis=1)
-                if m.group("post"):
-                    scores = scores - logsumexp(scores, axis=1, keepdims=True)
+                s = score(fits, own, d, tx[ok])
+                if variant != "pooled-density":
+                    s = s - logsumexp(s, axis=1, keepdims=True)
                 truth = y[ok]
-                correct += int(np.sum(classes[scores.argmax(axis=1)] == truth))
+                correct += int(np.sum(classes[s.argmax(axis=1)] == truth))
                 total += len(ok)
-                aps += [average_precision(truth == c, scores[:, j])
+                aps += [average_precision(truth == c, s[:, j])
                         for j, c in enumerate(classes) if np.any(truth == c)]
             row.append(f"{100 * np.mean(aps):.1f} / {100 * correct / total:.0f}")
-        print(f"| {variant} | " + " | ".join(row) + f" | {time.perf_counter() - t_v:.0f} s",
-              flush=True)
+        print(f"| {variant} | " + " | ".join(row) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,29 @@ def test_fit_predict_retrieve(capsys, model_file, synthetic_manifest):
     assert code == 0
     res = json.loads(out)
     assert len(res["predictions"]) == 12 and res["accuracy"] == 100.0
+    row = res["predictions"][0]
+    assert {"low_confidence", "distance", "p_value", "damaged"} <= set(row)
+    assert 0.0 <= row["damaged"] <= 1.0 and 0.0 <= row["p_value"] <= 1.0
+
+
+def test_predict_flags_a_damaged_mesh(capsys, model_file, synthetic_manifest, tmp_path):
+    import trimesh
+
+    from rmvm.mesh_io import load_mesh
+    from rmvm.transforms import apply_transform
+
+    good = sorted(synthetic_manifest.parent.glob("class-0/*.off"))[0]
+    cut = tmp_path / "cut.off"
+    damaged = apply_transform(load_mesh(good), "partiality:5")
+    trimesh.Trimesh(damaged.vertices, damaged.faces, process=False).export(cut)
+    code, out, _ = _run(capsys, "predict", str(model_file), str(good), str(cut), "--no-cache",
+                        "--json")
+    assert code == 0
+    clean_row, cut_row = json.loads(out)["predictions"]
+    assert clean_row["damaged"] < 0.5 and not clean_row["low_confidence"]
+    assert cut_row["damaged"] > 0.5 or cut_row["low_confidence"]
+    code, out, _ = _run(capsys, "predict", str(model_file), str(cut), "--no-cache")
+    assert "low confidence" in out or "note:" in out
     code, out, _ = _run(capsys, "retrieve", str(model_file), str(synthetic_manifest),
                         "--label", "class-2", "--top", "4", "--no-cache", "--json")
     assert code == 0

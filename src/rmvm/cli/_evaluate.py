@@ -270,7 +270,7 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
         "accuracy": first["accuracy"], "accuracy_std": first["accuracy_std"],
         "confusion": first["confusion"], "classes": first["classes"],
         "results": rows, "wall_seconds": seconds, "n_meshes": n_meshes,
-        "n_cached": run.n_cached,
+        "n_cached": run.n_cached, "damage_profiles": run.damage,
         "protocol": {"n_folds": first["n_folds"], "n_repeats": first["n_repeats"],
                      "seed": first["seed"],
                      "train_per_class": getattr(args, "train_per_class", None)},
@@ -301,6 +301,8 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
     out(confusion_table(first["classes"], np.asarray(first["confusion"])))
     fit_s = sum(r["fit_seconds"] for r in rows if r["test_set"] == CLEAN)
     score_s = sum(r["score_seconds"] for r in rows)
-    out(f"wall time: {seconds:.1f} s (fit {fit_s:.1f} s, score {score_s:.1f} s, "
+    damage = (f", damage profiles of {run.damage['n_meshes']} meshes "
+              f"{run.damage['seconds']:.1f} s" if run.damage else "")
+    out(f"wall time: {seconds:.1f} s (fit {fit_s:.1f} s, score {score_s:.1f} s{damage}, "
         f"{summary['n_cached']} spectra from cache)\n")
 

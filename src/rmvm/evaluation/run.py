@@ -15,6 +15,7 @@ decides what a failed mesh does (default: a logged warning, fatal with ``strict`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
 import logging
@@ -83,6 +84,10 @@ class EvaluationRun:
         cross-collection run.
     folds, repeats, seed, train_per_class
         The protocol as asked (``None`` for a cross-collection run).
+    damage : dict
+        What the damage profiles of ``eigen_model="damage"`` cost (:mod:`rmvm.damage`):
+        ``n_meshes``, ``n_copies`` (per mesh), ``seconds`` (cached profiles cost only the
+        look-up); empty when no method used them.
     """
 
     name: str
@@ -99,6 +104,7 @@ class EvaluationRun:
     repeats: int | None = None
     seed: int | None = None
     train_per_class: int | None = None
+    damage: dict = dataclasses.field(default_factory=dict)
 
     @property
     def test_sets(self) -> list[str]:
@@ -211,7 +217,7 @@ def run_evaluation(
         for m in methods.values():
             if isinstance(m, RMVMMethod):
                 m.augment = copies
-    _attach_damage(methods, ok_paths, settings, cache, backend, progress)
+    damage = _attach_damage(methods, ok_paths, settings, cache, backend, progress)
     try:
         specs = transform_specs(transforms)
     except ValueError as exc:
@@ -244,7 +250,7 @@ def run_evaluation(
         retrieval=retrieval, batches=[batch, *(tb for _, tb in transformed)],
         failures=failures, wall_seconds=time.perf_counter() - start, spectra=spectra,
         labels=labels, paths=ok_paths, dataset=ds.subset(ok), folds=folds, repeats=repeats,
-        seed=seed, train_per_class=train_per_class)
+        seed=seed, train_per_class=train_per_class, damage=damage)
 
 
 def run_cross_collection(
@@ -345,11 +351,13 @@ def _prepared(methods: Mapping[str, Method] | Iterable[str],
 
 def _attach_damage(methods: Mapping[str, Method], paths: Sequence[Path],
                    settings: SpectrumSettings | None, cache: SpectrumCache | None,
-                   backend: Backend | None, progress: bool) -> None:
+                   backend: Backend | None, progress: bool) -> dict:
     """Damage profiles of ``paths`` for the RMVM methods of ``eigen_model="damage"``, made
-    once per distinct setting (cached like the spectra) and given to each method."""
+    once per distinct setting (cached like the spectra) and given to each method; returns
+    their cost (:attr:`EvaluationRun.damage`)."""
     settings = SpectrumSettings() if settings is None else settings
     made: dict[DamageSettings, dict[str, np.ndarray]] = {}
+    cost = {"n_meshes": 0, "n_copies": 0, "seconds": 0.0}
     for method in methods.values():
         if not isinstance(method, RMVMMethod) or _eigen_model(method) != "damage" \
                 or method.damage is not None:
@@ -361,9 +369,14 @@ def _attach_damage(methods: Mapping[str, Method], paths: Sequence[Path],
                                        progress=progress)
             made[how] = {str(p): prof for p, prof in zip(paths, profiles, strict=True)
                          if prof is not None}
+            seconds = time.perf_counter() - start
             logger.info("damage profiles of %d meshes (%d copies each) in %.1f s",
-                        len(made[how]), how.n_copies, time.perf_counter() - start)
+                        len(made[how]), how.n_copies, seconds)
+            cost = {"n_meshes": cost["n_meshes"] + len(made[how]),
+                    "n_copies": max(int(cost["n_copies"]), how.n_copies),
+                    "seconds": float(cost["seconds"]) + seconds}
         method.damage = made[how]
+    return cost if made else {}
 
 
 def _eigen_model(method: RMVMMethod) -> str:
