@@ -48,7 +48,8 @@ def run(args: argparse.Namespace, cache: str, manifest: str | Path | None = None
         methods: str, train: str | None = None, test: str | None = None,
         preset_name: str = "default", laplacian_params: dict | None = None,
         repeats: int = 1, transforms: tuple[str, ...] = (),
-        train_per_class: int | None = None, **options: object) -> tuple[dict, float]:
+        train_per_class: int | None = None, scores: str | None = None,
+        **options: object) -> tuple[dict, float]:
     """``rmvm evaluate MANIFEST --methods METHODS --preset PRESET_NAME ... --json``, through
     the library: its ``results`` rows and ``protocol``, and the wall time.
 
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace, cache: str, manifest: str | Path | None = None
         result = run_cross_collection(train, test, **common)
     else:
         result = run_evaluation(manifest, transforms=transforms, repeats=repeats,
-                                train_per_class=train_per_class, **common)
+                                train_per_class=train_per_class, scores=scores, **common)
     seconds = time.perf_counter() - start
     rows = result.rows()
     return {"results": rows, "protocol": {"n_repeats": rows[0]["n_repeats"]}}, seconds
@@ -129,30 +130,44 @@ def section_cross(args: argparse.Namespace, cache: str, emit) -> None:
     emit("\n")
 
 
+#: Combined damage test sets (one copy with every part) next to the single ones.
+COMBINED = ["noise:2+holes:2", "partiality:2+noise:2", "holes:2+topology:2", "scan:1-5"]
+
+
 def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     methods = "rmvm,rmvm-eigenvalues,shapedna,hks,wks"
-    specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]]
+    specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]] + COMBINED
     res, sec = run(args, cache, args.data / "faust_5k" / "labels.csv", methods=methods,
                    transforms=(",".join(specs),))
-    rows = [r for r in res["results"] if r["test_set"] != "clean"]
+    # the previous default (pooled eigenvalue model, ranked by density), eigenvalue term
+    prev, prev_sec = run(args, cache, args.data / "faust_5k" / "labels.csv",
+                         methods="rmvm-eigenvalues", transforms=(",".join(specs),),
+                         eigen_model="pooled", scores="density")
+    rows = list(res["results"])
     names = methods.split(",")
     by = {(r["test_set"], r["method"]): r for r in rows}
+    by.update({(r["test_set"], "previous"): r for r in prev["results"]})
+    cols = [*names, "previous"]
     sets = list(dict.fromkeys(r["test_set"] for r in rows))
-    emit("## faust_5k under SHREC'10 transformations (model-as-query mAP)\n\n"
+    emit("## faust_5k under SHREC'10 transformations (model-as-query mAP / accuracy)\n\n"
          "Models trained on clean meshes, tested on transformed copies (10-fold, "
-         f"{res['protocol']['n_repeats']} repeat, seed 0). Wall time {sec:.0f} s.\n\n"
-         "| transformation | strength | " + " | ".join(names) + " |\n|---|---|"
-         + "---|" * len(names) + "\n")
+         f"{res['protocol']['n_repeats']} repeat, seed 0). `rmvm`, `rmvm-eigenvalues`: the "
+         "default preset (eigenvalue model `damage`, ranked by posterior); `previous`: the "
+         "previous default's eigenvalue term (`--methods rmvm-eigenvalues --eigen-model "
+         "pooled --scores density`). The paper preset is not in this table (its Belkin "
+         "spectra of every transformed set would double the run; "
+         f"`benchmarks/results/presets.md` has it on clean meshes). Wall time {sec:.0f} s "
+         f"and {prev_sec:.0f} s.\n\n"
+         "| test set | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols) + "\n")
     for spec in sets:
-        t, k = spec.split(":")
-        emit(f"| {t} | {k} | " + " | ".join(f"{by[spec, m]['map']:.1f}" for m in names)
-             + " |\n")
-    emit("\n| transformation (mean over strengths) | " + " | ".join(names) + " |\n|---|"
-         + "---|" * len(names) + "\n")
-    for t in TRANSFORMS:
-        mine = [s for s in sets if s.split(":")[0] == t]
+        emit(f"| {spec} | " + " | ".join(
+            f"{by[spec, m]['map']:.1f} / {by[spec, m]['accuracy']:.0f}" for m in cols) + " |\n")
+    emit("\n| transformation (mean mAP over strengths 1-5) | " + " | ".join(cols)
+         + " |\n|---|" + "---|" * len(cols) + "\n")
+    for t in [*TRANSFORMS, "scan"]:
+        mine = [s for s in sets if s.split(":")[0] == t and "+" not in s]
         emit(f"| {t} | " + " | ".join(
-            f"{np.mean([by[s, m]['map'] for s in mine]):.1f}" for m in names) + " |\n")
+            f"{np.mean([by[s, m]['map'] for s in mine]):.1f}" for m in cols) + " |\n")
     emit("\n")
 
 

@@ -31,7 +31,6 @@ Variants (``--variants``, comma-separated):
 from __future__ import annotations
 
 import argparse
-import functools
 import time
 
 import numpy as np
@@ -46,14 +45,13 @@ from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import few_shot_split, kfold_splits
 from rmvm.spectrum import SpectrumSettings
 from rmvm.stats import _kernel_logpdf, fit_damage_mixture, fit_pooled_lognormal
-from rmvm.transforms import apply_transform
+from rmvm.transforms import TransformHook
 
 
 def log_eigs(paths, settings, cache, workers, spec=None, seed=0) -> np.ndarray:
     """``(n, p)`` log-eigenvalues of the meshes (transformed by ``spec``); NaN rows where a
     mesh or copy failed."""
-    hook = None if spec is None else functools.partial(apply_transform, spec_or_name=spec,
-                                                        seed=seed)
+    hook = None if spec is None else TransformHook(spec, seed)
     batch = compute_spectra(paths, settings, cache=cache, n_jobs=workers, mesh_hook=hook)
     out = np.full((len(paths), settings.n_eigs), np.nan)
     for i, s in enumerate(batch.spectra):

@@ -132,3 +132,32 @@ def test_entry_written_before_the_order_rename_is_read(files, tmp_path):
     assert again.n_cached == 1
     assert np.array_equal(again.spectra[0].order, first.order)
     assert np.array_equal(again.spectra[0].eigenvectors, first.eigenvectors)
+
+
+def test_named_hooks_are_looked_up_before_the_copy_is_made(files, tmp_path, monkeypatch):
+    from rmvm import transforms
+    from rmvm.transforms import TransformHook, apply_transform
+
+    files = [f for f in files if "broken" not in f.name]
+    cache = SpectrumCache(tmp_path / "c")
+    hook = TransformHook("noise:2", seed=3)
+    first = compute_spectra(files, n_eigs=6, cache=cache, mesh_hook=hook)
+    assert first.n_cached == 0 and not first.failures
+    mesh = load_mesh(files[0])
+    direct = compute_spectra([files[0]], n_eigs=6,
+                             mesh_hook=lambda m: apply_transform(m, "noise:2", seed=3))
+    np.testing.assert_array_equal(first.spectra[0].eigenvalues, direct.spectra[0].eigenvalues)
+    assert first.spectra[0].source == direct.spectra[0].source == hook.source_of(mesh)
+
+    def no_copy(*_args, **_kwargs):
+        raise AssertionError("the copy was made again")
+
+    monkeypatch.setattr(transforms, "apply_transform", no_copy)
+    again = compute_spectra(files, n_eigs=6, cache=cache, mesh_hook=hook)
+    assert again.n_cached == len(files)
+    for a, b in zip(first.spectra, again.spectra, strict=True):
+        np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
+        assert a.source == b.source
+    # another seed or strength is another entry
+    assert TransformHook("noise:2", seed=4).token != hook.token != TransformHook("noise:3",
+                                                                              seed=3).token

@@ -10,7 +10,7 @@ from rmvm.damage import DamageSettings, damage_profile, damage_profiles, working
 from rmvm.mesh import mesh_from_arrays
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
-from tests.helpers import bumpy_ellipsoid
+from helpers import bumpy_ellipsoid
 
 SETTINGS = SpectrumSettings(n_eigs=8)
 

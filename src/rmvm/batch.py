@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from rmvm._errors import RMVMError
-from rmvm.cache import SpectrumCache, spectrum_key
+from rmvm.cache import SpectrumCache, derived_key, spectrum_key
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
@@ -78,8 +78,11 @@ def compute_spectra(
         Passed to :func:`rmvm.mesh_io.load_mesh`.
     mesh_hook : callable, optional
         Applied to each loaded mesh before its spectrum is computed (e.g. a seeded
-        transformation, ``functools.partial(apply_transform, spec="noise:2")``); must be
-        picklable when ``n_jobs > 1``. The cache key is taken from the mesh it returns.
+        transformation, ``rmvm.transforms.TransformHook("noise:2")``); must be
+        picklable when ``n_jobs > 1``. The cache key is taken from the mesh it returns,
+        unless the hook has a ``token`` (str) and a ``source_of(mesh)`` method, as
+        :class:`~rmvm.transforms.TransformHook` has: then from the input mesh and the
+        token, so that a cached copy is not made again.
     backend : rmvm.parallel.Backend, optional
         Where the per-mesh tasks run (left open); overrides ``n_jobs``. Workers read the
         files from their paths and use the cache folder, so both must be reachable from
@@ -124,10 +127,20 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
     settings = job["settings"]
     try:
         mesh = load_mesh(path, components=job["components"], min_vertices=settings.n_eigs + 2)
-        if job["mesh_hook"] is not None:
-            mesh = job["mesh_hook"](mesh)
         cache = SpectrumCache(job["cache_dir"]) if job["cache_dir"] else None
-        key = spectrum_key(mesh, settings) if cache else ""
+        hook = job["mesh_hook"]
+        token = getattr(hook, "token", None)
+        if cache is not None and isinstance(token, str):
+            # a hook that names itself: look up by input mesh and hook, before making the copy
+            key = derived_key(spectrum_key(mesh, settings), token)
+            hit = cache.get(key)
+            if hit is not None:
+                return "ok", dataclasses.replace(hit, source=hook.source_of(mesh)), True
+            mesh = hook(mesh)
+        else:
+            if hook is not None:
+                mesh = hook(mesh)
+            key = spectrum_key(mesh, settings) if cache else ""
         if cache is not None:
             hit = cache.get(key)
             if hit is not None:  # same content may sit under another name

@@ -70,6 +70,12 @@ def spectrum_key(mesh: Mesh, settings: SpectrumSettings) -> str:
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 
+def derived_key(key: str, token: str) -> str:
+    """Cache key of what a named mesh hook (``token``) makes of the mesh of ``key``
+    (:class:`rmvm.transforms.TransformHook`); 64 hexadecimal digits."""
+    return hashlib.sha256(f"{key}|{token}".encode()).hexdigest()
+
+
 class SpectrumCache:
     """A folder of spectra, one ``<key>.npz`` file per entry.
 

@@ -60,6 +60,7 @@ from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays
 
 __all__ = [
     "COMPOSITES",
+    "TransformHook",
     "HOLES_PER_STRENGTH",
     "HOLE_AREA",
     "MAX_STRENGTH",
@@ -683,6 +684,40 @@ TRANSFORMS: dict[str, Transform] = {
     "partiality": partiality,
     "topology": topology,
 }
+
+
+#: Bump when any transform's output changes (part of :attr:`TransformHook.token`).
+TRANSFORM_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class TransformHook:
+    """``apply_transform(mesh, spec, seed=seed)`` as a picklable mesh hook
+    (:func:`rmvm.batch.compute_spectra`'s ``mesh_hook``) that names itself: a cache can
+    look the spectrum of the transformed mesh up by the input mesh and :attr:`token`,
+    without making the copy.
+
+    Attributes
+    ----------
+    spec : str
+        As :func:`apply_transform` reads it.
+    seed : int
+    """
+
+    spec: str
+    seed: int = 0
+
+    def __call__(self, mesh: Mesh) -> Mesh:
+        return apply_transform(mesh, self.spec, seed=self.seed)
+
+    @property
+    def token(self) -> str:
+        """What the output depends on besides the input mesh."""
+        return f"{canonical_spec(self.spec)}|seed={self.seed}|v{TRANSFORM_VERSION}"
+
+    def source_of(self, mesh: Mesh) -> str:
+        """The ``source`` the transformed mesh gets."""
+        return (mesh.source or "<array>") + f"[{canonical_spec(self.spec)}]"
 
 
 #: Named combinations: name -> the transforms applied in order, each at the given strength.

@@ -11,7 +11,6 @@ transformed *test* copies of an evaluation use ``seed`` itself). ``rmvm evaluate
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -23,7 +22,7 @@ from rmvm.batch import BatchResult
 from rmvm.evaluation.errors import AugmentationError
 from rmvm.mesh import Mesh
 from rmvm.spectrum import Spectrum
-from rmvm.transforms import MAX_STRENGTH, apply_transform, parse_transform
+from rmvm.transforms import MAX_STRENGTH, TransformHook, parse_transform
 
 __all__ = ["AUGMENT_LEVELS", "Augmentation", "AugmentationGroup", "DamageGroup",
            "augment_copies", "augmentation_plan", "augmentation_strengths", "copy_seed",
@@ -192,8 +191,7 @@ def augment_copies(paths: Sequence[Path], ok: Sequence[int], *, n_copies: int,
         raise AugmentationError(str(exc), reason="transform") from None
     copies: dict[str, list[Spectrum]] = {str(paths[i]): [] for i in ok}
     for group in augmentation_plan(len(paths), n_copies, seed, rows=ok):
-        hook = functools.partial(apply_transform, spec_or_name=f"{transform}:{group.strength}",
-                                 seed=group.seed)
+        hook = TransformHook(f"{transform}:{group.strength}", group.seed)
         batch = compute([paths[i] for i in group.rows], hook)
         for i, spectrum in zip(group.rows, batch.spectra, strict=True):
             if spectrum is not None:

@@ -9,7 +9,6 @@ apply_transform`).
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -20,7 +19,7 @@ from rmvm.evaluation.errors import EvaluationError
 from rmvm.mesh import Mesh
 from rmvm.parallel import Backend
 from rmvm.spectrum import SpectrumSettings
-from rmvm.transforms import apply_transform
+from rmvm.transforms import TransformHook
 
 __all__ = ["BatchCheck", "check_batch", "compute_batch", "failure_rows",
            "transformed_test_sets"]
@@ -93,6 +92,4 @@ def transformed_test_sets(paths: Sequence[Path], specs: Sequence[str], *, seed: 
     compute : callable
         ``compute(paths, mesh_hook) -> BatchResult``.
     """
-    return [(spec, compute(paths, functools.partial(apply_transform, spec_or_name=spec,
-                                                     seed=seed)))
-            for spec in specs]
+    return [(spec, compute(paths, TransformHook(spec, seed))) for spec in specs]
