@@ -135,7 +135,7 @@ COMBINED = ["noise:2+holes:2", "partiality:2+noise:2", "holes:2+topology:2", "sc
 
 
 def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
-    methods = "rmvm,rmvm-eigenvalues,shapedna,hks,wks"
+    methods = args.transform_methods
     specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]] + COMBINED
     res, sec = run(args, cache, args.data / "faust_5k" / "labels.csv", methods=methods,
                    transforms=(",".join(specs),))
@@ -151,7 +151,7 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     sets = list(dict.fromkeys(r["test_set"] for r in rows))
     emit("## faust_5k under SHREC'10 transformations (model-as-query mAP / accuracy)\n\n"
          "Models trained on clean meshes, tested on transformed copies (10-fold, "
-         f"{res['protocol']['n_repeats']} repeat, seed 0). `rmvm`, `rmvm-eigenvalues`: the "
+         f"{res['protocol']['n_repeats']} repeat, seed 0). The RMVM methods use the "
          "default preset (eigenvalue model `damage`, ranked by posterior); `previous`: the "
          "previous default's eigenvalue term (`--methods rmvm-eigenvalues --eigen-model "
          "pooled --scores density`). The paper preset is not in this table (its Belkin "
@@ -212,6 +212,9 @@ def main() -> None:
         os.environ.get("RMVM_DATA", HERE.parents[1] / "shared" / "data")))
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--transform-methods", default="rmvm,rmvm-eigenvalues,shapedna,hks,wks",
+                        help="methods of the transforms section (the full rmvm costs about "
+                        "3 minutes per transformed set on 2 cores)")
     parser.add_argument("--core-repeats", type=int, default=1,
                         help="repeats of the operator/ablation section (4 operators x 3)")
     parser.add_argument("--jobs", type=int, default=2)
