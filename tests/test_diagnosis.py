@@ -52,6 +52,20 @@ def test_icosphere_is_clean():
     assert r.self_intersections is None and "self-intersections not checked" in r.notes[0]
 
 
+def test_genus_counts_handles():
+    sphere = diagnose(icosphere(), spectrum=False)
+    assert sphere.genus == 0
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.3)
+    r = diagnose((np.asarray(torus.vertices), np.asarray(torus.faces)), spectrum=False)
+    assert r.genus == 1 and r.to_dict()["genus"] == 1
+    assert any(p.startswith("genus 1: 1 handle") for p in r.problems())
+    assert diagnose(open_cube(), spectrum=False).genus == 0  # a disc: one boundary loop
+    # a thick ring (a closed tube bent round, as welding a limb to the body makes one)
+    ring = trimesh.creation.annulus(r_min=0.5, r_max=1.0, height=0.2)
+    assert diagnose((np.asarray(ring.vertices), np.asarray(ring.faces)),
+                    spectrum=False).genus == 1
+
+
 def test_open_cube_has_one_boundary_loop():
     r = diagnose(open_cube(), spectrum=False)
     assert (r.n_vertices, r.n_faces) == (8, 10)

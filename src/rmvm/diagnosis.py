@@ -175,6 +175,24 @@ class MeshReport:
         """No non-manifold edge or vertex (boundaries allowed)."""
         return self.n_nonmanifold_edges == 0 and self.n_nonmanifold_vertices == 0
 
+    @property
+    def genus(self) -> int | None:
+        """Handles of the surface (all components together): ``(2 C - chi - B) / 2`` with
+        ``chi = V - E + F`` of the repaired faces, ``C`` components and ``B`` boundary
+        loops; ``None`` when not defined (non-manifold, unreadable or empty).
+
+        A body or an animal scanned whole has genus 0: handles there are usually parts
+        glued together (touching limbs welded by the scan), which change the spectrum as
+        ``--transform topology`` does.
+        """
+        if not self.readable or not self.manifold or not self.n_edges:
+            return None
+        faces = (self.n_faces - self.n_invalid_faces - self.n_degenerate_faces
+                 - self.n_duplicate_faces)
+        chi = self.n_vertices - self.n_unreferenced_vertices - self.n_edges + faces
+        twice = 2 * self.n_components - chi - self.n_boundary_loops
+        return twice // 2 if twice >= 0 and twice % 2 == 0 else None
+
     def repairs(self) -> dict[str, int]:
         """What loading removes, by kind; zero counts left out.
 
@@ -221,6 +239,9 @@ class MeshReport:
         if self.n_boundary_edges:
             out.append(f"{plural(self.n_boundary_loops, 'boundary loop')} "
                        f"({plural(self.n_boundary_edges, 'boundary edge')})")
+        if self.genus:
+            out.append(f"genus {self.genus}: {plural(self.genus, 'handle')} (parts glued "
+                       "together, unless the object has holes through it)")
         if self.n_components > 1:
             out.append(f"{self.n_components} connected components (largest: "
                        f"{self.largest_component_vertices} of "
@@ -244,12 +265,14 @@ class MeshReport:
         -------
         dict
             Every field of the dataclass (``notes`` as a list) plus ``usable`` (bool),
-            ``manifold`` (bool), ``problems`` (list of str) and ``repairs`` (dict).
+            ``manifold`` (bool), ``genus`` (int or None), ``problems`` (list of str) and
+            ``repairs`` (dict).
         """
         d = dataclasses.asdict(self)
         d["notes"] = list(self.notes)
         d["usable"] = self.usable
         d["manifold"] = self.manifold
+        d["genus"] = self.genus
         d["problems"] = self.problems()
         d["repairs"] = self.repairs()
         return d

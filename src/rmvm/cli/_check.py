@@ -83,6 +83,8 @@ def problem_kinds(report: MeshReport) -> list[str]:
     kinds = [k for k, attr in _PROBLEM_KINDS if attr and getattr(report, attr)]
     if report.n_components > 1:
         kinds.append("several_components")
+    if report.genus:
+        kinds.append("handles")
     return kinds
 
 
