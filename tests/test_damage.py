@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import bumpy_ellipsoid
 
 from rmvm.cache import SpectrumCache
 from rmvm.damage import DamageSettings, damage_profile, damage_profiles, working_mesh
 from rmvm.mesh import mesh_from_arrays
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
-from helpers import bumpy_ellipsoid
 
 SETTINGS = SpectrumSettings(n_eigs=8)
 
