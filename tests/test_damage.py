@@ -52,9 +52,6 @@ def test_profiles_are_deterministic_and_seeded(mesh):
     c = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3, seed=1))
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
-    # copy c does not depend on how many copies are asked for
-    np.testing.assert_array_equal(
-        a[:2], damage_profile(mesh, SETTINGS, DamageSettings(n_copies=2)))
 
 
 def test_working_mesh_decimates_to_about_the_target(mesh):

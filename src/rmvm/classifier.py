@@ -222,7 +222,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             with :meth:`damage_settings`; rows of NaN are skipped), for
             ``eigen_model="damage"``. When not given, profiles are computed for the
             items of ``X`` that are meshes; spectra have none (a warning says so, and
-            the model is then the clean mixture).
+            the model is then the pooled one).
         extra_X, extra_y : sequences, optional
             Eigenvalue-only training spectra and their labels (e.g. cut copies of the
             training meshes): more centres of their class's ``eigen_model="mixture"``; they

@@ -8,20 +8,23 @@ themselves: each training mesh gets a **damage profile**, the log-eigenvalue dis
 
     ``d_c = log lambda(copy_c) - log lambda(working mesh)``,  ``c = 1 .. n_copies``
 
-of ``n_copies`` damaged copies of it, and every displacement of a class is added to every
-clean training spectrum of that class as a further centre of its mixture
-(:func:`rmvm.stats.fit_damage_mixture`). Copies are made at a working resolution
-(:func:`working_mesh`, about :attr:`DamageSettings.n_vertices` vertices, by quadric
-decimation): the displacement is a difference of two spectra of the same resolution, so
-the discretisation bias of the coarse mesh cancels, at a fraction of the cost of
-full-resolution copies.
+of ``n_copies`` damaged copies of it. The class models move their means by every
+displacement of the training set (pooled over the classes,
+:func:`rmvm.stats.fit_damage_mixture`). The damage is applied to the mesh as given (noise
+amplitudes and welding radii are in its own edge lengths), then the copy is decimated to
+the working resolution (:func:`working_mesh`, about :attr:`DamageSettings.n_vertices`
+vertices for the whole mesh, by quadric decimation) and compared with the working mesh,
+the clean mesh decimated the same way: the displacement is a difference of two spectra of
+the same resolution, so the discretisation bias of the coarse mesh cancels, and the
+eigensolves cost a fraction of full-resolution ones.
 
-Copy ``c`` of a mesh is one transform of :attr:`DamageSettings.kinds`
-(:mod:`rmvm.transforms`) at a strength in ``1..5``, both drawn from
-``numpy.random.default_rng([seed, D, c])`` (``D`` the first 32 bits of the mesh digest),
-and made with transform seed ``seed + 1 + c``: a profile depends on the mesh and the
-settings only, so it is computed once per mesh and cached (:class:`rmvm.cache.SpectrumCache`,
-one small ``.npz`` per mesh and settings).
+The kinds (uniform over :attr:`DamageSettings.kinds`, :mod:`rmvm.transforms`) and the
+strengths (uniform in ``1..5``) of the copies are drawn by
+``numpy.random.default_rng([seed, D])`` (``D`` the first 32 bits of the mesh digest): all
+``n_copies`` kinds, then all strengths, so the draws depend on ``n_copies``. Copy ``c`` is
+made with transform seed ``seed + 1 + c``. A profile depends on the mesh and the settings
+only, so it is computed once per mesh and cached (:class:`rmvm.cache.SpectrumCache`, one
+small ``.npz`` per mesh and settings).
 """
 
 from __future__ import annotations
