@@ -75,7 +75,7 @@ def test_batch_uses_the_cache(tmp_path, mesh):
     how = DamageSettings(n_copies=2)
     first = damage_profiles([path, bad], SETTINGS, how, cache=cache)
     assert first[1] is None  # one bad file never loses the others
-    assert len(list((tmp_path / "cache").rglob("d*.npz"))) == 1
+    assert len(list((tmp_path / "cache").rglob("damage-*.npz"))) == 1
     again = damage_profiles([path], SETTINGS, how, cache=cache)
     np.testing.assert_array_equal(first[0], again[0])
     np.testing.assert_array_equal(first[0], damage_profile(load_mesh(path), SETTINGS, how))

@@ -16,6 +16,7 @@ from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
 from rmvm.cli import main as rmvm_main
+from rmvm.damage import PROFILE_PREFIX
 from rmvm.evaluation.protocol import evaluate
 from rmvm.parallel import DaskBackend
 
@@ -60,7 +61,9 @@ def test_evaluate_on_local_cluster_equals_serial(data_dir, tmp_path):
             assert a[key] == b[key]
     # the cluster wrote the same cache entries as the serial run
     names = lambda d: sorted(p.name for p in (tmp_path / d).rglob("*.npz"))  # noqa: E731
-    assert names("c1") == names("c2") and len(names("c1")) == 12
+    profiles = [n for n in names("c1") if n.startswith(PROFILE_PREFIX)]
+    assert names("c1") == names("c2") and len(names("c1")) == 12 + len(profiles)
+    assert len(profiles) == 12  # one damage profile per mesh (the default model)
 
 
 def test_out_of_fold_scores_bit_for_bit(data_dir, tmp_path):

@@ -49,13 +49,16 @@ from rmvm.parallel import Backend, using
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
 from rmvm.transforms import MAX_STRENGTH, apply_transform, parse_transform
 
-__all__ = ["DAMAGE_KINDS", "DamageSettings", "damage_profile", "damage_profiles",
+__all__ = ["DAMAGE_KINDS", "PROFILE_PREFIX", "DamageSettings", "damage_profile", "damage_profiles",
            "working_mesh"]
 
 logger = logging.getLogger(__name__)
 
 #: The damage the default profile draws from (names of :data:`rmvm.transforms.TRANSFORMS`).
 DAMAGE_KINDS: tuple[str, ...] = ("partiality", "holes", "noise", "topology")
+#: Cache entries of profiles are named ``PROFILE_PREFIX + <64 hex digits>.npz`` (spectra:
+#: the 64 digits alone).
+PROFILE_PREFIX = "damage-"
 #: Bump when a profile's computation changes output (part of every cache key).
 PROFILE_VERSION = 2  # 2: damage at full resolution, then decimated
 
@@ -175,7 +178,7 @@ def damage_profile(mesh: Mesh, settings: SpectrumSettings | None = None,
 def _profile_key(mesh: Mesh, settings: SpectrumSettings, damage: DamageSettings) -> str:
     record = {"spectrum": spectrum_key(mesh, settings), "damage": damage.as_dict(),
               "version": __version__, "profile_version": PROFILE_VERSION}
-    return "d" + hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[1:]
+    return PROFILE_PREFIX + hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 
 def damage_profiles(paths: Sequence[str | os.PathLike], settings: SpectrumSettings | None = None,
@@ -191,7 +194,7 @@ def damage_profiles(paths: Sequence[str | os.PathLike], settings: SpectrumSettin
     settings, damage : optional
         As :func:`damage_profile`.
     cache : SpectrumCache, optional
-        Profiles are stored next to the spectra (keys start with ``d``).
+        Profiles are stored next to the spectra (files ``damage-*.npz``).
     n_jobs : int
     progress : bool
         A progress bar on standard error (``"damage profiles"``).
