@@ -377,14 +377,31 @@ class DamageMixtureFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
+        clean, damaged = self.parts(eigenvalues)
+        return np.logaddexp(clean, damaged)
+
+    def parts(self, eigenvalues: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The two weighted terms of :meth:`logpdf`: ``log((1 - w) N(mu, cov))`` and
+        ``log(w mean_j N(mu + d_j, h^2 cov))`` (``-inf`` for a part of weight 0; the
+        damaged part is not evaluated then).
+
+        Parameters
+        ----------
+        eigenvalues : array_like, shape (p,) or (n_meshes, p)
+
+        Returns
+        -------
+        (float or numpy.ndarray, float or numpy.ndarray)
+            Each of shape (n_meshes,) for a 2-d input.
+        """
         clean = _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
         if not len(self.displacements) or self.weight == 0:
-            return clean
-        damaged = _kernel_logpdf(eigenvalues, self.mu[None, :] + self.displacements,
-                                 self.bandwidth**2 * self.cov)
+            return clean, np.full_like(clean, -np.inf)
+        damaged = np.log(self.weight) + _kernel_logpdf(
+            eigenvalues, self.mu[None, :] + self.displacements, self.bandwidth**2 * self.cov)
         if self.weight == 1:
-            return damaged
-        return np.logaddexp(np.log1p(-self.weight) + clean, np.log(self.weight) + damaged)
+            return np.full_like(damaged, -np.inf), damaged
+        return np.log1p(-self.weight) + clean, damaged
 
 
 def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray | None, *,
@@ -466,10 +483,8 @@ def damage_responsibility(fit: DamageMixtureFit, eigenvalues: np.ndarray) -> np.
     lam = np.atleast_2d(np.asarray(eigenvalues, dtype=np.float64))
     if fit.weight == 0 or not len(fit.displacements):
         return np.zeros(len(lam))
-    clean = np.log1p(-fit.weight) + _kernel_logpdf(lam, fit.mu[None, :], fit.cov) \
-        if fit.weight < 1 else np.full(len(lam), -np.inf)
-    total = fit.logpdf(lam)
-    return np.clip(1.0 - np.exp(clean - total), 0.0, 1.0)
+    clean, damaged = fit.parts(lam)
+    return np.clip(1.0 - np.exp(clean - np.logaddexp(clean, damaged)), 0.0, 1.0)
 
 
 def clean_mahalanobis2(fit: EigenFit, eigenvalues: np.ndarray) -> np.ndarray:
