@@ -11,7 +11,9 @@ whole to ``benchmarks/results/SECTION.md``, headed by the command, commit, date 
 - ``cross``: train on one FAUST triangulation, test on the other (SHREC'10 "triangulation");
 - ``transforms``: faust_5k test meshes transformed at strengths 1..5 (Tables 1-2 style);
 - ``presets``: the default and paper presets and the core implementation's statistics on
-  every collection, and the few-shot protocol (3 training meshes per class) on faust_5k.
+  every collection, and the few-shot protocol (3 training meshes per class) on faust_5k;
+- ``categories``: classes of different objects (``benchmarks/categories.py``), every method
+  and the paper's per-class log-normals, 10-fold and 3 training meshes per class.
 
     python benchmarks/accuracy.py [--repeats 3] [--sections core,collections,cross,...]
 
@@ -202,8 +204,50 @@ def section_presets(args: argparse.Namespace, cache: str, emit) -> None:
     emit("\nCells: mAP / accuracy (%), mean ± std over repeats (wall time).\n\n")
 
 
+def section_categories(args: argparse.Namespace, cache: str, emit) -> None:
+    from categories import build_manifest  # benchmarks/categories.py, beside this script
+
+    manifest = build_manifest(args.data, Path(cache) / "categories" / "labels.csv")
+    counts = np.unique(np.loadtxt(manifest, delimiter=",", skiprows=1, usecols=1, dtype=str),
+                       return_counts=True)
+    emit("## Categories: classes of different objects
+
+"
+         "The manifest of `benchmarks/categories.py` (paths into the data folder, nothing "
+         "copied): " + ", ".join(f"{c} {n}" for c, n in zip(*counts, strict=True))
+         + " meshes; each category is several objects (e.g. `people`: the ten FAUST "
+         "subjects and TOSCA's david, michael, victoria), at most 6 poses each (2 per FAUST "
+         "subject). In 10 folds every test mesh has other poses of its own object in the "
+         "training set; with 3 training meshes per class (10 seeded repeats) most test "
+         "meshes are objects the class model never saw, which is the category task.
+
+"
+         "| protocol | method | mAP | accuracy | NN | FT | mesh mAP |
+"
+         "|---|---|---|---|---|---|---|
+")
+    for protocol, extra in (("10-fold", {"repeats": args.repeats}),
+                            ("3 per class", {"train_per_class": 3, "repeats": 10})):
+        for label, methods, options in (
+                ("", "rmvm,rmvm-eigenvalues,shapedna,hks,wks", {}),
+                (" `--eigen-model lognormal`", "rmvm,rmvm-eigenvalues",
+                 {"eigen_model": "lognormal"})):
+            res, sec = run(args, cache, manifest, methods=methods, **options, **extra)
+            for row in res["results"]:
+                q = row["retrieval"]
+                emit(f"| {protocol} | {row['method']}{label} | "
+                     f"{pm(row['map'], row['map_std'])} | "
+                     f"{pm(row['accuracy'], row['accuracy_std'])} | "
+                     + " | ".join(f"{q[k]:.1f}" if k in q else "–"
+                                  for k in ("nn", "ft", "map")) + " |\n")
+            emit(f"| {protocol} | *(wall time {sec:.0f} s)* | | | | | |\n")
+    emit("\nmAP and accuracy: model-as-query, mean ± std over repeats; NN, FT, mesh mAP: "
+         "mesh-as-query (10-fold only: few-shot tests no training mesh).\n\n")
+
+
 SECTIONS = {"core": section_core, "collections": section_collections, "cross": section_cross,
-            "transforms": section_transforms, "presets": section_presets}
+            "transforms": section_transforms, "presets": section_presets,
+            "categories": section_categories}
 
 
 def main() -> None:

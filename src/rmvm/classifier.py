@@ -27,6 +27,7 @@ from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
 from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
+from rmvm.pooling import fit_rda_lognormal
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
 from rmvm.stats import (
     EIGEN_MODELS,
@@ -34,11 +35,10 @@ from rmvm.stats import (
     MixtureLogNormalFit,
     PooledLogNormalFit,
     clean_mahalanobis2,
+    damage_mixture,
     damage_responsibility,
-    fit_damage_mixture,
     fit_gamma,
     fit_mixture_lognormal,
-    fit_pooled_lognormal,
 )
 
 logger = logging.getLogger(__name__)
@@ -109,16 +109,25 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         ``"damage"`` (default): the pooled model below, in a mixture with itself moved
         by every damage displacement of the training meshes (holes, cuts, noise, glued
         parts: :mod:`rmvm.damage`) with a wider kernel
-        (:func:`rmvm.stats.fit_damage_mixture`), so that damaged meshes are still
+        (:func:`rmvm.stats.damage_mixture`), so that damaged meshes are still
         recognised, while clean ones score almost as under ``"pooled"``; ``"pooled"`` (the
         default before): class means with one covariance of the log-eigenvalues shared
         by all classes, shrunk towards its diagonal
-        (:func:`rmvm.stats.fit_pooled_lognormal`);
+        (:func:`rmvm.stats.fit_pooled_lognormal`), or between that and each class's own
+        (``pooling``);
         ``"lognormal"``: independent log-normals per class and index (the paper's);
         ``"mixture"``: the clean mixture, plus centres on the ``extra_X`` given to
         :meth:`fit` (:func:`rmvm.stats.fit_mixture_lognormal`).
     shrinkage : float, optional
         Shrinkage of the pooled covariance, in ``[0, 1]``; ``None``: Ledoit-Wolf.
+    pooling : float, optional
+        For ``eigen_model`` ``"damage"`` and ``"pooled"``: weight of the pooled covariance
+        against each class's own scatter, in ``(0, 1]`` (regularised discriminant analysis:
+        :func:`rmvm.pooling.fit_rda_lognormal`); ``1``: one covariance shared by all
+        classes; ``None`` (default): chosen on the training set by leave-one-out
+        (:func:`rmvm.pooling.choose_pooling`), which keeps ``1`` unless the classes
+        spread measurably differently (categories of different objects rather than one
+        object in many poses).
     gamma_model : {"pooled", "class"}
         ``"pooled"`` (default): one Gamma fitted to the squared distances of all classes'
         training meshes (each to its own centroid), shared by the classes; ``"class"``: a
@@ -172,6 +181,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         priors: str = "uniform",
         eigen_model: str = "damage",
         shrinkage: float | None = None,
+        pooling: float | None = None,
         gamma_model: str = "pooled",
         vector_weight: float = 0.5,
         damage_copies: int = 8,
@@ -196,6 +206,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.priors = priors
         self.eigen_model = eigen_model
         self.shrinkage = shrinkage
+        self.pooling = pooling
         self.gamma_model = gamma_model
         self.vector_weight = vector_weight
         self.damage_copies = damage_copies
@@ -264,20 +275,19 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
             fits: list[PooledLogNormalFit | MixtureLogNormalFit | DamageMixtureFit]
-            if self.eigen_model == "pooled":
-                fits = list(fit_pooled_lognormal(groups, shrinkage=self.shrinkage,
-                                                 min_sigma=self.min_sigma))
-            elif self.eigen_model == "damage":
-                fits = list(fit_damage_mixture(
-                    groups, displacements, bandwidth=float(self.damage_bandwidth),
-                    weight=float(self.damage_weight), shrinkage=self.shrinkage,
-                    min_sigma=self.min_sigma))
+            if self.eigen_model in ("pooled", "damage"):
+                clean = fit_rda_lognormal(groups, pooling=self.pooling,
+                                          shrinkage=self.shrinkage, min_sigma=self.min_sigma)
+                fits = list(clean) if self.eigen_model == "pooled" else list(damage_mixture(
+                    clean, displacements, bandwidth=float(self.damage_bandwidth),
+                    weight=float(self.damage_weight)))
             else:
                 fits = list(fit_mixture_lognormal(groups, extra, shrinkage=self.shrinkage,
                                                   min_sigma=self.min_sigma))
             self.models_ = [dataclasses.replace(m, eigen=f)
                             for m, f in zip(self.models_, fits, strict=True)]
-            logger.info("pooled eigenvalue covariance, shrinkage %.3f", fits[0].shrinkage)
+            logger.info("eigenvalue covariance: shrinkage %.3f, pooling weight %.3g",
+                        fits[0].shrinkage, getattr(fits[0], "pooling", 1.0))
         if self.gamma_model == "pooled" and self.terms != "eigenvalues":
             gamma = fit_gamma(np.concatenate([m.train_distances for m in self.models_]))
             self.models_ = [dataclasses.replace(m, gamma=gamma) for m in self.models_]
@@ -301,7 +311,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             Naming the first bad parameter: an unknown ``laplacian``, ``terms``, ``priors``,
             ``gamma_model``, ``eigen_model`` or ``matching``; ``n_eigs < 1``; a parameter
             the matching strategy refuses (``n_samples < 2``, ``n_refine < n_samples``,
-            ``refine_iter < 0``); ``shrinkage`` outside ``[0, 1]``; ``vector_weight``
+            ``refine_iter < 0``); ``shrinkage`` outside ``[0, 1]``, ``pooling`` outside
+            ``(0, 1]``; ``vector_weight``
             negative or not finite; ``damage_copies < 1``, ``damage_vertices`` neither 0
             nor at least 100, ``damage_bandwidth < 1``, ``damage_weight`` outside
             ``[0, 1]``.
@@ -322,6 +333,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.matcher()  # the strategy checks the parameters it declares
         if self.shrinkage is not None and not _in_unit_interval(self.shrinkage):
             raise ValueError(f"shrinkage must be in [0, 1], got {self.shrinkage!r}")
+        if self.pooling is not None and not (_in_unit_interval(self.pooling)
+                                             and self.pooling > 0):
+            raise ValueError(f"pooling must be in (0, 1], got {self.pooling!r}")
         if not _finite_non_negative(self.vector_weight):
             raise ValueError(f"vector_weight must be a finite number >= 0, "
                              f"got {self.vector_weight!r}")

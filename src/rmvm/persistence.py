@@ -75,6 +75,8 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
             **({"eigen_shrinkage": m.eigen.shrinkage}
                if isinstance(m.eigen, PooledLogNormalFit | MixtureLogNormalFit
                              | DamageMixtureFit) else {}),
+            **({"eigen_pooling": m.eigen.pooling}
+               if isinstance(m.eigen, PooledLogNormalFit | DamageMixtureFit) else {}),
             **({"damage_bandwidth": m.eigen.bandwidth, "damage_weight": m.eigen.weight}
                if isinstance(m.eigen, DamageMixtureFit) else {}),
         })
@@ -164,6 +166,7 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
         if np.linalg.eigvalsh(cov).min() <= 0:
             raise ValueError(f"class {i}: eigenvalue covariance is not positive definite")
         shrinkage = float(rec.get("eigen_shrinkage", 0.0))
+        pooling = float(rec.get("eigen_pooling", 1.0))
         if f"c{i}.centres" in arrays:
             centres = get("centres").astype(np.float64)
             if centres.ndim != 2 or centres.shape[1] != p or centres.shape[0] == 0 \
@@ -177,9 +180,9 @@ def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> Clas
             disp.setflags(write=False)
             eigen = DamageMixtureFit(mu.astype(np.float64), disp, cov,
                                      float(rec["damage_bandwidth"]),
-                                     float(rec["damage_weight"]), shrinkage)
+                                     float(rec["damage_weight"]), shrinkage, pooling)
         else:
-            eigen = PooledLogNormalFit(mu.astype(np.float64), cov, shrinkage)
+            eigen = PooledLogNormalFit(mu.astype(np.float64), cov, shrinkage, pooling)
     else:
         eigen = LogNormalFit(mu.astype(np.float64), sigma.astype(np.float64))
     shape, scale = float(rec["gamma_shape"]), float(rec["gamma_scale"])

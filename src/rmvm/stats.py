@@ -191,22 +191,27 @@ EIGEN_MODELS = ("lognormal", "pooled", "mixture", "damage")
 
 @dataclass(frozen=True)
 class PooledLogNormalFit:
-    """Multivariate log-normal eigenvalue model of one class with a covariance shared by
-    all classes (see :func:`fit_pooled_lognormal`).
+    """Multivariate log-normal eigenvalue model of one class, with a covariance shared by
+    all classes (see :func:`fit_pooled_lognormal`) or one between that and the class's own
+    (:func:`rmvm.pooling.fit_rda_lognormal`).
 
     Attributes
     ----------
     mu : numpy.ndarray, shape (p,)
         Class mean of ``log lambda``.
     cov : numpy.ndarray, shape (p, p)
-        Shared covariance of ``log lambda`` (symmetric positive definite).
+        Covariance of ``log lambda`` (symmetric positive definite).
     shrinkage : float
         Weight of the diagonal target in ``cov`` (0: the pooled sample covariance).
+    pooling : float
+        Weight of the pooled covariance in ``cov`` against the class's own scatter
+        (:func:`rmvm.pooling.fit_rda_lognormal`); 1: ``cov`` is the pooled covariance.
     """
 
     mu: np.ndarray
     cov: np.ndarray
     shrinkage: float
+    pooling: float = 1.0
 
     @property
     def sigma(self) -> np.ndarray:
@@ -345,13 +350,15 @@ class DamageMixtureFit:
     displacements : numpy.ndarray, shape (n_displacements, p)
         Damage displacements of ``log lambda`` (:mod:`rmvm.damage`), shared by the classes.
     cov : numpy.ndarray, shape (p, p)
-        Shared (pooled, shrunk) covariance of ``log lambda``.
+        Covariance of the clean part (pooled and shrunk, or per class: ``pooling``).
     bandwidth : float
         ``h``.
     weight : float
         ``w``, the prior weight of the damaged part.
     shrinkage : float
         Of ``cov``.
+    pooling : float
+        As :attr:`PooledLogNormalFit.pooling`.
     """
 
     mu: np.ndarray
@@ -360,6 +367,7 @@ class DamageMixtureFit:
     bandwidth: float
     weight: float
     shrinkage: float
+    pooling: float = 1.0
 
     @property
     def sigma(self) -> np.ndarray:
@@ -408,29 +416,54 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
                        bandwidth: float = 6.0, weight: float = 0.5,
                        shrinkage: float | None = None, min_sigma: float = 1e-2,
                        max_displacements: int = 4096) -> list[DamageMixtureFit]:
-    """Per class, the pooled log-normal and its damaged versions.
-
-    The clean part is :func:`fit_pooled_lognormal` on ``groups`` (class means, the pose
-    covariance pooled over the classes). Every displacement, pooled over the training
-    meshes of *all* classes (a cut or a hole moves a spectrum in much the same way
-    whichever mesh it lands on, and far more than the classes differ), moves every class
-    mean; those components get a kernel ``bandwidth`` times wider, since one mesh's
-    displacement only approximates another's. Measured against the alternatives in
-    ``experiments/RESULTS.md``, "Damaged meshes".
+    """Per class, the pooled log-normal and its damaged versions: :func:`damage_mixture`
+    of :func:`fit_pooled_lognormal` on ``groups`` (class means, the pose covariance pooled
+    over the classes).
 
     Parameters
     ----------
     groups : sequence of numpy.ndarray, each shape (n_c, p)
         Positive eigenvalues of each class's training meshes.
+    displacements, bandwidth, weight, max_displacements
+        As :func:`damage_mixture`.
+    shrinkage, min_sigma
+        As :func:`fit_pooled_lognormal`.
+
+    Returns
+    -------
+    list of DamageMixtureFit
+        One per group, in order, sharing ``cov`` and ``displacements``.
+    """
+    return damage_mixture(fit_pooled_lognormal(groups, shrinkage=shrinkage,
+                                               min_sigma=min_sigma),
+                          displacements, bandwidth=bandwidth, weight=weight,
+                          max_displacements=max_displacements)
+
+
+def damage_mixture(clean: Sequence[PooledLogNormalFit], displacements: np.ndarray | None, *,
+                   bandwidth: float = 6.0, weight: float = 0.5,
+                   max_displacements: int = 4096) -> list[DamageMixtureFit]:
+    """Each clean class model in a mixture with its damaged versions.
+
+    Every displacement, pooled over the training meshes of *all* classes (a cut or a hole
+    moves a spectrum in much the same way whichever mesh it lands on, and far more than
+    the classes differ), moves every class mean; those components get a kernel
+    ``bandwidth`` times wider than the class's covariance, since one mesh's displacement
+    only approximates another's. Measured against the alternatives in
+    ``experiments/RESULTS.md``, "Damaged meshes".
+
+    Parameters
+    ----------
+    clean : sequence of PooledLogNormalFit
+        The class models of clean meshes (:func:`fit_pooled_lognormal`, or
+        :func:`rmvm.pooling.fit_rda_lognormal` with a covariance per class).
     displacements : numpy.ndarray, shape (n, p), or None
         ``log lambda(damaged) - log lambda(clean)`` rows (finite); ``None`` or empty: the
-        model is :func:`fit_pooled_lognormal`'s.
+        models are the clean ones.
     bandwidth : float
         At least 1.
     weight : float in [0, 1]
         Prior weight of the damaged part (0: the clean model only).
-    shrinkage, min_sigma
-        As :func:`fit_pooled_lognormal`.
     max_displacements : int
         More displacements than this are subsampled (seeded, without replacement), which
         bounds the cost of a score on large collections.
@@ -438,14 +471,13 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
     Returns
     -------
     list of DamageMixtureFit
-        One per group, in order, sharing ``cov`` and ``displacements``.
+        One per clean model, in order, sharing ``displacements``.
     """
     if not np.isfinite(bandwidth) or bandwidth < 1:
         raise ValueError(f"bandwidth must be at least 1, got {bandwidth}")
     if not 0.0 <= weight <= 1.0:
         raise ValueError(f"weight must be in [0, 1], got {weight}")
-    pooled = fit_pooled_lognormal(groups, shrinkage=shrinkage, min_sigma=min_sigma)
-    p = pooled[0].mu.shape[0]
+    p = clean[0].mu.shape[0]
     d = np.zeros((0, p)) if displacements is None else np.array(displacements, np.float64)
     if d.ndim != 2 or d.shape[1] != p:
         raise ValueError(f"displacements must have shape (n, {p}), got {d.shape}")
@@ -457,8 +489,8 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
         d = d[keep]
     d.setflags(write=False)
     w = float(weight) if len(d) else 0.0
-    return [DamageMixtureFit(fit.mu, d, fit.cov, float(bandwidth), w, fit.shrinkage)
-            for fit in pooled]
+    return [DamageMixtureFit(fit.mu, d, fit.cov, float(bandwidth), w, fit.shrinkage,
+                             fit.pooling) for fit in clean]
 
 
 #: The eigenvalue model of one class: whichever fit ``eigen_model`` chose.

@@ -208,6 +208,10 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--shrinkage", type=float,
                    help="pooled covariance shrinkage in [0, 1] (--eigen-model pooled or "
                    "mixture; default: Ledoit-Wolf)")
+    g.add_argument("--pooling", type=float, metavar="A",
+                   help="weight in (0, 1] of the pooled covariance against each class's own "
+                   "(--eigen-model damage or pooled; 1: one covariance for all classes; "
+                   "default: chosen by leave-one-out on the training set)")
 
 
 #: Defaults of the protocol options (left ``None`` by the parser, so that an option given
@@ -282,6 +286,7 @@ def _classifier_params(args: argparse.Namespace) -> dict:
 _OPTION_OF_PARAM = {"n_eigs": "-p/--n-eigs", "n_samples": "--n-samples",
                     "n_refine": "--n-refine", "refine_iter": "--refine-iter",
                     "shrinkage": "--shrinkage", "vector_weight": "--vector-weight",
+                    "pooling": "--pooling",
                     "damage_copies": "--damage-copies"}
 _PARAM_WORD = re.compile(r"\b(" + "|".join(_OPTION_OF_PARAM) + r")\b")
 
@@ -341,6 +346,9 @@ def _check_model_combinations(args: argparse.Namespace) -> None:
     if args.shrinkage is not None and params["eigen_model"] == "lognormal":
         raise UsageError("--shrinkage applies to --eigen-model pooled or mixture, not "
                          "lognormal")
+    if args.pooling is not None and params["eigen_model"] not in ("damage", "pooled"):
+        raise UsageError(f"--pooling applies to --eigen-model damage or pooled, not "
+                         f"{params['eigen_model']}")
 
 
 def check_augment(args: argparse.Namespace) -> None:

@@ -1,0 +1,122 @@
+"""The category benchmark: classes of *different objects*, built from ../shared/data by path.
+
+Every collection of ``../shared/data`` has one object (or one body) per class, in several
+poses. This script writes a ``labels.csv`` manifest whose classes are categories instead:
+
+============  ===============================================================  ==========
+category      objects (source collection)                                      meshes
+============  ===============================================================  ==========
+``people``    the 10 FAUST subjects (faust_5k); david, michael, victoria        2 per FAUST
+              (tosca_5k)                                                       subject,
+                                                                               else K
+``felines``   cat (tosca_5k); cat, lion (Sumner)                               K each
+``horses``    horse (tosca_5k); horse (Sumner)                                 K each
+``canines``   dog, wolf (tosca_5k)                                             K each
+``centaur``   centaur (tosca_5k)                                               K
+``gorilla``   gorilla (tosca_hires, the only collection that has it)           K
+============  ===============================================================  ==========
+
+``K`` (``--per-object``, default 6) caps the poses of each object, so that no single object
+dominates its category; the poses kept are the first ``K`` of the source manifest. The
+manifest holds absolute paths into the data folder; nothing is copied (the collections'
+licences forbid it). Meshes are of different resolutions (about 4.3k to 25k vertices), as a
+user's category collection would be.
+
+    python benchmarks/categories.py [--data ../shared/data] [-o categories/labels.csv]
+
+prints the class sizes; ``rmvm evaluate categories/labels.csv`` then runs on it, and
+``python benchmarks/accuracy.py --sections categories`` writes ``results/categories.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from collections import Counter
+from pathlib import Path
+
+#: category -> (collection folder, source label, faust-style cap?) of each object.
+CATEGORIES: dict[str, list[tuple[str, str]]] = {
+    "people": [("faust_5k", f"{i:02d}") for i in range(10)]
+    + [("tosca_5k", "david"), ("tosca_5k", "michael"), ("tosca_5k", "victoria")],
+    "felines": [("tosca_5k", "cat"), ("sumner_deformation_transfer", "cat"),
+                ("sumner_deformation_transfer", "lion")],
+    "horses": [("tosca_5k", "horse"), ("sumner_deformation_transfer", "horse")],
+    "canines": [("tosca_5k", "dog"), ("tosca_5k", "wolf")],
+    "centaur": [("tosca_5k", "centaur")],
+    "gorilla": [("tosca_hires", "gorilla")],
+}
+#: Poses kept per FAUST subject (ten subjects would otherwise make ``people`` a third of
+#: the collection).
+FAUST_PER_SUBJECT = 2
+
+
+def category_rows(data: Path, per_object: int = 6,
+                  faust_per_subject: int = FAUST_PER_SUBJECT) -> list[tuple[str, str, str]]:
+    """``(absolute path, category, object)`` rows of the category collection.
+
+    Parameters
+    ----------
+    data : Path
+        The ``shared/data`` folder (each collection with its ``labels.csv``).
+    per_object, faust_per_subject : int
+        Poses kept per object (the first ones of the source manifest).
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the first source manifest that is missing.
+    ValueError
+        When an object has no mesh in its source manifest.
+    """
+    rows: list[tuple[str, str, str]] = []
+    manifests: dict[str, list[dict[str, str]]] = {}
+    for category, objects in CATEGORIES.items():
+        for folder, label in objects:
+            if folder not in manifests:
+                path = data / folder / "labels.csv"
+                if not path.is_file():
+                    raise FileNotFoundError(f"{path}: source manifest not found")
+                with path.open(newline="") as fh:
+                    manifests[folder] = list(csv.DictReader(fh))
+            cap = faust_per_subject if folder.startswith("faust") else per_object
+            members = [r for r in manifests[folder] if r["label"] == label][:cap]
+            if not members:
+                raise ValueError(f"{data / folder / 'labels.csv'}: no mesh labelled {label!r}")
+            rows += [(str((data / folder / r["path"]).resolve()), category,
+                      f"{folder}/{label}") for r in members]
+    return rows
+
+
+def write_manifest(rows: list[tuple[str, str, str]], out: Path) -> Path:
+    """Write ``path,label,object`` rows as a manifest; returns ``out``."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["path", "label", "object"])
+        writer.writerows(rows)
+    return out
+
+
+def build_manifest(data: Path, out: Path, per_object: int = 6) -> Path:
+    """:func:`category_rows` written to ``out`` (see :func:`write_manifest`)."""
+    return write_manifest(category_rows(data, per_object), out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path,
+                        default=Path(__file__).resolve().parents[2] / "shared" / "data")
+    parser.add_argument("-o", "--out", type=Path, default=Path("categories") / "labels.csv")
+    parser.add_argument("--per-object", type=int, default=6)
+    args = parser.parse_args()
+    rows = category_rows(args.data, args.per_object)
+    write_manifest(rows, args.out)
+    counts = Counter(label for _, label, _ in rows)
+    print(f"{args.out}: {len(rows)} meshes, {len(counts)} categories: "
+          + ", ".join(f"{k} {v}" for k, v in counts.items()))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
