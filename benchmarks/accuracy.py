@@ -210,22 +210,16 @@ def section_categories(args: argparse.Namespace, cache: str, emit) -> None:
     manifest = build_manifest(args.data, Path(cache) / "categories" / "labels.csv")
     counts = np.unique(np.loadtxt(manifest, delimiter=",", skiprows=1, usecols=1, dtype=str),
                        return_counts=True)
-    emit("## Categories: classes of different objects
-
-"
+    emit("## Categories: classes of different objects\n\n"
          "The manifest of `benchmarks/categories.py` (paths into the data folder, nothing "
          "copied): " + ", ".join(f"{c} {n}" for c, n in zip(*counts, strict=True))
          + " meshes; each category is several objects (e.g. `people`: the ten FAUST "
          "subjects and TOSCA's david, michael, victoria), at most 6 poses each (2 per FAUST "
          "subject). In 10 folds every test mesh has other poses of its own object in the "
          "training set; with 3 training meshes per class (10 seeded repeats) most test "
-         "meshes are objects the class model never saw, which is the category task.
-
-"
-         "| protocol | method | mAP | accuracy | NN | FT | mesh mAP |
-"
-         "|---|---|---|---|---|---|---|
-")
+         "meshes are objects the class model never saw, which is the category task.\n\n"
+         "| protocol | method | mAP | accuracy | NN | FT | mesh mAP |\n"
+         "|---|---|---|---|---|---|---|\n")
     for protocol, extra in (("10-fold", {"repeats": args.repeats}),
                             ("3 per class", {"train_per_class": 3, "repeats": 10})):
         for label, methods, options in (
@@ -234,7 +228,7 @@ def section_categories(args: argparse.Namespace, cache: str, emit) -> None:
                  {"eigen_model": "lognormal"})):
             res, sec = run(args, cache, manifest, methods=methods, **options, **extra)
             for row in res["results"]:
-                q = row["retrieval"]
+                q = row.get("retrieval") or {}
                 emit(f"| {protocol} | {row['method']}{label} | "
                      f"{pm(row['map'], row['map_std'])} | "
                      f"{pm(row['accuracy'], row['accuracy_std'])} | "
