@@ -18,14 +18,14 @@ from rmvm.classifier import RMVMClassifier
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation import evaluate
 from rmvm.mesh import Mesh, mesh_from_arrays
-from rmvm.mesh_io import load_mesh
+from rmvm.mesh_io import as_mesh, load_mesh
 from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum
 
 __all__ = [
     "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError", "RMVMClassifier",
     "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
-    "compute_spectra",
+    "as_mesh", "compute_spectra",
     "compute_spectrum", "evaluate", "load_dataset", "load_mesh", "load_model",
     "mesh_from_arrays", "save_model", "__version__",
 ]

@@ -19,21 +19,15 @@ import logging
 import os
 from pathlib import Path
 
-import numpy as np
 import platformdirs
 
-from rmvm._json import jsonable
-from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm._npzio import read_npz
 from rmvm._version import __version__
 from rmvm.laplacian import implementation_version
 from rmvm.mesh import Mesh
-from rmvm.spectrum import Spectrum, SpectrumSettings
+from rmvm.spectrum import Spectrum, SpectrumSettings, spectrum_from_record
 
 logger = logging.getLogger(__name__)
-
-_ARRAYS = ("eigenvalues", "eigenvectors", "mass", "order")
-#: What rmvm 0.1.0 before the rename called the farthest-point order in an entry.
-_LEGACY_NAMES = {"order": "sample"}
 
 #: Version of what :func:`rmvm.spectrum.compute_spectrum` does around the operator
 #: (normalisation, eigensolver and its acceptance checks, mass-orthonormalisation, sign
@@ -99,32 +93,12 @@ class SpectrumCache:
             return None
         try:
             arrays, meta = read_npz(path)
-            return _spectrum_from_record(arrays, meta)
+            return spectrum_from_record(arrays, meta)
         except (ValueError, KeyError, TypeError) as exc:
             logger.warning("cache entry %s is unreadable (%s); recomputing", path, exc)
             return None
 
     def put(self, key: str, spectrum: Spectrum) -> Path:
-        """Store a spectrum atomically; returns the entry's path."""
-        arrays = {name: getattr(spectrum, name) for name in _ARRAYS}
-        meta = {"settings": spectrum.settings, "faces_digest": spectrum.faces_digest,
-                "source": spectrum.source, "info": jsonable(spectrum.info),
-                "version": __version__}
-        return write_npz_atomic(self.path(key), arrays, meta)
+        """Store a spectrum atomically (:meth:`Spectrum.to_npz`); returns the entry's path."""
+        return spectrum.to_npz(self.path(key))
 
-
-def _spectrum_from_record(arrays: dict[str, np.ndarray], meta: dict) -> Spectrum:
-    arrays = {**{new: arrays[old] for new, old in _LEGACY_NAMES.items() if old in arrays},
-              **arrays}
-    missing = [name for name in _ARRAYS if name not in arrays]
-    if missing:
-        raise KeyError(f"missing arrays {missing}")
-    lam, phi = arrays["eigenvalues"], arrays["eigenvectors"]
-    if phi.ndim != 2 or lam.shape != (phi.shape[1],) or arrays["mass"].shape != (phi.shape[0],):
-        raise ValueError("inconsistent array shapes")
-    return Spectrum(
-        eigenvalues=lam.astype(np.float64), eigenvectors=phi.astype(np.float64),
-        mass=arrays["mass"].astype(np.float64), order=arrays["order"].astype(np.int64),
-        settings=meta["settings"], faces_digest=meta.get("faces_digest", ""),
-        source=meta.get("source"), info=meta.get("info", {}),
-    )

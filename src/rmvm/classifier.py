@@ -1,7 +1,9 @@
 """``RMVMClassifier``: the scikit-learn style estimator over spectra, and retrieval.
 
-The estimator works on :class:`rmvm.spectrum.Spectrum` objects. Meshes (``rmvm.mesh.Mesh``)
-are accepted too and turned into spectra with the estimator's own settings
+The estimator works on :class:`rmvm.spectrum.Spectrum` objects. Meshes (``rmvm.mesh.Mesh``,
+or a ``trimesh.Trimesh``, a ``meshio.Mesh`` or a ``(vertices, faces)`` pair, validated and
+repaired by :func:`rmvm.mesh_io.as_mesh`) are accepted too and turned into spectra with the
+estimator's own settings
 (:meth:`RMVMClassifier.spectrum_settings`: ``laplacian``, ``laplacian_params``, ``n_eigs``);
 for collections, compute spectra once (``rmvm.batch.compute_spectra(paths,
 clf.spectrum_settings(), cache=...)``) and pass those.
@@ -25,6 +27,7 @@ from threadpoolctl import threadpool_limits
 from rmvm.damage import DamageSettings, damage_profile
 from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
+from rmvm.mesh_io import MeshLike, as_mesh
 from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model
 from rmvm.parallel import Backend, chunks, using
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
@@ -206,8 +209,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.backend = backend
 
     # -- fitting -------------------------------------------------------------------------
-    def fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str], *,
-            extra_X: Sequence[Spectrum | Mesh] | None = None,
+    def fit(self, X: Sequence[Spectrum | MeshLike], y: Sequence[str], *,
+            extra_X: Sequence[Spectrum | MeshLike] | None = None,
             extra_y: Sequence[str] | None = None,
             damage: Sequence[np.ndarray | None] | None = None) -> RMVMClassifier:
         """Learn one model per class.
@@ -215,6 +218,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Parameters
         ----------
         X : sequence of Spectrum or Mesh, length n_meshes
+            Meshes may also be ``trimesh.Trimesh``, ``meshio.Mesh`` objects or
+            ``(vertices, faces)`` pairs (:func:`rmvm.mesh_io.as_mesh`), in every method.
         y : sequence of labels, length n_meshes
             Converted to ``str``.
         damage : sequence of numpy.ndarray (n_copies, >= p) or None, optional
@@ -241,6 +246,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             :meth:`spectrum_settings` (the first such spectrum is named).
         """
         self.check_params()
+        X = [_as_item(item, i) for i, item in enumerate(X)]  # each mesh validated once
         own = self.spectrum_settings()
         displacements = self._displacements(X, damage)
         spectra = self._spectra(X)
@@ -337,7 +343,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"damage_weight must be in [0, 1], got {self.damage_weight!r}")
 
     # -- inference -----------------------------------------------------------------------
-    def decision_function(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
+    def decision_function(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Per-class log-densities ``log p(M | S_c)`` (without priors).
 
         Returns
@@ -348,20 +354,20 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         spectra = self._spectra(X, check=True)
         return self._score(spectra, self.models_)
 
-    def predict_log_proba(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
+    def predict_log_proba(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Log posteriors ``log p(S_c | M)``, shape (n_meshes, n_classes)."""
         return log_posteriors(self.decision_function(X), self.log_prior_)
 
-    def predict_proba(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
+    def predict_proba(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Posteriors ``p(S_c | M)``; rows sum to 1. Shape (n_meshes, n_classes)."""
         return np.exp(self.predict_log_proba(X))
 
-    def predict(self, X: Sequence[Spectrum | Mesh]) -> np.ndarray:
+    def predict(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Class of largest posterior, shape (n_meshes,)."""
         joint = self.decision_function(X) + self.log_prior_
         return self.classes_[np.argmax(joint, axis=1)]
 
-    def confidence(self, X: Sequence[Spectrum | Mesh], *,
+    def confidence(self, X: Sequence[Spectrum | MeshLike], *,
                    scores: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """When not to trust a prediction: posterior, distance to the classes, damage.
 
@@ -407,7 +413,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                 "p_value": p_value, "damaged": damaged,
                 "low_confidence": (probability < LOW_PROBABILITY) | (p_value < FAR_P_VALUE)}
 
-    def rank(self, X: Sequence[Spectrum | Mesh], label: str) -> tuple[np.ndarray, np.ndarray]:
+    def rank(self, X: Sequence[Spectrum | MeshLike], label: str) -> tuple[np.ndarray, np.ndarray]:
         """Retrieval with a class model as the query.
 
         Parameters
@@ -463,7 +469,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """
         return DamageSettings(n_copies=self.damage_copies, n_vertices=self.damage_vertices)
 
-    def _displacements(self, X: Sequence[Spectrum | Mesh],
+    def _displacements(self, X: Sequence[Spectrum | MeshLike],
                        damage: Sequence[np.ndarray | None] | None) -> np.ndarray | None:
         """The finite damage displacements of the training set, ``(n, n_eigs)``."""
         if self.eigen_model != "damage":
@@ -494,7 +500,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             return None
         return np.concatenate(rows)
 
-    def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | Mesh] | None,
+    def _extra_eigenvalues(self, extra_X: Sequence[Spectrum | MeshLike] | None,
                            extra_y: Sequence[str] | None, settings_key: str
                            ) -> list[np.ndarray | None] | None:
         """Eigenvalues of the extra spectra per class (``None`` when there are none)."""
@@ -548,14 +554,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             return np.empty((0, len(models)))
         return np.concatenate(parts, axis=0)
 
-    def _spectra(self, X: Sequence[Spectrum | Mesh], check: bool = False) -> list[Spectrum]:
+    def _spectra(self, X: Sequence[Spectrum | MeshLike], check: bool = False) -> list[Spectrum]:
         out = []
         for i, item in enumerate(X):
+            item = _as_item(item, i)
             if isinstance(item, Mesh):
                 item = compute_spectrum(item, self.spectrum_settings())
-            if not isinstance(item, Spectrum):
-                raise TypeError(f"item {i} of X is a {type(item).__name__}, "
-                                "expected a Spectrum or a Mesh")
             item = first_eigenpairs(item, self.n_eigs, f"item {i}")
             if check and _settings_key(item) != _settings_key_of(self.spectrum_settings_):
                 raise ValueError(
@@ -564,6 +568,20 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                 )
             out.append(item)
         return out
+
+
+def _as_item(item: object, i: int) -> Spectrum | Mesh:
+    """A spectrum as it is; anything else as a mesh (:func:`rmvm.mesh_io.as_mesh`)."""
+    if isinstance(item, Spectrum):
+        return item
+    try:
+        return as_mesh(item)
+    except TypeError:
+        hint = " (X is a sequence of meshes: wrap a single mesh in a list)" \
+            if isinstance(item, np.ndarray) else ""
+        raise TypeError(f"item {i} of X is a {type(item).__name__}, expected a Spectrum or "
+                        "a Mesh (or a trimesh.Trimesh, a meshio.Mesh, a (vertices, faces) "
+                        f"pair; read files with rmvm.load_mesh){hint}") from None
 
 
 def _in_unit_interval(value: float) -> bool:

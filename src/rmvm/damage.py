@@ -44,7 +44,7 @@ from rmvm._npzio import read_npz, write_npz_atomic
 from rmvm._version import __version__
 from rmvm.cache import SpectrumCache, spectrum_key
 from rmvm.mesh import Mesh, mesh_from_arrays
-from rmvm.mesh_io import load_mesh
+from rmvm.mesh_io import MeshLike, as_mesh, load_mesh
 from rmvm.parallel import Backend, using
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
 from rmvm.transforms import MAX_STRENGTH, apply_transform, parse_transform
@@ -138,13 +138,14 @@ def _draws(mesh: Mesh, damage: DamageSettings) -> list[str]:
     return [f"{damage.kinds[k]}:{lv}" for k, lv in zip(kinds, levels, strict=True)]
 
 
-def damage_profile(mesh: Mesh, settings: SpectrumSettings | None = None,
+def damage_profile(mesh: MeshLike, settings: SpectrumSettings | None = None,
                    damage: DamageSettings | None = None) -> np.ndarray:
     """Log-eigenvalue displacements of damaged copies of ``mesh``.
 
     Parameters
     ----------
-    mesh : Mesh
+    mesh : Mesh, trimesh.Trimesh, meshio.Mesh or (vertices, faces)
+        Anything :func:`rmvm.mesh_io.as_mesh` accepts.
     settings : SpectrumSettings, optional
         Of the spectra (operator, ``p``, normalisation); default ``SpectrumSettings()``.
     damage : DamageSettings, optional
@@ -156,6 +157,7 @@ def damage_profile(mesh: Mesh, settings: SpectrumSettings | None = None,
         (positive eigenvalues, null eigenvalue excluded as in :class:`Spectrum`); a row of
         NaN where a copy could not be made or solved (logged).
     """
+    mesh = as_mesh(mesh)
     settings = settings or SpectrumSettings()
     damage = damage or DamageSettings()
     solve = settings.replace(sample_size=1)  # eigenvalues only: no farthest-point order

@@ -1,4 +1,5 @@
-"""Mesh files: format detection, header checks and reading (:func:`load_mesh`).
+"""Mesh files and other mesh objects: format detection, header checks, reading
+(:func:`load_mesh`), and meshes from the objects of other libraries (:func:`as_mesh`).
 
 :func:`load_mesh` reads a file with :func:`trimesh.load` (always ``process=False`` and
 ``maintain_order=True``, so no vertex is merged, split or reordered) and passes the arrays
@@ -41,11 +42,23 @@ STL
 Scenes (GLB, glTF, archives)
     All triangle geometries are put into one mesh with their scene-graph transforms applied,
     geometry after geometry.
+
+Objects of other libraries
+--------------------------
+:func:`as_mesh` turns a ``trimesh.Trimesh`` (or ``trimesh.Scene``), a ``meshio.Mesh`` or a
+``(vertices, faces)`` pair into a :class:`~rmvm.mesh.Mesh` through the same
+:func:`~rmvm.mesh.mesh_from_arrays` as files, so the validation and repairs are the same;
+the public entry points that take a mesh (:func:`rmvm.spectrum.compute_spectrum`,
+:class:`rmvm.classifier.RMVMClassifier`, :func:`rmvm.damage.damage_profile`) call it. Neither
+trimesh nor meshio is imported for this: an object is recognised by its class, looked up in
+the modules already imported (an object of a library can only exist once that library is).
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -57,11 +70,20 @@ from rmvm._text import plural
 from rmvm.mesh import ComponentsPolicy, Mesh, mesh_from_arrays
 
 __all__ = [
+    "MeshLike",
+    "as_mesh",
     "load_mesh",
     "mesh_file_format",
     "mesh_formats",
     "read_mesh_arrays",
 ]
+
+log = logging.getLogger(__name__)
+
+#: What :func:`as_mesh` accepts: a :class:`~rmvm.mesh.Mesh`, a ``trimesh.Trimesh`` or
+#: ``trimesh.Scene``, a ``meshio.Mesh``, or a ``(vertices, faces)`` pair of array-likes.
+#: (The annotation cannot name the optional libraries' classes, hence ``Any``.)
+MeshLike = Mesh | tuple[Any, Any] | Any
 
 # formats trimesh reads only as point clouds or 2D paths, never as triangle meshes
 _NON_MESH_FORMATS = frozenset({"xyz", "dxf", "svg", "dwg"})
@@ -513,3 +535,124 @@ def load_mesh(
         components=components,
         min_vertices=min_vertices,
     )
+
+
+# ----------------------------------------------------------------------------- other objects
+
+#: meshio cell types that are surface polygons (``polygon`` blocks hold polygons of one size).
+_MESHIO_SURFACE_CELLS = ("triangle", "quad", "polygon")
+
+
+def _instance_of(obj: object, module: str, name: str) -> bool:
+    """Whether ``obj`` is a ``module.name``, without importing ``module``."""
+    lib = sys.modules.get(module)
+    cls = getattr(lib, name, None) if lib is not None else None
+    return isinstance(cls, type) and isinstance(obj, cls)
+
+
+def _meshio_arrays(mesh: Any) -> tuple[np.ndarray, Any]:
+    """Points and surface cells of a ``meshio.Mesh`` (triangles, quads, polygons, in order)."""
+    blocks, ignored = [], []
+    for block in mesh.cells:
+        if block.type in _MESHIO_SURFACE_CELLS or block.type.startswith("polygon"):
+            blocks.append(np.asarray(block.data))
+        else:
+            ignored.append(block.type)
+    if not blocks:
+        raise MeshError(None, "the meshio.Mesh has no triangle, quad or polygon cells (cell "
+                        f"types: {', '.join(ignored) or 'none'}); rmvm needs a surface mesh")
+    if ignored:
+        log.warning("meshio.Mesh: ignored %s of types %s (not surface polygons)",
+                    plural(len(ignored), "cell block"), ", ".join(sorted(set(ignored))))
+    if len({b.shape[1] for b in blocks}) == 1:
+        return np.asarray(mesh.points), np.concatenate(blocks)
+    # polygons of several sizes: a ragged list, fan-triangulated by mesh_from_arrays
+    return np.asarray(mesh.points), [row for b in blocks for row in b]
+
+
+def _pair_arrays(obj: Any) -> tuple[Any, Any] | None:
+    """``obj`` as ``(vertices, faces)`` when it is a pair of array-likes, else None."""
+    if not isinstance(obj, (tuple, list)) or len(obj) != 2:
+        return None
+    if any(isinstance(part, (str, bytes, os.PathLike, Mesh)) for part in obj):
+        return None
+    return obj[0], obj[1]
+
+
+def as_mesh(
+    obj: MeshLike,
+    *,
+    source: str | None = None,
+    components: ComponentsPolicy = "largest",
+    min_vertices: int = 4,
+) -> Mesh:
+    """A validated :class:`~rmvm.mesh.Mesh` from a mesh object of rmvm or another library.
+
+    Parameters
+    ----------
+    obj : Mesh, trimesh.Trimesh, trimesh.Scene, meshio.Mesh or (vertices, faces)
+        A :class:`~rmvm.mesh.Mesh` is returned as it is (it was validated when built).
+        A ``trimesh.Trimesh`` gives its ``vertices`` and ``faces`` as they are (trimesh
+        may already have merged vertices when it loaded a file with its default
+        ``process=True``); a ``trimesh.Scene`` its triangle geometries with their
+        transforms, as for scene files. A ``meshio.Mesh`` gives its ``points`` and its
+        ``triangle``, ``quad`` and ``polygon`` cells (other cell types, e.g. ``line`` or
+        ``tetra``, are ignored with a warning). A pair ``(vertices, faces)``: array-likes
+        of shape ``(n, 3)`` and ``(m, k)``, ``k >= 3`` (or a ragged list of polygons).
+    source : str, optional
+        Name used in messages and stored on the mesh; default the file a ``trimesh``
+        object says it was loaded from (``source.file_path``, or ``metadata["file_path"]``
+        in older trimesh), else none.
+    components, min_vertices
+        As in :func:`~rmvm.mesh.mesh_from_arrays`; not used for a :class:`~rmvm.mesh.Mesh`.
+
+    Returns
+    -------
+    Mesh
+        After the validation and repairs of :func:`~rmvm.mesh.mesh_from_arrays`, exactly
+        as :func:`load_mesh` makes of a file holding the same arrays.
+
+    Raises
+    ------
+    TypeError
+        For any other object (a file path included: read files with :func:`load_mesh`);
+        the message names the type given.
+    MeshError
+        When the arrays fail the validation of :func:`~rmvm.mesh.mesh_from_arrays`, or a
+        ``meshio.Mesh`` has no surface cells.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from rmvm.mesh_io import as_mesh
+    >>> tetra = (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [9, 9, 9]]),
+    ...          np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    >>> as_mesh(tetra).n_vertices  # the unreferenced vertex [9, 9, 9] is removed
+    4
+    """
+    if isinstance(obj, Mesh):
+        return obj
+    arrays: tuple[Any, Any] | None
+    if _instance_of(obj, "trimesh", "Trimesh") or _instance_of(obj, "trimesh", "Scene"):
+        arrays = _trimesh_arrays(obj)
+        if source is None:  # trimesh >= 4.5 keeps it on .source, older ones in .metadata
+            path = getattr(getattr(obj, "source", None), "file_path", None) \
+                or getattr(obj, "metadata", {}).get("file_path")
+            source = str(path) if path else None
+        if len(arrays[1]) == 0:
+            raise MeshError(source, f"the {type(obj).__name__} holds no triangle faces")
+    elif _instance_of(obj, "meshio", "Mesh"):
+        arrays = _meshio_arrays(obj)
+    else:
+        arrays = _pair_arrays(obj)
+    if arrays is None:
+        what = type(obj).__module__ + "." + type(obj).__qualname__ \
+            if type(obj).__module__ != "builtins" else type(obj).__qualname__
+        hint = "; read a file with rmvm.load_mesh(path)" \
+            if isinstance(obj, (str, os.PathLike)) else ""
+        raise TypeError(
+            f"cannot make a mesh of a {what}: expected an rmvm.Mesh, a trimesh.Trimesh, a "
+            f"meshio.Mesh or a (vertices, faces) pair{hint}"
+        )
+    return mesh_from_arrays(arrays[0], arrays[1], source=source, components=components,
+                            min_vertices=min_vertices)

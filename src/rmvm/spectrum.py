@@ -30,6 +30,8 @@ Conventions
   (an eigenpair repeated). When no attempt is left, :class:`rmvm.SpectrumError` names the
   mesh and each attempt's reason; a second ~0 eigenvalue (a disconnected mesh) is refused
   the same way.
+- **Files.** :meth:`Spectrum.to_npz` writes a spectrum as a plain ``.npz`` (the layout of
+  the spectra cache entries); :meth:`Spectrum.from_npz` reads it back.
 - **Repeated eigenvalues** (symmetric shapes: multiplicity 3, 5, ... on a sphere). Inside
   a degenerate block the basis is whatever the solver returned (it spans the eigenspace;
   any orthonormal basis of it is as valid), and the sign rule fixes only the signs of
@@ -44,8 +46,10 @@ import dataclasses
 import functools
 import logging
 import operator
+import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, SupportsIndex, cast
 
 import numpy as np
@@ -55,8 +59,12 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from rmvm._errors import SpectrumError
+from rmvm._json import jsonable
+from rmvm._npzio import read_npz, write_npz_atomic
+from rmvm._version import __version__
 from rmvm.laplacian import OPERATORS, compute_laplacian
 from rmvm.mesh import Mesh
+from rmvm.mesh_io import MeshLike, as_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -72,6 +80,11 @@ SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
 #: the last fallback; CHOLMOD (via cholespy; scikit-sparse does not build here) is not
 #: used, being slower than the symmetric SuperLU on belkin.
 SHIFT_INVERT_MIN_VERTICES = 200
+
+#: The arrays of a spectrum file (:meth:`Spectrum.to_npz`), besides the ``__meta__`` record.
+NPZ_ARRAYS = ("eigenvalues", "eigenvectors", "mass", "order")
+#: What rmvm 0.1.0 before the rename called the farthest-point order in a file.
+_LEGACY_NPZ_NAMES = {"order": "sample"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,6 +145,114 @@ class Spectrum:
             self.eigenvalues[:p], self.eigenvectors[:, :p], self.mass, self.order,
             settings, self.faces_digest, self.source, dict(self.info),
         )
+
+    def to_npz(self, path: str | os.PathLike[str]) -> Path:
+        """Write the spectrum to a plain ``.npz`` file (atomically; no pickle).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Destination (parent folders are created); the name is kept as given.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+
+        Notes
+        -----
+        The file is an ordinary NumPy ``.npz`` archive, readable without rmvm by
+        ``numpy.load(path)`` (no ``allow_pickle`` needed). It holds five arrays:
+
+        ``eigenvalues`` : float64, shape (p,)
+            ``lambda_1 <= ... <= lambda_p``, all positive: the constant eigenpair
+            ``lambda_0 = 0`` is not stored. They solve ``S phi = lambda A phi`` with ``S``
+            positive semi-definite, so ``A^-1 S`` approximates ``-Delta`` (positive
+            sign convention: ``l (l + 1)`` on the unit sphere), on the mesh scaled to unit
+            area when ``settings["normalize"]`` is true.
+        ``eigenvectors`` : float64, shape (n_vertices, p)
+            Column ``k`` belongs to ``eigenvalues[k]``; row ``j`` is vertex ``j`` of the
+            mesh after the repairs of :func:`rmvm.mesh.mesh_from_arrays` (file order of
+            the vertices kept). Mass-orthonormal:
+            ``eigenvectors.T @ (mass[:, None] * eigenvectors) = I``; signs fixed by the
+            sign rule of the module docstring.
+        ``mass`` : float64, shape (n_vertices,)
+            The lumped vertex areas ``a_j`` (the diagonal of ``A``); they sum to 1 when
+            normalised.
+        ``order`` : int64, shape (n_order,)
+            Farthest-point order of the vertices (module docstring).
+        ``__meta__`` : uint8, shape (n_bytes,)
+            A UTF-8 JSON object, ``json.loads(f["__meta__"].tobytes())``: ``settings``
+            (:meth:`SpectrumSettings.as_dict`), ``faces_digest``, ``source``, ``info``
+            (solver diagnostics) and ``version`` (of rmvm that wrote it).
+        """
+        return write_npz_atomic(path, spectrum_arrays(self), spectrum_meta(self))
+
+    @classmethod
+    def from_npz(cls, path: str | os.PathLike[str]) -> Spectrum:
+        """Read a spectrum written by :meth:`to_npz` (or a spectra cache entry).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The ``.npz`` file.
+
+        Returns
+        -------
+        Spectrum
+            Equal, array for array, to the one written.
+
+        Raises
+        ------
+        FileNotFoundError
+            When the file does not exist.
+        ValueError
+            When it is not a spectrum file (not an ``.npz`` archive, damaged, arrays
+            missing or of inconsistent shapes, no metadata); the message names the file.
+        """
+        try:
+            arrays, meta = read_npz(path)
+            return spectrum_from_record(arrays, meta)
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: not an rmvm spectrum file ({exc})") from None
+
+
+def spectrum_arrays(spectrum: Spectrum) -> dict[str, np.ndarray]:
+    """The arrays of a spectrum file (:meth:`Spectrum.to_npz`), by name."""
+    return {name: getattr(spectrum, name) for name in NPZ_ARRAYS}
+
+
+def spectrum_meta(spectrum: Spectrum) -> dict:
+    """The JSON record of a spectrum file (:meth:`Spectrum.to_npz`)."""
+    return {"settings": spectrum.settings, "faces_digest": spectrum.faces_digest,
+            "source": spectrum.source, "info": jsonable(spectrum.info),
+            "version": __version__}
+
+
+def spectrum_from_record(arrays: Mapping[str, np.ndarray], meta: Mapping) -> Spectrum:
+    """The spectrum of the arrays and JSON record of a spectrum file.
+
+    Raises
+    ------
+    KeyError
+        An array or the ``settings`` record is missing.
+    ValueError
+        The arrays' shapes do not fit together.
+    """
+    arrays = {**{new: arrays[old] for new, old in _LEGACY_NPZ_NAMES.items() if old in arrays},
+              **arrays}
+    missing = [name for name in NPZ_ARRAYS if name not in arrays]
+    if missing:
+        raise KeyError(f"missing arrays {missing}")
+    lam, phi = arrays["eigenvalues"], arrays["eigenvectors"]
+    if phi.ndim != 2 or lam.shape != (phi.shape[1],) or arrays["mass"].shape != (phi.shape[0],):
+        raise ValueError("inconsistent array shapes")
+    return Spectrum(
+        eigenvalues=lam.astype(np.float64), eigenvectors=phi.astype(np.float64),
+        mass=arrays["mass"].astype(np.float64), order=arrays["order"].astype(np.int64),
+        settings=meta["settings"], faces_digest=meta.get("faces_digest", ""),
+        source=meta.get("source"), info=meta.get("info", {}),
+    )
 
 
 def first_eigenpairs(spectrum: Spectrum, n_eigs: int, where: str) -> Spectrum:
@@ -295,14 +416,15 @@ def resolve_settings(settings: SpectrumSettings | None, overrides: Mapping[str, 
 
 
 def compute_spectrum(
-    mesh: Mesh, settings: SpectrumSettings | None = None, **overrides: object
+    mesh: MeshLike, settings: SpectrumSettings | None = None, **overrides: object
 ) -> Spectrum:
     """Compute the spectrum of a mesh.
 
     Parameters
     ----------
-    mesh : Mesh
-        A validated mesh (see :func:`rmvm.mesh_io.load_mesh`).
+    mesh : Mesh, trimesh.Trimesh, meshio.Mesh or (vertices, faces)
+        A validated mesh (see :func:`rmvm.mesh_io.load_mesh`), or an object that
+        :func:`rmvm.mesh_io.as_mesh` validates and repairs into one.
     settings : SpectrumSettings, optional
         Operator, ``p``, operator parameters, normalisation, sample length; default
         ``SpectrumSettings()``.
@@ -320,9 +442,14 @@ def compute_spectrum(
     ------
     SpectrumError
         When the mesh is too small for ``n_eigs`` or no solver produced a valid spectrum.
+    MeshError
+        When ``mesh`` is not a :class:`Mesh` and its arrays fail the validation.
+    TypeError
+        When ``mesh`` is none of the accepted types.
     ValueError
         For invalid settings (:class:`SpectrumSettings`).
     """
+    mesh = as_mesh(mesh)
     settings = resolve_settings(settings, overrides)
     n_eigs = settings.n_eigs
     where = mesh.source or "<array>"
