@@ -139,7 +139,8 @@ def test_graph_sees_lazy_and_relative_imports(tmp_path: Path) -> None:
 
 def test_tests_mirror_the_package() -> None:
     """``tests/[SUB/]test_NAME[_ASPECT].py`` tests ``src/rmvm/[SUB/]NAME.py`` (or the
-    subpackage ``SUB`` itself when ``NAME == SUB``); ``tests/test_package.py`` the whole."""
+    subpackage ``SUB`` itself when ``NAME == SUB``); ``tests/test_package.py`` the whole,
+    ``tests/test_examples.py`` the scripts of ``examples/``."""
     tests = Path(__file__).resolve().parent
     orphans = []
     for path in sorted(tests.rglob("test_*.py")):
@@ -151,7 +152,7 @@ def test_tests_mirror_the_package() -> None:
         candidates |= {p.name for p in here.iterdir() if (p / "__init__.py").is_file()}
         if sub:
             candidates.add(sub[-1])
-        elif name == "package":
+        elif name in ("package", "examples"):
             continue
         if not here.is_dir() or not any(name == c or name.startswith(c + "_")
                                         for c in candidates):
