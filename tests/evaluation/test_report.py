@@ -329,12 +329,12 @@ def test_write_report_files_round_trip(tmp_path):
     md = md_path.read_text()
     assert md.startswith("# FAUST evaluation\n")
     assert "**folds**: 5" in md
-    assert ("| method | mAP ± std | accuracy ± std | NN | FT | ST | DCG | mesh-as-query mAP |"
-            in md)
+    assert ("| method | mAP ± std | accuracy ± std | ECE | NN | FT | ST | DCG | mesh-as-query "
+            "mAP |" in md)
     s0, s1 = summaries
-    assert (f"| rmvm | {s0.map:.1f} ± 1.2 | 83.5 ± 2.5 | 97.5 | 88.2 | 95.0 | 96.1 | 90.5 |"
+    assert (f"| rmvm | {s0.map:.1f} ± 1.2 | 83.5 ± 2.5 |  | 97.5 | 88.2 | 95.0 | 96.1 | 90.5 |"
             in md)
-    assert f"| shapedna | {s1.map:.1f} ± 1.2 | 83.5 ± 2.5 |  |  |  |  |  |" in md
+    assert f"| shapedna | {s1.map:.1f} ± 1.2 | 83.5 ± 2.5 |  |  |  |  |  |  |" in md
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert {"pr_curves.png", "per_class_ap.png", "confusion_rmvm.png", "confusion_shapedna.png",
             "densities.png", "correspondence.png", "correspondence_curves.png"} <= set(links)

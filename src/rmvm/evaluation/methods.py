@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from rmvm.classifier import RMVMClassifier, log_posteriors
+from rmvm.classifier import RMVMClassifier, log_posteriors, posteriors
 from rmvm.spectrum import Spectrum
 
 
@@ -44,6 +44,12 @@ class Method(ABC):
     @abstractmethod
     def decision_function(self, spectra: Sequence[Spectrum]) -> np.ndarray:
         """Per-class scores, shape (n_meshes, n_classes), higher is more likely."""
+
+    def probabilities(self, scores: np.ndarray) -> np.ndarray | None:
+        """Class posteriors, shape (n_meshes, n_classes), from :meth:`decision_function`
+        scores; ``None`` when the scores are not log-probabilities (distances): then no
+        calibration is measured."""
+        return None
 
     def descriptors(self, spectra: Sequence[Spectrum]) -> np.ndarray | None:
         """Global descriptors, shape (n_meshes, n_features), or ``None`` if the method has
@@ -113,6 +119,11 @@ class RMVMMethod(Method):
         self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels, **extra)
         self.classes_ = self.classifier_.classes_
         return self
+
+    def probabilities(self, scores: np.ndarray) -> np.ndarray:
+        """The classifier's posteriors: both kinds of scores are log-posteriors up to a
+        per-mesh constant."""
+        return posteriors(scores, np.zeros(scores.shape[1]))
 
     def decision_function(self, spectra: Sequence[Spectrum]) -> np.ndarray:
         scores = self.classifier_.decision_function(spectra)

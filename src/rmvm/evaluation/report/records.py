@@ -82,6 +82,10 @@ class MethodSummary:
         kept in ``results.json``).
     per_repeat : list of dict
         Optional per-repeat values, e.g. ``{"seed", "map", "accuracy"}``.
+    ece : float or None
+        Expected calibration error of the top-class posteriors, percent
+        (:func:`rmvm.evaluation.metrics.expected_calibration_error`); ``None`` for a method
+        without posteriors.
     """
 
     method: str
@@ -95,6 +99,7 @@ class MethodSummary:
     ap_per_class_std: np.ndarray
     retrieval: dict | None = None
     per_repeat: list[dict] = field(default_factory=list)
+    ece: float | None = None
 
     @classmethod
     def from_result(cls, result: Any, *, method: str | None = None,
@@ -128,6 +133,7 @@ class MethodSummary:
             ap_per_class_std=np.zeros_like(ap) if std is None else np.asarray(std, float),
             retrieval=None if retrieval is None else dict(retrieval),
             per_repeat=[dict(d) for d in getattr(result, "per_repeat", []) or []],
+            ece=getattr(result, "ece", None),
         )
 
     def to_dict(self) -> dict:
@@ -144,6 +150,7 @@ class MethodSummary:
             "ap_per_class_std": dict(zip(self.classes, std, strict=True)),
             "retrieval": self.retrieval,
             "per_repeat": self.per_repeat,
+            "ece": self.ece,
         })
 
 

@@ -90,12 +90,13 @@ def results_table(summaries: Sequence[MethodSummary]) -> str:
     str
         Header, separator and rows, newline-terminated.
     """
-    head = ["method", "mAP ± std", "accuracy ± std"] + [t for _, t in _RETRIEVAL_COLUMNS]
+    head = ["method", "mAP ± std", "accuracy ± std", "ECE"] + [t for _, t in _RETRIEVAL_COLUMNS]
     lines = ["| " + " | ".join(head) + " |",
              "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
     for s in summaries:
         r = s.retrieval or {}
-        cells = [_md_escape(s.method), _pm(s.map, s.map_std), _pm(s.accuracy, s.accuracy_std)]
+        cells = [_md_escape(s.method), _pm(s.map, s.map_std), _pm(s.accuracy, s.accuracy_std),
+                 "" if s.ece is None else f"{s.ece:.1f}"]
         cells += [_fmt(r.get(key)) for key, _ in _RETRIEVAL_COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -214,6 +215,8 @@ def summary_markdown(
     """
     md = [f"# {title}", "", "## Settings", "", _settings_md(settings), "## Results", "",
           "mAP and accuracy (percent): class model as query, mean ± std over repeats. "
+          "ECE (percent): expected calibration error of the top-class posterior, 10 "
+          "equal-width bins, every test mesh of every repeat (blank: no posteriors). "
           "NN, FT, ST, DCG and mesh-as-query mAP: each mesh as query"
           " (blank where not measured).", "", results_table(summaries)]
     if summaries:
