@@ -81,6 +81,18 @@ def test_fit_errors(synthetic_spectra):
         RMVMClassifier(terms="neither").fit(spectra, labels)
 
 
+def test_one_class_fit_is_refused(synthetic_spectra):
+    # A one-class model would give every mesh posterior 1: refused, before any matching.
+    spectra, labels = synthetic_spectra
+    one = [s for s, lab in zip(spectra, labels, strict=True) if lab == labels[0]]
+    with pytest.raises(ValueError, match="at least 2 classes, got 1 .*posterior is 1"):
+        RMVMClassifier(n_eigs=10).fit(one, [labels[0]] * len(one))
+    # the report's illustration still fits the model of one class alone
+    clf = RMVMClassifier(n_eigs=10, n_samples=100)._fit(
+        one, [labels[0]] * len(one), extra_X=None, extra_y=None, damage=None, min_classes=1)
+    assert list(clf.classes_) == [labels[0]] and len(clf.models_) == 1
+
+
 def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 4 != 3]

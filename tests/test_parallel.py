@@ -1,13 +1,26 @@
 """Execution backends: every backend gives the serial results bit for bit."""
 
 import copy
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from sklearn.base import clone
 
 from rmvm.classifier import RMVMClassifier
-from rmvm.parallel import ProcessBackend, SerialBackend, borrowed, chunks, make_backend
+from rmvm.parallel import (
+    ProcessBackend,
+    SerialBackend,
+    available_cores,
+    borrowed,
+    chunks,
+    make_backend,
+)
 
 
 def _square(x: int) -> int:
@@ -16,6 +29,53 @@ def _square(x: int) -> int:
 
 def _fails(x: int) -> int:
     raise RuntimeError(f"task {x} failed")
+
+
+def _hold(folder: str, i: int) -> int:
+    """Task: mark itself started, then hold a temporary file for a minute (removed on the
+    way out, as a cache write removes its temporary file)."""
+    tmp = Path(folder) / f"task-{i}.tmp"
+    tmp.write_text("partial")
+    try:
+        time.sleep(60.0)
+    finally:
+        tmp.unlink()
+    return i
+
+
+def test_available_cores():
+    n = available_cores()
+    assert 1 <= n <= (os.cpu_count() or 1)
+    if hasattr(os, "sched_getaffinity") and not hasattr(os, "process_cpu_count"):
+        assert n == len(os.sched_getaffinity(0))
+    assert make_backend(0).workers == n
+
+
+def test_ctrl_c_ends_the_workers_without_waiting_for_their_tasks(tmp_path):
+    # Each task would run a minute; Ctrl-C once both have started must end them (their
+    # finally blocks run: no temporary file is left) and leave a usable backend.
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("needs the main thread for SIGINT")
+    backend = ProcessBackend(2)
+
+    def interrupt() -> None:
+        while len(list(tmp_path.glob("*.tmp"))) < 2:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    # SIGINT raises KeyboardInterrupt even where it was ignored (pytest started as `... &`)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            backend.map(_hold, [(str(tmp_path), i) for i in range(4)])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert backend._pool is None
+    assert multiprocessing.active_children() == []  # ended and reaped
+    assert list(tmp_path.glob("*.tmp")) == []
+    with backend:
+        assert backend.map(_square, [(2,), (3,)]) == [4, 9]
 
 
 def test_chunks_cover_range_in_order():

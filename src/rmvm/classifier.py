@@ -236,10 +236,19 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Raises
         ------
         ValueError
-            For invalid parameters (:meth:`check_params`), or training spectra computed
-            with another operator, other operator parameters or another normalisation than
-            :meth:`spectrum_settings` (the first such spectrum is named).
+            For invalid parameters (:meth:`check_params`), training spectra computed with
+            another operator, other operator parameters or another normalisation than
+            :meth:`spectrum_settings` (the first such spectrum is named), or labels of
+            fewer than 2 classes (a one-class model gives every mesh posterior 1).
         """
+        return self._fit(X, y, extra_X=extra_X, extra_y=extra_y, damage=damage,
+                         min_classes=2)
+
+    def _fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str], *,
+             extra_X: Sequence[Spectrum | Mesh] | None, extra_y: Sequence[str] | None,
+             damage: Sequence[np.ndarray | None] | None, min_classes: int) -> RMVMClassifier:
+        """:meth:`fit`; ``min_classes=1`` lets the report fit the model of one class alone
+        (:func:`rmvm.evaluation.run_report.report_examples`), which is no classifier."""
         self.check_params()
         own = self.spectrum_settings()
         displacements = self._displacements(X, damage)
@@ -250,8 +259,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError(f"X has {len(spectra)} meshes but y has {len(labels)} labels")
         if len(spectra) == 0:
             raise ValueError("cannot fit on an empty collection")
+        classes = np.unique(labels)
+        if len(classes) < min_classes:
+            raise ValueError(f"fitting needs at least {min_classes} classes, got "
+                             f"{len(classes)} ({classes[0]!r}): with one class the posterior "
+                             "is 1 for every mesh")
         self.spectrum_settings_ = own.as_dict()  # every training spectrum's (checked above)
-        self.classes_ = np.unique(labels)
+        self.classes_ = classes
         extra = self._extra_eigenvalues(extra_X, extra_y, _settings_key_of(own.as_dict()))
         params = self._matcher_params()
         tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
@@ -260,6 +274,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         with self._backend() as backend:
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
+        for model in self.models_:  # here, not in the workers: seen on every backend
+            if not model.converged:
+                logger.warning("class %r: centroid did not converge in %d iterations",
+                               model.label, self.fit_iter)
         if self.eigen_model in ("pooled", "mixture", "damage"):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]
@@ -658,7 +676,7 @@ def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,
     with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
         return fit_class_model(members, label, make_matcher(**matcher_params),
                                correspondence=correspondence, max_iter=fit_iter,
-                               min_sigma=min_sigma, terms=terms)
+                               min_sigma=min_sigma, terms=terms, warn=False)
 
 
 def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,

@@ -124,6 +124,7 @@ def fit_class_model(
     tol: float = 1e-6,
     min_sigma: float = 1e-2,
     terms: str = "both",
+    warn: bool = True,
 ) -> ClassModel:
     """Learn one class from the spectra of its meshes.
 
@@ -146,6 +147,10 @@ def fit_class_model(
         Floor of the log-normal spreads (see :func:`rmvm.stats.fit_lognormal`).
     terms : {"both", "eigenvalues", "eigenvectors"}
         ``"eigenvalues"`` skips the centroid altogether (an ablation that needs no matching).
+    warn : bool
+        Log a warning when the centroid did not converge (``False``: an INFO message, and
+        the caller warns from :attr:`ClassModel.converged`, as
+        :class:`rmvm.classifier.RMVMClassifier` does in the process that called it).
 
     Returns
     -------
@@ -174,7 +179,8 @@ def fit_class_model(
         centroid, x, n_iter, converged = fit.centroid, fit.distances, fit.n_iter, fit.converged
         digest = ""
     if not converged:
-        logger.warning("class %r: centroid did not converge in %d iterations", label, max_iter)
+        logger.log(logging.WARNING if warn else logging.INFO,
+                   "class %r: centroid did not converge in %d iterations", label, max_iter)
     logger.info("class %r: %d meshes, centroid in %d iterations%s", label, len(spectra),
                 n_iter, " (vertex correspondence)" if shared else "")
     gamma = fit_gamma(x) if terms != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)

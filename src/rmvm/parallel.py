@@ -18,6 +18,11 @@ thread (matching is run under ``threadpool_limits(1)`` everywhere), so every bac
 bit-identical spectra, models and scores (tested). Tasks must be picklable top-level
 functions with picklable arguments.
 
+**Interrupts.** Ctrl-C (``KeyboardInterrupt`` in this process) during a map of local
+processes cancels the tasks that have not started and ends the workers at once (their
+current task is abandoned: the cache writes are atomic, so nothing half-written is left);
+the pool is started afresh by the next map.
+
 **Failures.** Tasks that may fail on bad input (a mesh) return the failure as a value, so
 it is reported per item and never retried; an exception raised by a task is a bug and is
 re-raised here. On Dask, a task whose worker dies is rescheduled on another worker by the
@@ -29,18 +34,32 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from typing import Any
 
-from tqdm.auto import tqdm
-
 from rmvm._imports import import_optional
+from rmvm._progress import bars_by_default, progress_bar
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Backend", "DaskBackend", "ProcessBackend", "SerialBackend", "borrowed", "chunks",
-           "make_backend", "using"]
+__all__ = ["Backend", "DaskBackend", "ProcessBackend", "SerialBackend", "available_cores",
+           "borrowed", "chunks", "make_backend", "using"]
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (at least 1).
+
+    :func:`os.process_cpu_count` (Python 3.13), else the CPU affinity mask
+    (:func:`os.sched_getaffinity`, where the platform has it), else :func:`os.cpu_count`.
+    """
+    counter = getattr(os, "process_cpu_count", None)
+    if counter is not None:
+        return max(1, int(counter() or 1))
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
 
 
 class Backend:
@@ -59,7 +78,7 @@ class Backend:
         return 1
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple], *, desc: str = "tasks",
-            progress: bool = False, unit: str = "task") -> list[Any]:
+            progress: bool | None = None, unit: str = "task") -> list[Any]:
         """``[fn(*args) for args in tasks]``, possibly in parallel, in task order.
 
         Parameters
@@ -70,8 +89,9 @@ class Backend:
             Positional arguments of each call.
         desc, unit : str
             Progress bar labels.
-        progress : bool
-            Show a progress bar on standard error.
+        progress : bool, optional
+            Show a progress bar on standard error (:func:`rmvm._progress.progress_bar`);
+            ``None``: as :func:`rmvm._progress.progress_bars` set it (off by default).
 
         Returns
         -------
@@ -79,8 +99,7 @@ class Backend:
             One result per task, in the order of ``tasks``.
         """
         results: list[Any] = [None] * len(tasks)
-        with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress,
-                  leave=False) as bar:
+        with _bar(tasks, desc, unit, progress) as bar:
             for i, args in enumerate(tasks):
                 results[i] = fn(*args)
                 bar.update()
@@ -88,6 +107,11 @@ class Backend:
 
     def close(self) -> None:
         """Release pools or cluster connections this backend started (idempotent)."""
+
+    def abort(self) -> None:
+        """Like :meth:`close`, but without waiting for tasks still running (after Ctrl-C):
+        local worker processes are ended at once. The default is :meth:`close`."""
+        self.close()
 
     def describe(self) -> str:
         """One line for logs and reports."""
@@ -117,24 +141,29 @@ class _ExecutorBackend(Backend):
         raise NotImplementedError
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple], *, desc: str = "tasks",
-            progress: bool = False, unit: str = "task") -> list[Any]:
+            progress: bool | None = None, unit: str = "task") -> list[Any]:
         if len(tasks) <= 1:
             return Backend.map(self, fn, tasks, desc=desc, progress=progress, unit=unit)
         executor = self._executor()
         results: list[Any] = [None] * len(tasks)
-        futures: dict[Future, int] = {executor.submit(fn, *args): i
-                                      for i, args in enumerate(tasks)}
+        futures: dict[Future, int] = {}
         try:
-            with tqdm(total=len(tasks), desc=desc, unit=unit, disable=not progress,
-                      leave=False) as bar:
+            for i, args in enumerate(tasks):
+                futures[self._submit(executor, fn, args)] = i
+            with _bar(tasks, desc, unit, progress) as bar:
                 for fut in as_completed(futures):
                     results[futures[fut]] = fut.result()
                     bar.update()
-        except BaseException:
+        except BaseException as exc:
             for fut in futures:
                 fut.cancel()
+            if not isinstance(exc, Exception):  # Ctrl-C, SystemExit: do not wait for them
+                self.abort()
             raise
         return results
+
+    def _submit(self, executor: Executor, fn: Callable[..., Any], args: tuple) -> Future:
+        return executor.submit(fn, *args)
 
 
 class ProcessBackend(_ExecutorBackend):
@@ -163,12 +192,38 @@ class ProcessBackend(_ExecutorBackend):
 
     def _executor(self) -> Executor:
         if self._pool is None:
-            # Workers ignore Ctrl-C (a terminal sends it to the whole process group): the
-            # parent raises KeyboardInterrupt, cancels what has not started, and the
-            # workers finish their current task instead of dying mid-write.
-            self._pool = ProcessPoolExecutor(max_workers=self.n_jobs, initializer=signal.signal,
-                                             initargs=(signal.SIGINT, signal.SIG_IGN))
+            # Workers ignore Ctrl-C (a terminal sends it to the whole process group, and a
+            # worker's KeyboardInterrupt would break the pool with tracebacks): the parent
+            # raises KeyboardInterrupt and ends them itself (:meth:`_abort`).
+            self._pool = ProcessPoolExecutor(max_workers=self.n_jobs,
+                                             initializer=_worker_init)
         return self._pool
+
+    def _submit(self, executor: Executor, fn: Callable[..., Any], args: tuple) -> Future:
+        return executor.submit(_in_worker, fn, args)
+
+    def abort(self) -> None:
+        """End the workers now (SIGTERM, then SIGKILL after :data:`_GRACE` seconds).
+
+        A worker that is running a task unwinds it (``finally`` blocks run: a cache write
+        removes its temporary file) and exits; an idle one exits at once. The next map
+        starts a new pool.
+        """
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # The pool's own processes (a private attribute; no public way to end them).
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()
+        deadline = time.monotonic() + _GRACE
+        for proc in procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -263,7 +318,7 @@ class _Borrowed(Backend):
         return self.inner.workers
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple], *, desc: str = "tasks",
-            progress: bool = False, unit: str = "task") -> list[Any]:
+            progress: bool | None = None, unit: str = "task") -> list[Any]:
         return self.inner.map(fn, tasks, desc=desc, progress=progress, unit=unit)
 
     def describe(self) -> str:
@@ -289,7 +344,7 @@ def make_backend(n_jobs: int = 1, *, scheduler: str | None = None,
     ----------
     n_jobs : int
         Local processes when no Dask option is given (``1``: serial; ``0`` or negative:
-        one per CPU core).
+        one per core available, :func:`available_cores`).
     scheduler : str, optional
         Dask scheduler address.
     dask_local : int, optional
@@ -305,8 +360,47 @@ def make_backend(n_jobs: int = 1, *, scheduler: str | None = None,
         return DaskBackend(client, scheduler=scheduler, local_workers=dask_local)
     n_jobs = int(n_jobs)
     if n_jobs <= 0:
-        n_jobs = os.cpu_count() or 1
+        n_jobs = available_cores()
     return SerialBackend() if n_jobs == 1 else ProcessBackend(n_jobs)
+
+
+def _bar(tasks: Sequence[tuple], desc: str, unit: str, progress: bool | None) -> Any:
+    enabled = bars_by_default() if progress is None else bool(progress)
+    return progress_bar(total=len(tasks), desc=desc, unit=unit, enabled=enabled)
+
+
+#: Seconds a worker has to unwind its task after SIGTERM before it is killed.
+_GRACE = 0.5
+
+
+class _Terminated(BaseException):
+    """Raised in a worker's task by SIGTERM (from :meth:`ProcessBackend._abort`)."""
+
+
+_IN_TASK = False
+
+
+def _worker_init() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    if _IN_TASK:
+        raise _Terminated  # unwind the task (its finally blocks), then exit in _in_worker
+    os._exit(128 + signal.SIGTERM)
+
+
+def _in_worker(fn: Callable[..., Any], args: tuple) -> Any:
+    """Task wrapper of :class:`ProcessBackend`: ``fn(*args)``, ended cleanly by SIGTERM."""
+    global _IN_TASK
+    _IN_TASK = True
+    try:
+        return fn(*args)
+    except _Terminated:
+        os._exit(128 + signal.SIGTERM)
+    finally:
+        _IN_TASK = False
 
 
 def chunks(n: int, n_chunks: int) -> list[range]:

@@ -3,6 +3,7 @@ import json
 import pytest
 
 from rmvm.cli import EXIT_ERROR, EXIT_PARTIAL, EXIT_USAGE, main
+from rmvm.parallel import available_cores
 
 
 def _run(capsys, *argv):
@@ -106,7 +107,9 @@ def test_spectrum_and_info(capsys, synthetic_manifest, tmp_path):
     assert len(rows) == 2 and len(rows[0]["eigenvalues"]) == 6
     assert (tmp_path / "ev.npz").is_file()
     code, out, _ = _run(capsys, "info", "--json")
-    assert code == 0 and json.loads(out)["defaults"]["laplacian"] == "cotangent"
+    info = json.loads(out)
+    assert code == 0 and info["defaults"]["laplacian"] == "cotangent"
+    assert info["jobs"] == available_cores()  # the default of --jobs
 
 
 def test_demo_runs_end_to_end(capsys, tmp_path):
@@ -136,7 +139,11 @@ def test_evaluate_methods_transforms_and_report(capsys, synthetic_manifest, tmp_
     assert "rmvm [noise:2]" in summary and (report / "results.json").is_file()
     row = next(line for line in summary.splitlines() if line.startswith("| hks |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert len(cells) == 8 and all(cells), row  # mesh-as-query columns filled in
+    # mesh-as-query columns filled in; ECE blank (hks has no posteriors)
+    assert len(cells) == 9 and cells[3] == "" and all(cells[:3] + cells[4:]), row
+    rmvm_row = next(line for line in summary.splitlines() if line.startswith("| rmvm |"))
+    ece = float(rmvm_row.strip("|").split("|")[3])
+    assert ece == pytest.approx(rows["clean", "rmvm"]["ece"], abs=0.05)
     for png in ("pr_curves.png", "densities.png", "correspondence.png", "per_class_ap.png"):
         assert (report / png).stat().st_size > 1000
     code, _, err = _run(capsys, "evaluate", str(synthetic_manifest), "--methods", "nope")

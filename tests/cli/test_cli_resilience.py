@@ -48,6 +48,9 @@ def _lower_priority() -> None:
     # test still gets to send its signal before the child has finished every mesh (seen:
     # under a load of ~6 on 2 cores the child finished all 12 first).
     os.nice(10)
+    # A shell starts background jobs (``pytest &``) with SIGINT ignored, which a child
+    # inherits: restore the default, or the Ctrl-C test's signal is never seen.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _start(paths, cache: Path, env, *extra: str, **kwargs) -> subprocess.Popen:

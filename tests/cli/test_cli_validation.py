@@ -21,6 +21,7 @@ import pytest
 from rmvm.cli import EXIT_ERROR, EXIT_USAGE, _check, _evaluate, _models, _spectrum, main
 from rmvm.cli._common import DEFAULT_FOLDS
 from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS
+from rmvm.parallel import available_cores
 
 D = "no-such-dataset/labels.csv"  # datasets, meshes and models that do not exist
 A, B = "no-such-train.csv", "no-such-test.csv"
@@ -188,7 +189,8 @@ def test_bad_option_is_one_line_exit_2_before_any_file(capsys, reached, argv, op
 #: (argv, attributes the command must see): values that must be accepted.
 GOOD = [
     (["spectrum", M, "--jobs", "0"], {"jobs": 0}),  # 0: one per core
-    (["spectrum", M], {"jobs": 1}),
+    (["spectrum", M], {"jobs": available_cores()}),  # default: the cores available
+    (["spectrum", M, "--jobs", "1"], {"jobs": 1}),
     (["spectrum", M, "--laplacian", "belkin-geodesic", "--t", "0.01", "--rho", "2",
       "--kernel-distance", "chord"], {"t": 0.01}),
     (["check", M, "-p", "1"], {"n_eigs": 1}),
@@ -302,7 +304,8 @@ def test_failed_meshes_are_reported_in_plain_words(capsys, tmp_path):
     garbage.write_bytes(bytes(np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8)))
     tiny = tmp_path / "tiny.off"
     tiny.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
-    code, _, err = _run(capsys, ["spectrum", str(garbage), str(tiny), "--no-cache"])
+    code, _, err = _run(capsys, ["spectrum", str(garbage), str(tiny), "--no-cache",
+                                 "--no-progress"])
     assert code == EXIT_ERROR
     lines = err.splitlines()
     assert len(lines) == 4, err

@@ -87,3 +87,36 @@ def test_cross_collection_split(synthetic_spectra):
     with pytest.raises(ValueError, match="not in the training"):
         evaluate_split(spectra[:4], labels[:4], spectra[4:8], labels[4:8],
                        {"full": make_method("rmvm", n_eigs=10)})
+
+
+def test_calibration_of_the_posteriors_and_warnings_name_the_fold(synthetic_spectra, caplog):
+    import logging
+
+    from rmvm.evaluation.metrics import reliability_diagram
+    from rmvm.evaluation.protocol import compare
+    from rmvm.evaluation.registry import make_method
+
+    spectra, labels = synthetic_spectra
+    # fit_iter=1: the centroids cannot converge, so every fold's fit warns
+    methods = {"rmvm": make_method("rmvm", n_eigs=10, n_samples=100, fit_iter=1),
+               "shapedna": make_method("shapedna", n_eigs=10)}
+    with caplog.at_level(logging.WARNING, logger="rmvm"):
+        res = compare(spectra, labels, methods, n_folds=4, seed=1)
+    # the ECE is that of the out-of-fold posteriors (each mesh tested once)
+    oof = res["rmvm"].oof_scores[0]
+    post = np.exp(oof)
+    np.testing.assert_allclose(post.sum(axis=1), 1.0)
+    classes = res["rmvm"].classes
+    right = np.asarray(classes)[np.argmax(oof, axis=1)] == np.asarray(labels)
+    expected = reliability_diagram(post.max(axis=1), right)
+    got = res["rmvm"].reliability
+    assert got is not None and got.counts.sum() == len(labels)
+    assert got.ece == pytest.approx(expected.ece, abs=1e-12)
+    assert res["rmvm"].ece == pytest.approx(100.0 * expected.ece)
+    assert res["rmvm"].to_dict()["ece"] == res["rmvm"].ece
+    assert res["shapedna"].reliability is None and res["shapedna"].to_dict()["ece"] is None
+    messages = [r.getMessage() for r in caplog.records if "did not converge" in r.getMessage()]
+    assert messages and all(m.startswith("rmvm, fold ") for m in messages)
+    assert {m.split(":")[0] for m in messages} == {f"rmvm, fold {f} of 4" for f in (1, 2, 3, 4)}
+    logging.getLogger("rmvm.classifier").warning("after")  # the prefix is gone
+    assert caplog.records[-1].getMessage() == "after"

@@ -16,8 +16,13 @@ Exit codes
 3  finished, but some meshes failed (each named on standard error; the others' results are
    printed). ``--strict`` turns any failed mesh into exit code 1 with no results.
 130  interrupted (Ctrl-C, SIGINT): the one line ``rmvm: interrupted`` on standard error, no
-   results. Cache entries already written are complete (atomic writes) and are reused by
-   the next run; with ``--jobs N`` the meshes being solved are finished first.
+   results, within about a second at any stage: with ``--jobs N`` the tasks not started
+   are cancelled and the workers ended (:meth:`rmvm.parallel.Backend.abort`). Cache
+   entries already written are complete (atomic writes) and are reused by the next run;
+   an interrupted write leaves nothing behind.
+
+Progress bars go to standard error unless ``--no-progress``, with ``--json`` too (standard
+output then holds the JSON document only); see :mod:`rmvm._progress`.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import threading
 from collections.abc import Callable, Sequence
 
 from rmvm._errors import RMVMError
+from rmvm._progress import progress_bars
 from rmvm._version import __version__
 from rmvm.cli import _check, _evaluate, _info, _models, _spectrum
 from rmvm.cli._common import (
@@ -42,6 +48,7 @@ from rmvm.cli._common import (
     UsageError,
     close_backend,
     configure_logging,
+    show_progress,
     validate_args,
 )
 
@@ -63,9 +70,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     configure_logging(args.verbose - args.quiet)
     previous = _interrupt_this_process_only()
+    interrupted = False
     try:
         validate_args(args)  # every option, before any file is read
-        return int(args.func(args) or EXIT_OK)
+        with progress_bars(show_progress(args)):
+            return int(args.func(args) or EXIT_OK)
     except UsageError as exc:
         sys.stderr.write(f"rmvm {args.command}: error: {exc}\n")
         return EXIT_USAGE
@@ -73,12 +82,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"rmvm: error: {exc}\n")
         return EXIT_ERROR
     except KeyboardInterrupt:
+        interrupted = True
+        close_backend(args, abort=True)
         sys.stderr.write("rmvm: interrupted\n")
         return EXIT_INTERRUPTED
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
-        close_backend(args)
+        close_backend(args, abort=interrupted)
 
 
 def _interrupt_this_process_only() -> Callable | int | None:
@@ -87,7 +98,8 @@ def _interrupt_this_process_only() -> Callable | int | None:
     A terminal's Ctrl-C reaches the whole process group, so the ``--jobs`` workers (forked
     with this handler) get it too. A worker killed mid-task breaks the process pool: the
     workers print tracebacks and the exit can hang. With this handler a worker ignores the
-    signal and finishes its mesh, while this process raises ``KeyboardInterrupt`` as usual.
+    signal (the pool's workers also ignore it themselves), while this process raises
+    ``KeyboardInterrupt`` and ends the workers (:meth:`rmvm.parallel.Backend.abort`).
     ``None`` (nothing changed) off the main thread, or when SIGINT was not the default.
     """
     if threading.current_thread() is not threading.main_thread():

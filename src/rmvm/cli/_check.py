@@ -27,8 +27,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from tqdm.auto import tqdm
-
+from rmvm._progress import progress_bar
 from rmvm.cli._common import (
     EXIT_OK,
     EXIT_PARTIAL,
@@ -143,15 +142,14 @@ def _line(report: MeshReport, path: Path) -> str:
 def cmd_check(args: argparse.Namespace) -> int:
     paths, labels = resolve_inputs(args.inputs)
     reports = []
-    bar = tqdm(paths, desc="check", unit="mesh", disable=not show_progress(args), leave=False)
-    try:
-        for path in bar:
+    with progress_bar(total=len(paths), desc="check", unit="mesh",
+                      enabled=show_progress(args)) as bar:
+        for path in paths:
             report = diagnose(path, n_eigs=args.n_eigs, spectrum=not args.no_spectrum)
             reports.append(report)
             if not args.json:
                 out(_line(report, path))
-    finally:
-        bar.close()
+            bar.update()
     failures = [{"path": str(p), "reason": _reason(r)}
                 for p, r in zip(paths, reports, strict=True) if not r.usable]
     for f in failures:

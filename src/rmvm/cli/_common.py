@@ -35,7 +35,7 @@ from rmvm.evaluation.testsets import compute_batch, failure_rows  # noqa: F401 (
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS, matcher_params
 from rmvm.model import TERMS
-from rmvm.parallel import Backend, make_backend
+from rmvm.parallel import Backend, available_cores, make_backend
 from rmvm.presets import PRESETS, preset_params
 from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.stats import EIGEN_MODELS
@@ -135,7 +135,8 @@ def execution_args(p: argparse.ArgumentParser) -> None:
     where = g.add_mutually_exclusive_group()
     where.add_argument("--jobs", type=non_negative_int, default=None, metavar="N",
                        help="local worker processes for spectra, class fitting and scoring "
-                       "(default 1: this process; 0: one per core)")
+                       f"(default {available_cores()}: one per core available; 1: this "
+                       "process only; 0: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="run on a dask.distributed cluster, e.g. tcp://host:8786 "
                        "(pip install 'rmvm[distributed]')")
@@ -153,17 +154,22 @@ def backend_of(args: argparse.Namespace) -> Backend:
             raise UsageError("give --scheduler or --dask-local, not both")
         if args.dask_local is not None and args.dask_local < 1:
             raise UsageError("--dask-local needs at least 1 worker")
-        backend = make_backend(1 if args.jobs is None else args.jobs, scheduler=args.scheduler,
+        jobs = available_cores() if args.jobs is None else args.jobs
+        backend = make_backend(jobs, scheduler=args.scheduler,
                                dask_local=args.dask_local)
         args._backend = backend
     return backend
 
 
-def close_backend(args: argparse.Namespace) -> None:
-    """Release the pool or cluster :func:`backend_of` started, if any."""
+def close_backend(args: argparse.Namespace, abort: bool = False) -> None:
+    """Release the pool or cluster :func:`backend_of` started, if any; ``abort``: without
+    waiting for tasks still running (:meth:`rmvm.parallel.Backend.abort`)."""
     backend = getattr(args, "_backend", None)
     if backend is not None:
-        backend.close()
+        if abort:
+            backend.abort()
+        else:
+            backend.close()
         args._backend = None
 
 
@@ -316,7 +322,7 @@ def validate_args(args: argparse.Namespace) -> None:
         _check_model_combinations(args)
     apply_preset(args)
     if "jobs" in options and args.jobs is None:
-        args.jobs = 1
+        args.jobs = available_cores()
     try:
         if "preset" in options:
             RMVMClassifier(**_classifier_params(args)).check_params()
@@ -421,7 +427,10 @@ def exit_code_for(batch: BatchResult) -> int:
 
 
 def show_progress(args: argparse.Namespace) -> bool:
-    return not args.no_progress and not args.json and sys.stderr.isatty()
+    """Progress bars on standard error unless ``--no-progress``, whatever the output format
+    (``--json`` writes only stdout) and whether or not standard error is a terminal
+    (:func:`rmvm._progress.progress_bar` writes whole lines to a file or pipe)."""
+    return not getattr(args, "no_progress", True)
 
 
 def out(text: str) -> None:

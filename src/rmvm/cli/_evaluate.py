@@ -160,7 +160,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         path = write_run_report(run, args.report, classifier=classifier_from_args(args),
                                 correspondence_pairs=args.correspondence_pairs,
                                 protocol={"folds": args.folds, "repeats": args.repeats,
-                                          "seed": args.seed})  # None for cross-collection
+                                          "seed": args.seed},  # None for cross-collection
+                                progress=show_progress(args))
         if not args.json:
             out(f"report written to {path}\n")
     return max(exit_code_for(b) for b in run.batches)
@@ -289,14 +290,15 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
     out(f"protocol: {scheme} x {first['n_repeats']} repeat(s), seed {first['seed']}; "
         f"laplacian {args.laplacian}, p = {args.n_eigs}, matching {args.matching}{points}\n")
     header = (f"{'method':<18} {'test set':<13} {'mAP':>13} {'accuracy':>13}   mesh-as-query:"
-              f" {'NN':>5} {'FT':>5} {'ST':>5} {'DCG':>5} {'mAP':>5}\n")
+              f" {'NN':>5} {'FT':>5} {'ST':>5} {'DCG':>5} {'mAP':>5}   {'ECE':>5}\n")
     out(header)
     for r in rows:
         q = r["retrieval"]
         qtxt = " ".join(f"{q[k]:5.1f}" if k in q else "    -" for k in
                         ("nn", "ft", "st", "dcg", "map"))
+        ece = "    -" if r.get("ece") is None else f"{r['ece']:5.1f}"
         out(f"{r['method']:<18} {r['test_set']:<13} {r['map']:6.2f} ± {r['map_std']:4.2f} "
-            f"{r['accuracy']:6.2f} ± {r['accuracy_std']:4.2f}   {'':14} {qtxt}\n")
+            f"{r['accuracy']:6.2f} ± {r['accuracy_std']:4.2f}   {'':14} {qtxt}   {ece}\n")
     out(f"confusion of {first['method']} ({first['test_set']}):\n")
     out(confusion_table(first["classes"], np.asarray(first["confusion"])))
     fit_s = sum(r["fit_seconds"] for r in rows if r["test_set"] == CLEAN)

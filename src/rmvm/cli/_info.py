@@ -13,6 +13,7 @@ from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.cli._common import EXIT_OK, out, out_json, output_args
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
+from rmvm.parallel import available_cores
 from rmvm.presets import PRESETS
 
 
@@ -36,6 +37,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         "defaults": {k: v for k, v in RMVMClassifier().get_params().items()
                      if k not in EXECUTION_PARAMS},
         "presets": PRESETS,
+        "jobs": available_cores(),  # the default of --jobs: the cores this process may use
     }
     if args.json:
         out_json(info)

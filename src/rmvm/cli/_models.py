@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TypedDict
 
@@ -80,11 +81,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_fit(args: argparse.Namespace) -> int:
     dataset = load_dataset(args.dataset)
+    _two_classes(args.dataset, dataset.labels)  # before any spectrum is computed
     batch = load_spectra(args, dataset.paths, settings_from_args(args))
     ok = batch.ok
     labels = [dataset.labels[i] for i in ok]
     if len(set(labels)) < 1:
         raise CommandError(f"{args.dataset}: no mesh could be used")
+    _two_classes(args.dataset, labels, " usable")
     spectra = [s for i in ok if (s := batch.spectra[i]) is not None]  # all of them
     copies = augment_copies(args, dataset, ok) if args.augment_copies > 0 else None
     extra = augmented_fit_params(copies, spectra, labels)
@@ -114,6 +117,14 @@ def cmd_fit(args: argparse.Namespace) -> int:
         out(f"model of {len(clf.classes_)} classes written to {args.output} "
                f"({seconds:.1f} s)\n")
     return exit_code_for(batch)
+
+
+def _two_classes(dataset: str, labels: Sequence[str], which: str = "") -> None:
+    """Refuse a dataset whose (usable) meshes are all of one class."""
+    classes = sorted(set(labels))
+    if len(classes) == 1:
+        raise CommandError(f"{dataset}: all{which} meshes are of class {classes[0]!r}; a model "
+                           "needs at least 2 classes (with one, every mesh gets posterior 1)")
 
 
 def cmd_predict(args: argparse.Namespace) -> int:

@@ -44,7 +44,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -721,6 +721,7 @@ def evaluate_correspondence(
     dense_points: int | None = DENSE_POINTS,
     spectra: Sequence[Spectrum] | None = None,
     upsample: int | None = None,
+    on_pair: Callable[[PairCorrespondence], None] | None = None,
 ) -> CorrespondenceResult:
     """Run a matcher on same-class pairs of a dataset and measure its maps.
 
@@ -764,6 +765,8 @@ def evaluate_correspondence(
         ``n_eigs`` and its dense map is refined with all ``K`` (ZoomOut,
         :func:`rmvm.matching.upsample_map`); implies ``dense``; the strategy is named
         ``"<name>+zoomout<K>"``.
+    on_pair : callable, optional
+        Called with each pair's result as soon as it is measured (e.g. a progress bar).
 
     Returns
     -------
@@ -821,6 +824,8 @@ def evaluate_correspondence(
                     matcher.name, dataset[qi].path.name, dataset[ti].path.name,
                     curve_auc(r.curve, radii), r.n_evaluated, r.mean_error, r.flip_fraction,
                     r.seconds)
+        if on_pair is not None:
+            on_pair(r)
     name = (f"{matcher.name}+zoomout{upsample}" if upsample is not None
             else f"{matcher.name}+dense" if dense else matcher.name)
     params = {**matcher.params(), "dense": dense}

@@ -25,16 +25,17 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TypedDict
 
 import numpy as np
-from tqdm.auto import tqdm
 
+from rmvm._progress import progress_bar, progress_bars
 from rmvm.classifier import RMVMClassifier
 from rmvm.evaluation.methods import Method, RMVMMethod
-from rmvm.evaluation.metrics import average_precision
+from rmvm.evaluation.metrics import Reliability, average_precision, reliability_diagram
 from rmvm.spectrum import Spectrum
 
 logger = logging.getLogger(__name__)
@@ -93,6 +94,10 @@ class EvaluationResult:
     oof_scores : numpy.ndarray, shape (n_repeats, n_meshes, n_classes)
         Out-of-fold scores (NaN for a mesh never tested: with k-fold that cannot happen; in
         the few-shot protocol it is every training mesh of that repeat).
+    reliability : Reliability or None
+        Calibration of the top-class posteriors of every test mesh of every repeat
+        (:func:`rmvm.evaluation.metrics.reliability_diagram`; fractions in ``[0, 1]``);
+        ``None`` for a method without posteriors (:meth:`Method.probabilities`).
     """
 
     map: float
@@ -113,6 +118,14 @@ class EvaluationResult:
     ap_per_class_std: np.ndarray | None = None
     queries: list[QueryOutcome] = field(default_factory=list)
     oof_scores: np.ndarray | None = None
+    reliability: Reliability | None = None
+
+    @property
+    def ece(self) -> float | None:
+        """Expected calibration error in percent (``None`` without posteriors)."""
+        if self.reliability is None or np.isnan(self.reliability.ece):
+            return None
+        return 100.0 * self.reliability.ece
 
     def to_dict(self) -> dict:
         """JSON-serialisable form (plain numbers and lists; no per-query arrays)."""
@@ -127,6 +140,9 @@ class EvaluationResult:
             "per_repeat": self.per_repeat, "n_folds": self.n_folds,
             "n_repeats": self.n_repeats, "seed": self.seed, "n_queries": self.n_queries,
             "fit_seconds": self.fit_seconds, "score_seconds": self.score_seconds,
+            "ece": self.ece,
+            "reliability": None if self.reliability is None else {
+                k: v for k, v in self.reliability.to_dict().items() if k != "ece"},
         }
 
 
@@ -306,26 +322,55 @@ def compare_test_sets(
                        "none of their meshes", len(small), n_folds, ", ".join(small[:5]))
     accs = {(t, m): _Accumulator(m, classes, n_repeats, len(y))
             for t in test_sets for m in methods}
-    bar = tqdm(total=max(n_folds, 1) * n_repeats * len(methods), desc="folds", unit="fold",
-               disable=not progress, leave=False)
-    for r in range(n_repeats):
-        rng = np.random.default_rng(seed + r)
-        splits = (kfold_splits(labels, n_folds, rng) if train_per_class is None
-                  else [few_shot_split(labels, train_per_class, rng)])
-        for train, test in splits:
-            for m, template in methods.items():
-                if test.size:
-                    t0 = time.perf_counter()
-                    fitted = template.clone().fit([spectra[i] for i in train], y[train])
-                    fit_s = time.perf_counter() - t0
-                    for t, tested in test_sets.items():
-                        accs[t, m].fit_s += fit_s
-                        accs[t, m].score(r, fitted, tested, y, test)
-                bar.update()
-        for acc in accs.values():
-            acc.end_repeat(r, seed + r)
-    bar.close()
+    bar = progress_bar(total=max(n_folds, 1) * n_repeats * len(methods), desc="folds",
+                       unit="fold", enabled=progress)
+    with bar, progress_bars(False):  # one bar: not the fits' and scorings' of every fold
+        for r in range(n_repeats):
+            rng = np.random.default_rng(seed + r)
+            splits = (kfold_splits(labels, n_folds, rng) if train_per_class is None
+                      else [few_shot_split(labels, train_per_class, rng)])
+            for f, (train, test) in enumerate(splits):
+                where = (f"repeat {r + 1}, " if n_repeats > 1 else "") + (
+                    f"fold {f + 1} of {n_folds}" if train_per_class is None else "few-shot")
+                for m, template in methods.items():
+                    if test.size:
+                        t0 = time.perf_counter()
+                        with _logged_as(f"{m}, {where}"):
+                            fitted = template.clone().fit([spectra[i] for i in train],
+                                                          y[train])
+                        fit_s = time.perf_counter() - t0
+                        for t, tested in test_sets.items():
+                            accs[t, m].fit_s += fit_s
+                            accs[t, m].score(r, fitted, tested, y, test)
+                    bar.update()
+            for acc in accs.values():
+                acc.end_repeat(r, seed + r)
     return {t: {m: accs[t, m].result(n_folds, seed) for m in methods} for t in test_sets}
+
+
+class _Prefix(logging.Filter):
+    """Puts ``"<where>: "`` before the messages of a logger."""
+
+    def __init__(self, where: str) -> None:
+        super().__init__()
+        self.where = where
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        record.msg = f"{self.where}: {record.msg}"
+        return True
+
+
+@contextmanager
+def _logged_as(where: str) -> Iterator[None]:
+    """Within the block, the classifier's warnings (a centroid that did not converge...)
+    say which method and fold they are about."""
+    target = logging.getLogger("rmvm.classifier")
+    prefix = _Prefix(where)
+    target.addFilter(prefix)
+    try:
+        yield
+    finally:
+        target.removeFilter(prefix)
 
 
 def evaluate_split(
@@ -376,6 +421,8 @@ class _Accumulator:
         self.per_repeat: list[RepeatRecord] = []
         self.correct = self.tested = 0
         self.fit_s = self.score_s = 0.0
+        self.top: list[np.ndarray] = []  # top-class posteriors, methods that have them
+        self.right: list[np.ndarray] = []
 
     def score(self, r: int, method: Method, tested: Sequence[Spectrum | None],
               labels: np.ndarray, test: np.ndarray) -> None:
@@ -400,6 +447,10 @@ class _Accumulator:
                 self.ap[r][self.index[str(c)]].append(ap)
                 self.queries.append(QueryOutcome(r, str(c), scores[:, j].copy(), positives))
         predicted = np.asarray(method.classes_)[np.argmax(scores, axis=1)]
+        probs = method.probabilities(scores)
+        if probs is not None:
+            self.top.append(probs.max(axis=1))
+            self.right.append(predicted == truth)
         for t, p in zip(truth, predicted, strict=True):
             self.confusion[self.index[t], self.index[str(p)]] += 1
         self.correct += int(np.sum(predicted == truth))
@@ -430,4 +481,7 @@ class _Accumulator:
             seed=seed, n_queries=n_queries, fit_seconds=self.fit_s,
             score_seconds=self.score_s, method=self.name, ap_per_class_std=ap_std,
             queries=self.queries, oof_scores=self.oof,
+            reliability=reliability_diagram(np.concatenate(self.top),
+                                            np.concatenate(self.right))
+            if self.top else None,
         )

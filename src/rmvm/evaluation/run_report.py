@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from rmvm._progress import progress_bar
 from rmvm.classifier import RMVMClassifier
 from rmvm.datasets import Dataset
 from rmvm.evaluation.run import CLEAN, EvaluationRun
@@ -35,7 +37,8 @@ CORRESPONDENCE_PAIRS = 5
 def write_run_report(run: EvaluationRun, directory: str | Path, *,
                      classifier: RMVMClassifier,
                      correspondence_pairs: int = CORRESPONDENCE_PAIRS,
-                     protocol: Mapping[str, object] | None = None) -> Path:
+                     protocol: Mapping[str, object] | None = None,
+                     progress: bool = False) -> Path:
     """Write ``results.json``, ``summary.md`` and the figures of a run.
 
     Parameters
@@ -50,18 +53,31 @@ def write_run_report(run: EvaluationRun, directory: str | Path, *,
         all have a ground-truth file.
     protocol : mapping, optional
         ``folds``, ``repeats`` and ``seed`` shown in the report (default: the run's).
+    progress : bool
+        A progress bar on standard error (``"report"``): one step per correspondence pair
+        and matching run, one for the illustrations, one for the files and figures.
 
     Returns
     -------
     Path
         What :func:`rmvm.evaluation.report.write_report` returns.
     """
-    from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
-
     shown_protocol = {"folds": run.folds, "repeats": run.repeats, "seed": run.seed,
                       **(protocol or {})}
+    steps = 2 + (_curve_steps(run.dataset, classifier, correspondence_pairs, run.seed or 0)
+                 if run.dataset is not None else 0)
+    with progress_bar(total=steps, desc="report", unit="step", enabled=progress) as bar:
+        return _write(run, directory, classifier, correspondence_pairs, shown_protocol, bar)
+
+
+def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier,
+           correspondence_pairs: int, shown_protocol: Mapping[str, object], bar: Any) -> Path:
+    """:func:`write_run_report`, advancing ``bar``."""
+    from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
+
     curves = (correspondence_curves(run.dataset, run.spectra, classifier,
-                                    n_pairs=correspondence_pairs, seed=run.seed or 0)
+                                    n_pairs=correspondence_pairs, seed=run.seed or 0,
+                                    on_pair=lambda _: bar.update())
               if run.dataset is not None else None)
     summaries, records = [], []
     for t, by_method in run.results.items():
@@ -72,14 +88,27 @@ def write_run_report(run: EvaluationRun, directory: str | Path, *,
             if t == CLEAN:
                 records.extend(QueryRecord.from_outcomes(shown, res.queries))
     density, corr = report_examples(run.spectra, run.labels, run.paths, classifier)
+    bar.update()
     settings = {"dataset": run.name, "laplacian": classifier.laplacian,
                 "n_eigs": classifier.n_eigs, "matching": classifier.matching,
                 "n_samples": classifier.n_samples, "folds": shown_protocol["folds"],
                 "repeats": shown_protocol["repeats"], "seed": shown_protocol["seed"],
                 "methods": run.methods, "transforms": [t for t in run.results if t != CLEAN]}
-    return write_report(directory, summaries, records, title=f"rmvm evaluation: {run.name}",
+    path = write_report(directory, summaries, records, title=f"rmvm evaluation: {run.name}",
                         settings=settings, density=density, correspondence=corr,
                         correspondence_curves=curves)
+    bar.update()
+    return path
+
+
+def _curve_steps(dataset: Dataset, classifier: RMVMClassifier, n_pairs: int, seed: int) -> int:
+    """Pair measurements :func:`correspondence_curves` will make (for the progress bar)."""
+    from rmvm.evaluation.correspondence import has_ground_truth, same_class_pairs
+
+    if n_pairs <= 0 or not has_ground_truth(dataset.paths):
+        return 0
+    runs = 1 if _copy(classifier).matcher().full_resolution else 2
+    return runs * len(same_class_pairs([item.label for item in dataset], n_pairs, seed))
 
 
 def _copy(classifier: RMVMClassifier) -> RMVMClassifier:
@@ -88,7 +117,8 @@ def _copy(classifier: RMVMClassifier) -> RMVMClassifier:
 
 def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
                           classifier: RMVMClassifier, *, n_pairs: int = CORRESPONDENCE_PAIRS,
-                          seed: int = 0) -> list | None:
+                          seed: int = 0,
+                          on_pair: Callable[[Any], None] | None = None) -> list | None:
     """The report's correspondence curves, when every mesh has a ground-truth file.
 
     The classifier's matching strategy on ``n_pairs`` seeded same-class pairs: its own
@@ -96,6 +126,8 @@ def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
     vertices (:data:`rmvm.evaluation.correspondence.DENSE_POINTS`); the ``exact``
     strategy's own pairs are already at full resolution (and take minutes per pair), so it
     gets no second run. ``None`` when ``n_pairs <= 0`` or a mesh has no ground truth.
+    ``on_pair`` is called after each pair of each run (see
+    :func:`rmvm.evaluation.correspondence.evaluate_correspondence`).
     """
     from rmvm.evaluation.correspondence import evaluate_correspondence, has_ground_truth
 
@@ -107,7 +139,8 @@ def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
     t0 = time.perf_counter()
     curves = [evaluate_correspondence(dataset, matcher, n_pairs=n_pairs, seed=seed,
                                       n_eigs=clf.n_eigs, spectra=spectra,
-                                      references=("random",), dense=dense)
+                                      references=("random",), dense=dense,
+                                      on_pair=on_pair)
               for dense in ((False,) if matcher.full_resolution else (False, True))]
     logger.info("correspondence curves: %d pairs in %.1f s", len(curves[0].pairs),
                 time.perf_counter() - t0)
@@ -134,7 +167,8 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     first = sorted(set(labels))[0]
     members = [i for i, lab in enumerate(labels) if lab == first]
     clf = _copy(classifier)
-    clf.set_params(terms="both").fit([spectra[i] for i in members], [first] * len(members))
+    clf.set_params(terms="both")._fit([spectra[i] for i in members], [first] * len(members),
+                                      extra_X=None, extra_y=None, damage=None, min_classes=1)
     model = clf.models_[0]
     density = DensityExample(
         label=first, gamma_shape=model.gamma.shape, gamma_scale=model.gamma.scale,
