@@ -194,7 +194,7 @@ class ProcessBackend(_ExecutorBackend):
         if self._pool is None:
             # Workers ignore Ctrl-C (a terminal sends it to the whole process group, and a
             # worker's KeyboardInterrupt would break the pool with tracebacks): the parent
-            # raises KeyboardInterrupt and ends them itself (:meth:`_abort`).
+            # raises KeyboardInterrupt and ends them itself (:meth:`abort`).
             self._pool = ProcessPoolExecutor(max_workers=self.n_jobs,
                                              initializer=_worker_init)
         return self._pool
@@ -374,7 +374,7 @@ _GRACE = 0.5
 
 
 class _Terminated(BaseException):
-    """Raised in a worker's task by SIGTERM (from :meth:`ProcessBackend._abort`)."""
+    """Raised in a worker's task by SIGTERM (from :meth:`ProcessBackend.abort`)."""
 
 
 _IN_TASK = False
