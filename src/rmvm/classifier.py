@@ -260,8 +260,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return self._fit(X, y, extra_X=extra_X, extra_y=extra_y, damage=damage,
                          min_classes=2)
 
-    def _fit(self, X: Sequence[Spectrum | Mesh], y: Sequence[str], *,
-             extra_X: Sequence[Spectrum | Mesh] | None, extra_y: Sequence[str] | None,
+    def _fit(self, X: Sequence[Spectrum | MeshLike], y: Sequence[str], *,
+             extra_X: Sequence[Spectrum | MeshLike] | None, extra_y: Sequence[str] | None,
              damage: Sequence[np.ndarray | None] | None, min_classes: int) -> RMVMClassifier:
         """:meth:`fit`; ``min_classes=1`` lets the report fit the model of one class alone
         (:func:`rmvm.evaluation.run_report.report_examples`), which is no classifier."""
