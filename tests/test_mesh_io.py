@@ -349,3 +349,41 @@ def test_real_faust_mesh(data_dir):
     assert digest[:10] == row["faces_md5_10"]
     assert m.area > 0
     assert np.isfinite(m.vertices).all()
+
+
+# -- the plain OFF reader (numpy, without importing trimesh) -----------------------------
+@pytest.mark.parametrize("header", ["OFF\n{nv} {nf} 0\n", "# made by hand\nOFF\n{nv} {nf}\n",
+                                    "OFF {nv} {nf} 0\n"])
+def test_plain_off_reader_gives_trimesh_arrays(tmp_path: Path, header: str) -> None:
+    from rmvm.mesh_io import _plain_off_arrays, read_mesh_arrays
+
+    v, f = perturbed_sphere()
+    path = tmp_path / "m.off"
+    body = "".join(f"{_fmt(x)} {_fmt(y)} {_fmt(z)}\n" for x, y, z in v)
+    body += "".join(f"3 {a} {b} {c}\n" for a, b, c in f)
+    path.write_text(header.format(nv=len(v), nf=len(f)) + body)
+    plain = _plain_off_arrays(path)
+    assert plain is not None
+    ref = trimesh.load(str(path), file_type="off", process=False, maintain_order=True)
+    assert np.array_equal(plain[0], ref.vertices) and plain[0].dtype == np.float64
+    assert np.array_equal(plain[1], ref.faces) and plain[1].shape == (len(f), 3)
+    got = read_mesh_arrays(path)
+    assert np.array_equal(got[0], ref.vertices) and np.array_equal(got[1], ref.faces)
+
+
+def test_plain_off_reader_leaves_other_off_files_to_trimesh(tmp_path: Path) -> None:
+    from rmvm.mesh_io import _plain_off_arrays
+
+    v, _ = grid_arrays(2, 2)
+    cases = {"quad": "OFF\n4 1 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in v[:4])
+             + "4 0 1 3 2\n",
+             "colour": "COFF\n3 1 0\n0 0 0 1 1 1 1\n1 0 0 1 1 1 1\n0 1 0 1 1 1 1\n3 0 1 2\n",
+             "face colour": "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2 255 0 0\n"}
+    for name, text in cases.items():
+        path = tmp_path / f"{name.replace(' ', '_')}.off"
+        path.write_text(text)
+        assert _plain_off_arrays(path) is None, name
+    # and read_mesh_arrays still reads them (through trimesh): the quad as two triangles
+    from rmvm.mesh_io import read_mesh_arrays
+
+    assert read_mesh_arrays(tmp_path / "quad.off")[1].shape == (2, 3)

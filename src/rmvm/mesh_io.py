@@ -65,6 +65,9 @@ __all__ = [
 
 # formats trimesh reads only as point clouds or 2D paths, never as triangle meshes
 _NON_MESH_FORMATS = frozenset({"xyz", "dxf", "svg", "dwg"})
+# formats trimesh always reads, told from the file name without importing trimesh (slow to
+# import: ``rmvm check`` of one mesh would spend most of its time there)
+_CORE_FORMATS = ("off", "obj", "ply", "stl")
 
 
 # ----------------------------------------------------------------------------- header checks
@@ -322,6 +325,9 @@ def mesh_file_format(path: str | os.PathLike[str]) -> str | None:
         E.g. ``"off"`` for ``"a.OFF"``, ``"tar.gz"`` for ``"a.tar.gz"``.
     """
     name = Path(os.fspath(path)).name.lower()
+    core = [fmt for fmt in _CORE_FORMATS if name.endswith("." + fmt)]
+    if core:  # no other format ends with these (a longer match cannot exist)
+        return core[0]
     matches = [fmt for fmt in mesh_formats() if name.endswith("." + fmt)]
     return max(matches, key=len) if matches else None
 
@@ -375,6 +381,37 @@ def _merge_identical(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarra
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     return vertices[first[order]], rank[inverse][faces]
+
+
+def _plain_off_arrays(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """The arrays of a plain ASCII OFF file read with numpy, without importing trimesh.
+
+    Plain: keyword ``OFF``, three coordinates per vertex, triangles only and no colours
+    (the OFF files of the collections rmvm is measured on). The values are parsed as
+    trimesh parses them (Python ``float``/``int`` of each token), so the arrays are the
+    same. ``None`` for any other file, which trimesh then reads. Linear in the file size.
+    """
+    data = _data_lines(path.read_bytes().decode("latin-1"))
+    if not data or data[0].split()[0] != "OFF":
+        return None
+    tokens = data[0].split()
+    counts, body = (tokens[1:], data[1:]) if len(tokens) > 1 else (
+        data[1].split() if len(data) > 1 else [], data[2:])
+    try:
+        n_vertices, n_faces = int(counts[0]), int(counts[1])
+        vertices = np.array(" ".join(body[:n_vertices]).split(), dtype=np.float64)
+        faces = np.array(" ".join(body[n_vertices:n_vertices + n_faces]).split(),
+                         dtype=np.int64)
+    except (ValueError, IndexError):
+        return None
+    if (len(body) != n_vertices + n_faces or vertices.size != 3 * n_vertices
+            or faces.size != 4 * n_faces):
+        return None
+    faces = faces.reshape(n_faces, 4)
+    if np.any(faces[:, 0] != 3) or (n_faces and (faces[:, 1:].min() < 0
+                                                 or faces[:, 1:].max() >= n_vertices)):
+        return None  # left to trimesh, which refuses indices out of range
+    return vertices.reshape(n_vertices, 3), np.ascontiguousarray(faces[:, 1:])
 
 
 def _trimesh_arrays(loaded: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -435,6 +472,11 @@ def read_mesh_arrays(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarr
             + ", ".join(sorted(mesh_formats())),
         )
     _check_file_header(p, fmt, size)
+    plain = _plain_off_arrays(p) if fmt == "off" else None
+    if plain is not None:
+        if len(plain[1]) == 0:
+            raise MeshError(name, "contains no triangle faces")
+        return plain
     kwargs: dict[str, Any] = {"process": False, "maintain_order": True}
     if fmt == "obj":
         # skip_materials: do not resolve .mtl/texture images (needs Pillow, irrelevant here)

@@ -30,8 +30,6 @@ a command-line option) overrides it. :func:`preset_params` applies one::
 
 from __future__ import annotations
 
-from rmvm.classifier import RMVMClassifier
-
 #: Preset name -> the parameter values it sets over the classifier's defaults (names as in
 #: RMVMClassifier and the CLI). ``default`` sets none: it is the defaults.
 PRESETS: dict[str, dict[str, object]] = {
@@ -78,6 +76,8 @@ def preset_params(name: str = "default", **explicit: object) -> dict[str, object
     ValueError
         For an unknown preset, or a name that is not a classifier parameter.
     """
+    from rmvm.classifier import RMVMClassifier  # here: it imports scikit-learn (slow)
+
     values = preset(name)
     params = RMVMClassifier().get_params()
     unknown = sorted(set(explicit) - set(params))

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from scipy.special import digamma, gammaln, logsumexp, polygamma
-from sklearn.covariance import ledoit_wolf_shrinkage
 
 logger = logging.getLogger(__name__)
 
@@ -267,6 +266,8 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
         s = resid.T @ resid / dof
         sd = np.sqrt(np.maximum(np.diag(s), min_sigma**2))
         if shrinkage is None:
+            from sklearn.covariance import ledoit_wolf_shrinkage  # slow to import
+
             a = float(ledoit_wolf_shrinkage(resid / sd, assume_centered=True))
             a = a if np.isfinite(a) else 1.0  # no spread at all: nothing to correlate
         else:

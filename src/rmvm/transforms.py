@@ -53,7 +53,6 @@ from collections.abc import Callable, Iterable
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from rmvm import geometry
 from rmvm.mesh import DEGENERATE_AREA_RTOL, Mesh, mesh_from_arrays
@@ -639,6 +638,8 @@ def topology(mesh: Mesh, strength: int, rng: np.random.Generator) -> Mesh:
     mel = mesh.mean_edge_length()
     r = TOPOLOGY_RADIUS * strength * mel
     far = TOPOLOGY_GEODESIC * mel
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
     pairs = cKDTree(v).query_pairs(r, output_type="ndarray")
     if len(pairs):
         nrm = _vertex_normals(v, f)

@@ -13,6 +13,8 @@ exit code 2.
 from __future__ import annotations
 
 import argparse
+import copy
+import functools
 import json
 import logging
 import math
@@ -21,13 +23,12 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
 from rmvm.batch import BatchResult
 from rmvm.cache import SpectrumCache, default_cache_dir
-from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import augment_copies as library_augment_copies
 from rmvm.evaluation.errors import AugmentationError
@@ -41,10 +42,19 @@ from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.stats import EIGEN_MODELS
 from rmvm.transforms import parse_transform
 
+if TYPE_CHECKING:  # the classifier imports scikit-learn (slow): imported where it is used
+    from rmvm.classifier import RMVMClassifier
+
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
 
-#: The classifier's defaults (the ``default`` preset), for the help texts.
-_DEFAULTS = preset_params()
+
+
+@functools.cache
+def _defaults() -> dict[str, object]:
+    """The classifier's defaults (the ``default`` preset): computed on first use, since it
+    imports the classifier (and scikit-learn), which ``rmvm --help`` and ``rmvm check`` do
+    not need."""
+    return preset_params()
 
 
 class CommandError(Exception):
@@ -55,9 +65,37 @@ class UsageError(CommandError):
     """Arguments that argparse accepted but that do not make a valid call: exit code 2."""
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Help texts may name values that are looked up only when the help is shown (they need
+    slow imports): ``%(preset_default)s``, the ``default`` preset's value of the option's
+    parameter (its ``dest``), and those :func:`help_values` attaches to the option."""
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        lazy = getattr(action, "help_values", {})
+        text = action.help or ""
+        if "%(preset_default)" in text or lazy:
+            action = copy.copy(action)
+            if "%(preset_default)" in text:
+                lazy = {**lazy, "preset_default": lambda: _defaults()[action.dest]}
+            for key, value in lazy.items():
+                setattr(action, key, value())
+        return super()._expand_help(action)
+
+
+def help_values(action: argparse.Action, **values: Callable[[], object]) -> None:
+    """Let the help text of ``action`` name ``%(KEY)s`` for each keyword: the value its
+    callable returns when the help is shown (:class:`HelpFormatter`)."""
+    action.help_values = values  # type: ignore[attr-defined]
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """:class:`argparse.ArgumentParser` whose errors are one line, ``PROG: error: MESSAGE``
-    (exit code 2), without the usage text; the subcommand parsers are of this class too."""
+    (exit code 2), without the usage text; the subcommand parsers are of this class too,
+    and all format their help with :class:`HelpFormatter`."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
@@ -110,10 +148,10 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
                        "Torsello's) or 'default' (the best measured)")
         g.add_argument("--laplacian", choices=sorted(OPERATORS), default=None,
                        help="discrete Laplace-Beltrami operator (preset default: "
-                       f"{_DEFAULTS['laplacian']}; paper: {PRESETS['paper']['laplacian']})")
+                       f"%(preset_default)s; paper: {PRESETS['paper']['laplacian']})")
         g.add_argument("-p", "--n-eigs", type=int, default=None,
                        help="number of non-trivial eigenpairs, at least 1 (preset default: "
-                       f"{_DEFAULTS['n_eigs']})")
+                       "%(preset_default)s)")
         g.add_argument("--t", type=positive_float, help="Belkin kernel parameter t > 0 "
                        "(default: squared mean edge length of the unit-area mesh)")
         g.add_argument("--rho", type=positive_float, help="Belkin truncation radius > 0 in "
@@ -171,7 +209,7 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (preset default: "
-                   f"{_DEFAULTS['matching']}; sampled is faster, see benchmarks/SPEED.md, "
+                   "%(preset_default)s; sampled is faster, see benchmarks/SPEED.md, "
                    "'Whole evaluation')")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "
@@ -192,19 +230,19 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    "normals, one centred on each training spectrum (and each copy of "
                    "--augment-copies), or that mixture plus the same centres moved by "
                    "the damage seen on damaged copies of the training meshes (damage) "
-                   f"(preset default: {_DEFAULTS['eigen_model']})")
+                   "(preset default: %(preset_default)s)")
     g.add_argument("--damage-copies", type=positive_int, default=None, metavar="N",
                    help="damaged copies per training mesh of --eigen-model damage "
-                   f"(preset default: {_DEFAULTS['damage_copies']}; computed once per mesh "
+                   "(preset default: %(preset_default)s; computed once per mesh "
                    "and cached)")
     g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "
-                   f"{_DEFAULTS['gamma_model']})")
+                   "%(preset_default)s)")
     g.add_argument("--vector-weight", type=float, default=None,
                    help="weight >= 0 of the eigenvector (Gamma) term against the eigenvalue "
                    "term (1: the paper's plain sum; preset default: "
-                   f"{_DEFAULTS['vector_weight']:g})")
+                   "%(preset_default)g)")
     g.add_argument("--shrinkage", type=float,
                    help="pooled covariance shrinkage in [0, 1] (--eigen-model pooled or "
                    "mixture; default: Ledoit-Wolf)")
@@ -245,6 +283,8 @@ def output_args(p: argparse.ArgumentParser) -> None:
 def apply_preset(args: argparse.Namespace) -> None:
     """Fill every option left unset (``None``) that names a classifier parameter from
     ``--preset`` (``default`` if absent) by :func:`rmvm.presets.preset_params`."""
+    if not any(v is None for v in vars(args).values()):
+        return  # nothing to fill (e.g. ``rmvm check``): the classifier need not be imported
     values = preset_params(getattr(args, "preset", None) or "default",
                            **_explicit_params(args))
     for key, value in values.items():
@@ -254,8 +294,10 @@ def apply_preset(args: argparse.Namespace) -> None:
 
 def _explicit_params(args: argparse.Namespace) -> dict:
     """The classifier parameters given explicitly: options of those names that are set."""
+    from rmvm.classifier import EXECUTION_PARAMS
+
     return {k: v for k, v in vars(args).items()
-            if k in _DEFAULTS and k not in EXECUTION_PARAMS and v is not None}
+            if k in _defaults() and k not in EXECUTION_PARAMS and v is not None}
 
 
 def _classifier_params(args: argparse.Namespace) -> dict:
@@ -319,6 +361,8 @@ def validate_args(args: argparse.Namespace) -> None:
         args.jobs = 1
     try:
         if "preset" in options:
+            from rmvm.classifier import RMVMClassifier
+
             RMVMClassifier(**_classifier_params(args)).check_params()
         elif "n_eigs" in options:
             SpectrumSettings(n_eigs=args.n_eigs)
@@ -358,12 +402,16 @@ def check_augment(args: argparse.Namespace) -> None:
 
 def settings_from_args(args: argparse.Namespace) -> SpectrumSettings:
     """The spectrum settings of the classifier the options describe."""
+    from rmvm.classifier import RMVMClassifier
+
     return RMVMClassifier(**_classifier_params(args)).spectrum_settings()
 
 
 def classifier_from_args(args: argparse.Namespace) -> RMVMClassifier:
     """The classifier the options describe (``--preset`` under the options given), on
     :func:`backend_of`."""
+    from rmvm.classifier import RMVMClassifier
+
     return RMVMClassifier(**{**_classifier_params(args), "backend": backend_of(args)})
 
 

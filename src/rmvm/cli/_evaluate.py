@@ -7,6 +7,7 @@ import functools
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from rmvm.cli._common import (
     classifier_from_args,
     confusion_table,
     exit_code_for,
+    help_values,
     int_at_least,
     model_args,
     non_negative_int,
@@ -39,13 +41,14 @@ from rmvm.cli._common import (
 from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import Augmentation
 from rmvm.evaluation.errors import AugmentationError
-from rmvm.evaluation.methods import Method, RMVMMethod
-from rmvm.evaluation.registry import available_methods, make_methods
-from rmvm.evaluation.run import CLEAN, EvaluationRun, run_cross_collection, run_evaluation
-from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS, write_run_report
-from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import SpectrumSettings
 from rmvm.transforms import transform_specs
+
+# The methods, runs, reports and model files import the classifier (and scikit-learn): they
+# are imported in the functions that use them, so that other commands start fast.
+if TYPE_CHECKING:
+    from rmvm.evaluation.methods import Method
+    from rmvm.evaluation.run import EvaluationRun
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,18 +60,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="labels.csv manifest or folder with one subfolder per class")
     p.add_argument("--train", help="cross-collection: train on this dataset (needs --test)")
     p.add_argument("--test", help="cross-collection: test on this dataset (needs --train)")
-    p.add_argument("--methods", default=None,
-                   help="comma-separated methods (default: rmvm with --terms); "
-                   "available: " + ", ".join(available_methods()))
+    help_values(p.add_argument("--methods", default=None,
+                               help="comma-separated methods (default: rmvm with --terms); "
+                               "available: %(available)s"),
+                available=lambda: ", ".join(_available_methods()))
     p.add_argument("--transform", action="append", default=[], metavar="NAME[:K]",
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
                    "comma-separated or repeated); training stays on the clean meshes")
     p.add_argument("--report", type=Path, help="write results.json, summary.md and figures here")
-    p.add_argument("--correspondence-pairs", type=non_negative_int, default=None,
-                   metavar="N",
-                   help="with --report, on a collection with ground-truth .vts files "
-                   "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
-                   f"same-class pairs (default {CORRESPONDENCE_PAIRS}; 0: none)")
+    help_values(p.add_argument(
+        "--correspondence-pairs", type=non_negative_int, default=None, metavar="N",
+        help="with --report, on a collection with ground-truth .vts files "
+        "(faust_5k, tosca_5k): correspondence curves of the matching on N seeded "
+        "same-class pairs (default %(pairs)s; 0: none)"), pairs=_correspondence_pairs)
     augment_args(p)
     p.add_argument("--scores", choices=("density", "posterior"), default=None,
                    help="what a class model ranks test meshes by for mAP (RMVM methods): "
@@ -94,6 +98,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     output_args(p)
     p.set_defaults(func=cmd_demo, validate=validate_demo, methods=None, transform=[],
                    report=None, train_per_class=None)
+
+
+def _available_methods() -> list[str]:
+    from rmvm.evaluation.registry import available_methods
+
+    return available_methods()
+
+
+def _correspondence_pairs() -> int:
+    from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS
+
+    return CORRESPONDENCE_PAIRS
 
 
 # -- checking the options (before any file is read) --------------------------------------
@@ -132,7 +148,7 @@ def validate_evaluate(args: argparse.Namespace) -> None:
     if args.correspondence_pairs is not None and args.report is None:
         raise UsageError("--correspondence-pairs needs --report")
     if args.correspondence_pairs is None:
-        args.correspondence_pairs = CORRESPONDENCE_PAIRS
+        args.correspondence_pairs = _correspondence_pairs()
     _method_names(args)
     try:
         transform_specs(args.transform)
@@ -146,6 +162,9 @@ def validate_demo(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from rmvm.evaluation.run import run_cross_collection
+    from rmvm.evaluation.run_report import write_run_report
+
     start = time.perf_counter()
     methods = methods_from_args(args)
     settings = settings_from_args(args)
@@ -167,6 +186,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from rmvm.persistence import load_model, save_model
     from rmvm.synthetic import write_collection
 
     start = time.perf_counter()
@@ -215,15 +235,17 @@ def _method_names(args: argparse.Namespace) -> list[str]:
     names = [n.strip() for n in args.methods.split(",") if n.strip()]
     if not names:
         raise UsageError("--methods is empty")
-    unknown = [n for n in names if n not in available_methods()]
+    unknown = [n for n in names if n not in _available_methods()]
     if unknown:
         raise UsageError(f"--methods: unknown method {unknown[0]!r}; choose from "
-                         f"{', '.join(available_methods())}")
+                         f"{', '.join(_available_methods())}")
     return names
 
 
 def methods_from_args(args: argparse.Namespace) -> dict[str, Method]:
     """The methods to compare: ``--methods``, or RMVM with ``--terms``."""
+    from rmvm.evaluation.registry import make_methods
+
     params = classifier_from_args(args).get_params()
     try:
         return make_methods(_method_names(args), **params)
@@ -243,6 +265,9 @@ def _kfold(args: argparse.Namespace, methods: dict[str, Method], common: dict,
            dataset: Dataset | str, folds: int, name: str | None = None) -> EvaluationRun:
     """The k-fold run of ``evaluate DATASET`` and ``demo``; augmentation errors as
     ``--augment`` usage errors."""
+    from rmvm.evaluation.methods import RMVMMethod
+    from rmvm.evaluation.run import run_evaluation
+
     n_copies = getattr(args, "augment_copies", 0)
     augment = Augmentation(n_copies, args.augment) if n_copies > 0 else None
     if augment is not None and args.eigen_model != "mixture" and not any(
@@ -261,6 +286,8 @@ def _kfold(args: argparse.Namespace, methods: dict[str, Method], common: dict,
 def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
                    extra: dict | None = None) -> None:
     """Print the results table (or JSON): one row per test set and method."""
+    from rmvm.evaluation.run import CLEAN
+
     rows = run.rows()
     name = run.name
     first = rows[0]

@@ -9,7 +9,6 @@ import numpy as np
 
 from rmvm._version import __version__
 from rmvm.cache import default_cache_dir
-from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 from rmvm.cli._common import EXIT_OK, out, out_json, output_args
 from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS
@@ -27,6 +26,8 @@ def cmd_info(args: argparse.Namespace) -> int:
     import scipy
     import sklearn
     import trimesh
+
+    from rmvm.classifier import EXECUTION_PARAMS, RMVMClassifier
 
     info = {
         "rmvm": __version__, "python": sys.version.split()[0], "numpy": np.__version__,

@@ -9,7 +9,6 @@ from typing import TypedDict
 
 import numpy as np
 
-from rmvm.classifier import FAR_P_VALUE, LOW_PROBABILITY, posteriors
 from rmvm.cli._common import (
     CommandError,
     augment_args,
@@ -33,9 +32,10 @@ from rmvm.cli._common import (
 )
 from rmvm.damage import damage_profiles
 from rmvm.datasets import load_dataset
-from rmvm.evaluation.methods import augmented_fit_params
-from rmvm.persistence import load_model, save_model
 from rmvm.spectrum import SpectrumSettings
+
+# The classifier, its methods and model files import scikit-learn: imported in the command
+# functions, so that other commands start fast.
 
 
 class _ClassRow(TypedDict):
@@ -79,6 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
+    from rmvm.evaluation.methods import augmented_fit_params
+    from rmvm.persistence import save_model
+
     dataset = load_dataset(args.dataset)
     batch = load_spectra(args, dataset.paths, settings_from_args(args))
     ok = batch.ok
@@ -117,6 +120,9 @@ def cmd_fit(args: argparse.Namespace) -> int:
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
+    from rmvm.classifier import posteriors
+    from rmvm.persistence import load_model
+
     clf = load_model(args.model).set_params(backend=backend_of(args))
     paths, labels = resolve_inputs(args.inputs)
     batch = load_spectra(args, paths, SpectrumSettings.from_dict(clf.spectrum_settings_))
@@ -152,6 +158,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
 def _doubts(row: dict) -> str:
     """``"  low confidence: ..."`` with the reasons of a flagged prediction, else ``""``."""
+    from rmvm.classifier import FAR_P_VALUE, LOW_PROBABILITY
+
     if not row["low_confidence"] and row["damaged"] < 0.5:
         return ""
     why = []
@@ -166,6 +174,8 @@ def _doubts(row: dict) -> str:
 
 
 def cmd_retrieve(args: argparse.Namespace) -> int:
+    from rmvm.persistence import load_model
+
     clf = load_model(args.model).set_params(backend=backend_of(args))
     if str(args.label) not in set(map(str, clf.classes_)):
         raise CommandError(f"unknown class {args.label!r}; the model has "

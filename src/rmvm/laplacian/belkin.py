@@ -31,7 +31,6 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from rmvm.geometry import edge_lengths, vertex_areas
 from rmvm.laplacian._base import LaplacianResult
@@ -223,6 +222,8 @@ def belkin_laplacian(
     faces = np.asarray(faces, dtype=np.int64)
     t, h, radius = _resolve_scales(vertices, faces, t, rho)
     mass = vertex_areas(vertices, faces)
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
     pairs = cKDTree(vertices).query_pairs(radius, output_type="ndarray")
     i, j = _sorted_pairs(pairs, len(vertices))
     del pairs

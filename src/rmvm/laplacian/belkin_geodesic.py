@@ -33,7 +33,6 @@ import math
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
 from rmvm.geometry import edge_graph, vertex_areas
 from rmvm.laplacian._base import LaplacianResult
@@ -98,6 +97,8 @@ def _geodesic_pairs(
     dist : numpy.ndarray, shape (n_pairs,), float64
         Their edge-graph distances.
     """
+    from scipy.spatial import cKDTree  # here: scipy.spatial is slow to import
+
     n = len(vertices)
     graph = edge_graph(vertices, faces)
     tree = cKDTree(vertices)

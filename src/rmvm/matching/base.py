@@ -24,7 +24,6 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
 from rmvm.matching.linalg import (
@@ -142,6 +141,8 @@ class Matcher(ABC):
         -------
         rows, cols : numpy.ndarray, shape (min(m, n),), int64
         """
+        from scipy.optimize import linear_sum_assignment  # here: slow to import
+
         rows, cols = linear_sum_assignment(w, maximize=True)
         return rows.astype(np.int64), cols.astype(np.int64)
 
