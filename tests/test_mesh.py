@@ -231,3 +231,32 @@ def test_min_vertices_after_repairs():
 
 
 # ----------------------------------------------------------------------------- file round trips
+
+
+# -- working resolution ---------------------------------------------------------------------
+def test_limit_vertices_gives_at_most_the_limit() -> None:
+    from rmvm.mesh import limit_vertices
+
+    v, f = perturbed_sphere()
+    mesh = mesh_from_arrays(v, f, source="s.off")
+    assert limit_vertices(mesh, None) is mesh
+    assert limit_vertices(mesh, mesh.n_vertices) is mesh
+    for n in (100, 150, mesh.n_vertices - 1):
+        small = limit_vertices(mesh, n)
+        assert n - 20 <= small.n_vertices <= n
+        assert small.source == "s.off" and small.faces.shape[1] == 3
+
+
+def test_duplicate_faces_first_occurrence_kept_as_by_unique() -> None:
+    """The lexsort of face_repairs keeps what ``np.unique(axis=0, return_index=True)``
+    keeps: the first face of each set with the same corners, in input order."""
+    from rmvm.mesh import face_repairs
+
+    rng = np.random.default_rng(0)
+    faces = rng.integers(0, 30, size=(2000, 3))
+    faces = np.concatenate([faces, faces[rng.permutation(2000)[:400]][:, [2, 0, 1]]])
+    keep, _ = face_repairs(faces, np.ones(len(faces)))
+    ok = np.flatnonzero((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+                        & (faces[:, 0] != faces[:, 2]))
+    _, first = np.unique(np.sort(faces[ok], axis=1), axis=0, return_index=True)
+    np.testing.assert_array_equal(keep, ok[np.sort(first)])

@@ -200,3 +200,31 @@ def test_mixture_model_round_trip(synthetic_spectra, tmp_path):
     loaded = load_model(path)
     assert [m.eigen.centres.shape[0] for m in loaded.models_] == [4, 3, 3]
     np.testing.assert_array_equal(loaded.decision_function(test), clf.decision_function(test))
+
+
+def test_max_vertices_is_saved_with_the_model_and_unset_is_left_out(model, tmp_path):
+    from rmvm.mesh import mesh_from_arrays
+    from rmvm.spectrum import SpectrumSettings, compute_spectrum
+    from rmvm.synthetic import make_collection
+
+    shapes = make_collection(n_classes=2, n_poses=3, seed=0, n_vertices=(400, 600))
+    settings = SpectrumSettings(n_eigs=8, max_vertices=450)
+    spectra = [compute_spectrum(mesh_from_arrays(s.vertices, s.faces), settings)
+               for s in shapes]
+    labels = [s.label for s in shapes]
+    assert max(s.n_vertices for s in spectra) <= 450
+    with pytest.raises(ValueError, match="max_vertices"):  # another working resolution
+        RMVMClassifier(n_eigs=8, matching="sampled", n_samples=100).fit(spectra, labels)
+    clf = RMVMClassifier(n_eigs=8, matching="sampled", n_samples=100, max_vertices=450)
+    clf.fit(spectra, labels)
+    loaded = load_model(save_model(clf, tmp_path / "mv.rmvm"))
+    assert loaded.max_vertices == 450
+    assert loaded.spectrum_settings_["max_vertices"] == 450
+    assert SpectrumSettings.from_dict(loaded.spectrum_settings_) == settings.replace(
+        sample_size=SpectrumSettings.sample_size)
+    np.testing.assert_array_equal(loaded.decision_function(spectra),
+                                  clf.decision_function(spectra))
+    with zipfile.ZipFile(save_model(model, tmp_path / "m.rmvm")) as zf:
+        meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
+    assert "max_vertices" not in meta["params"]
+    assert "max_vertices" not in meta["spectrum_settings"]

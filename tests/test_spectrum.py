@@ -176,3 +176,41 @@ def test_compute_spectrum_takes_settings_or_overrides(bumpy):
         compute_spectrum(bumpy, n_eig=6)
     with pytest.raises(TypeError, match="SpectrumSettings"):
         compute_spectrum(bumpy, settings.as_dict())
+
+
+# -- working resolution (max_vertices) ------------------------------------------------------
+def test_decimated_fine_sphere_keeps_the_sphere_eigenvalues():
+    """A finely subdivided sphere (10242 vertices) brought to at most 2000 vertices keeps
+    the first 15 eigenvalues of the unit-area sphere, l(l+1) * 4 pi (l = 1, 2, 3), within
+    1.5 % (the full-resolution mesh: 0.05 %; an icosphere of 2562 vertices: 1 %)."""
+    s = trimesh.creation.icosphere(subdivisions=5)
+    mesh = mesh_from_arrays(s.vertices * 2.0, s.faces)
+    spec = compute_spectrum(mesh, n_eigs=15, max_vertices=2000)
+    assert spec.n_vertices <= 2000 and spec.n_vertices > 1900
+    assert spec.eigenvectors.shape == (spec.n_vertices, 15)
+    expected = np.repeat([2.0, 6.0, 12.0], [3, 5, 7]) * 4 * np.pi
+    np.testing.assert_allclose(spec.eigenvalues, expected, rtol=0.015)
+    assert spec.settings["max_vertices"] == 2000
+
+
+def test_max_vertices_leaves_small_meshes_and_records_only_when_set(bumpy):
+    full = compute_spectrum(bumpy, n_eigs=5)
+    same = compute_spectrum(bumpy, n_eigs=5, max_vertices=bumpy.n_vertices)
+    np.testing.assert_array_equal(same.eigenvalues, full.eigenvalues)
+    assert "max_vertices" not in full.settings
+    assert same.settings == {**full.settings, "max_vertices": bumpy.n_vertices}
+    assert SpectrumSettings.from_dict(same.settings).max_vertices == bumpy.n_vertices
+    assert SpectrumSettings.from_dict(full.settings).max_vertices is None
+
+
+@pytest.mark.parametrize("bad", [0, 99, 1.5, "big"])
+def test_max_vertices_must_be_a_count_of_at_least_100(bad):
+    with pytest.raises(ValueError, match="max_vertices"):
+        SpectrumSettings(max_vertices=bad)
+
+
+def test_cache_key_includes_max_vertices(bumpy):
+    from rmvm.cache import spectrum_key
+
+    keys = {spectrum_key(bumpy, SpectrumSettings(max_vertices=n)) for n in (None, 500, 1000)}
+    assert len(keys) == 3

@@ -78,6 +78,12 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Operator parameters of the spectra (``t``, ``rho``, ``distance`` of the Belkin
         operators, as ``rmvm ... --t --rho --kernel-distance`` give them); ``None``: the
         operator's defaults. Checked by :meth:`fit` like ``laplacian``.
+    max_vertices : int, optional
+        Working resolution of the spectra (:class:`~rmvm.spectrum.SpectrumSettings`
+        ``max_vertices``: larger meshes are decimated to at most this many vertices before
+        the eigensolve; at least 100); ``None`` (default): full resolution. Checked by
+        :meth:`fit` like ``laplacian``, and recorded in the model, so that :meth:`predict`
+        of meshes decimates them alike.
     matching : {"refined", "sampled", "exact"}
         Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
@@ -160,6 +166,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         laplacian: str = SpectrumSettings.laplacian,
         n_eigs: int = SpectrumSettings.n_eigs,
         laplacian_params: dict | None = None,
+        max_vertices: int | None = None,
         matching: str = "refined",
         n_samples: int = 300,
         match_iter: int = 5,
@@ -184,6 +191,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.laplacian = laplacian
         self.n_eigs = n_eigs
         self.laplacian_params = laplacian_params
+        self.max_vertices = max_vertices
         self.matching = matching
         self.n_samples = n_samples
         self.match_iter = match_iter
@@ -437,19 +445,21 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     def spectrum_settings(self) -> SpectrumSettings:
         """The settings of the spectra this classifier is fitted on.
 
-        ``laplacian``, ``laplacian_params`` and ``n_eigs`` of these parameters, the
-        :class:`~rmvm.spectrum.SpectrumSettings` defaults for the rest: compute the
-        training spectra with it (``compute_spectra(paths, clf.spectrum_settings())``).
+        ``laplacian``, ``laplacian_params``, ``n_eigs`` and ``max_vertices`` of these
+        parameters, the :class:`~rmvm.spectrum.SpectrumSettings` defaults for the rest:
+        compute the training spectra with it (``compute_spectra(paths,
+        clf.spectrum_settings())``).
         Training spectra may have more eigenpairs (they are truncated), nothing else may
         differ.
 
         Raises
         ------
         ValueError
-            For an unknown operator or ``n_eigs < 1``.
+            For an unknown operator, ``n_eigs < 1`` or ``max_vertices < 100``.
         """
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
-                                laplacian_params=self.laplacian_params or {})
+                                laplacian_params=self.laplacian_params or {},
+                                max_vertices=self.max_vertices)
 
     def damage_settings(self) -> DamageSettings:
         """How the damage profiles of ``eigen_model="damage"`` are made: compute them with

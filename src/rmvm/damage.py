@@ -43,7 +43,7 @@ from rmvm._errors import RMVMError
 from rmvm._npzio import read_npz, write_npz_atomic
 from rmvm._version import __version__
 from rmvm.cache import SpectrumCache, spectrum_key
-from rmvm.mesh import Mesh, mesh_from_arrays
+from rmvm.mesh import Mesh, working_mesh
 from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
@@ -105,30 +105,6 @@ class DamageSettings:
     def as_dict(self) -> dict:
         """JSON-able form (``kinds`` as a list)."""
         return {**dataclasses.asdict(self), "kinds": list(self.kinds)}
-
-
-def working_mesh(mesh: Mesh, n_vertices: int) -> Mesh:
-    """``mesh`` decimated to about ``n_vertices`` vertices (quadric edge collapse,
-    ``fast-simplification``), or ``mesh`` itself when it has no more than that (or
-    ``n_vertices == 0``). Duplicate triangles the decimation leaves are dropped quietly;
-    the largest connected piece is kept.
-    """
-    if n_vertices <= 0 or len(mesh.vertices) <= n_vertices:
-        return mesh
-    import fast_simplification
-
-    v, f = fast_simplification.simplify(
-        np.ascontiguousarray(mesh.vertices, dtype=np.float32),
-        np.ascontiguousarray(mesh.faces, dtype=np.int32),
-        target_reduction=1.0 - n_vertices / len(mesh.vertices))
-    rmvm_mesh = logging.getLogger("rmvm.mesh")
-    level = rmvm_mesh.level
-    rmvm_mesh.setLevel(logging.ERROR)  # the decimation's duplicates are expected
-    try:
-        return mesh_from_arrays(v.astype(np.float64), f.astype(np.int64), source=mesh.source,
-                                components="largest")
-    finally:
-        rmvm_mesh.setLevel(level)
 
 
 def _draws(mesh: Mesh, damage: DamageSettings) -> list[str]:

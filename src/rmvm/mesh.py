@@ -39,7 +39,9 @@ __all__ = [
     "Mesh",
     "Repair",
     "face_repairs",
+    "limit_vertices",
     "mesh_from_arrays",
+    "working_mesh",
 ]
 
 log = logging.getLogger("rmvm.mesh")
@@ -324,8 +326,14 @@ def face_repairs(
     mean_area = float(areas[ok].mean()) if ok.any() else 0.0
     degenerate = repeated | (measurable & (areas <= DEGENERATE_AREA_RTOL * mean_area))
     kept = np.flatnonzero(~degenerate)
-    _, first = np.unique(np.sort(faces[kept], axis=1), axis=0, return_index=True)
-    keep = kept[np.sort(first)]
+    # The first of each set of faces with the same corners: a stable lexsort of the sorted
+    # corners (np.unique(axis=0) sorts rows as opaque bytes, 10x slower at 1M faces).
+    corners = np.sort(faces[kept], axis=1)
+    order = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
+    corners = corners[order]
+    starts = np.ones(len(order), dtype=bool)
+    starts[1:] = np.any(corners[1:] != corners[:-1], axis=1)
+    keep = kept[np.sort(order[starts])]
     n_degenerate, n_duplicate = len(faces) - len(kept), len(kept) - len(keep)
     repairs = [Repair(kind, n, n_faces_change=-n) for kind, n in
                (("degenerate_faces", n_degenerate), ("duplicate_faces", n_duplicate)) if n]
@@ -488,3 +496,66 @@ def _keep_largest_component(
     repairs.append(Repair("dropped_components", n_comp - 1,
                           n_vertices_change=-n_dropped_v, n_faces_change=-n_dropped_f))
     return v, f
+
+
+# -------------------------------------------------------------------- working resolution
+
+
+def working_mesh(mesh: Mesh, n_vertices: int) -> Mesh:
+    """``mesh`` decimated to about ``n_vertices`` vertices (quadric edge collapse,
+    ``fast-simplification``), or ``mesh`` itself when it has no more than that (or
+    ``n_vertices == 0``). Duplicate triangles the decimation leaves are dropped quietly;
+    the largest connected piece is kept.
+    """
+    if n_vertices <= 0 or len(mesh.vertices) <= n_vertices:
+        return mesh
+    import fast_simplification
+
+    v, f = fast_simplification.simplify(
+        np.ascontiguousarray(mesh.vertices, dtype=np.float32),
+        np.ascontiguousarray(mesh.faces, dtype=np.int32),
+        target_reduction=1.0 - n_vertices / len(mesh.vertices))
+    level = log.level
+    log.setLevel(logging.ERROR)  # the decimation's duplicates are expected
+    try:
+        return mesh_from_arrays(v.astype(np.float64), f.astype(np.int64), source=mesh.source,
+                                components="largest")
+    finally:
+        log.setLevel(level)
+
+
+def limit_vertices(mesh: Mesh, max_vertices: int | None) -> Mesh:
+    """``mesh`` brought down to at most ``max_vertices`` vertices, for the eigensolve.
+
+    A mesh with more vertices is decimated by :func:`working_mesh` (quadric edge collapse).
+    The decimation lands a few vertices above its target, so the target is set 0.2 % (at
+    least 8 vertices) below ``max_vertices``, and lowered by any remaining overshoot in a
+    new pass (rare: each pass costs a decimation of the whole mesh). Time and memory are
+    linear in the size of the mesh.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    max_vertices : int or None
+        The most vertices kept; ``None``: no limit (``mesh`` itself is returned, as it is
+        when it has no more than ``max_vertices`` vertices).
+
+    Returns
+    -------
+    Mesh
+        Vertices of shape (m, 3) with ``m <= max_vertices`` (float32-rounded positions),
+        faces of shape (k, 3); the largest connected piece; ``source`` kept.
+    """
+    if max_vertices is None or mesh.n_vertices <= max_vertices:
+        return mesh
+    target = max_vertices - max(8, max_vertices // 500)
+    for _ in range(8):
+        small = working_mesh(mesh, target)
+        if small.n_vertices <= max_vertices:
+            log.info("%s: decimated from %d to %d vertices (max_vertices=%d)",
+                        mesh.source or "<array>", mesh.n_vertices, small.n_vertices,
+                        max_vertices)
+            return small
+        target -= max(1, small.n_vertices - max_vertices)
+    raise MeshError(mesh.source or "<array>",
+                    f"cannot be decimated to at most {max_vertices} vertices")

@@ -84,7 +84,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         "params": {k: v for k, v in classifier.get_params().items()
                    if k not in EXECUTION_PARAMS
                    # unset, it is left out: files stay readable by readers that predate it
-                   and not (k == "laplacian_params" and v is None)},
+                   and not (k in ("laplacian_params", "max_vertices") and v is None)},
         "spectrum_settings": classifier.spectrum_settings_,
         "log_prior": [float(v) for v in classifier.log_prior_], "classes": classes,
     }

@@ -56,7 +56,7 @@ from threadpoolctl import threadpool_limits
 
 from rmvm._errors import SpectrumError
 from rmvm.laplacian import OPERATORS, compute_laplacian
-from rmvm.mesh import Mesh
+from rmvm.mesh import Mesh, limit_vertices
 
 logger = logging.getLogger(__name__)
 
@@ -72,6 +72,8 @@ SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
 #: the last fallback; CHOLMOD (via cholespy; scikit-sparse does not build here) is not
 #: used, being slower than the symmetric SuperLU on belkin.
 SHIFT_INVERT_MIN_VERTICES = 200
+#: Smallest ``SpectrumSettings.max_vertices``: fewer is not a working resolution.
+MIN_MAX_VERTICES = 100
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,12 +175,20 @@ class SpectrumSettings:
     sample_size : int
         Length of the farthest-point order stored in ``Spectrum.order`` (at least 1;
         default 1000, enough for any sampled matching).
+    max_vertices : int or None
+        Working resolution: a mesh with more vertices is decimated to at most this many
+        (quadric edge collapse, :func:`rmvm.mesh.limit_vertices`) before the operator is
+        built, so that a 1M-vertex scan costs what a ``max_vertices`` one does; the
+        spectrum (its eigenvectors, ``n_vertices``, ``faces_digest``) is then that of the
+        decimated mesh. At least 100; default ``None``: every mesh at full resolution
+        (benchmarks/bigmesh.md measures the effect on mAP). Recorded by :meth:`as_dict`
+        (and so in cache keys and models) only when set.
 
     Raises
     ------
     ValueError
-        For an unknown operator, ``n_eigs < 1``, ``sample_size < 1`` or a non-integer
-        count.
+        For an unknown operator, ``n_eigs < 1``, ``sample_size < 1``,
+        ``max_vertices < 100`` or a non-integer count.
     """
 
     laplacian: str = "cotangent"
@@ -186,12 +196,14 @@ class SpectrumSettings:
     laplacian_params: tuple[tuple[str, object], ...] = ()
     normalize: bool = True
     sample_size: int = 1000
+    max_vertices: int | None = None
 
     # The defaults are the fields' above (class-scope names, read when ``def`` runs).
     def __init__(self, laplacian: str = laplacian, n_eigs: int = n_eigs,
                  laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]]
                  = laplacian_params,
-                 normalize: bool = normalize, sample_size: int = sample_size) -> None:
+                 normalize: bool = normalize, sample_size: int = sample_size,
+                 max_vertices: int | None = max_vertices) -> None:
         # Hand-written (the generated one would type laplacian_params as the stored pairs
         # only): a mapping is accepted too, and __post_init__ normalises every field.
         object.__setattr__(self, "laplacian", laplacian)
@@ -199,6 +211,7 @@ class SpectrumSettings:
         object.__setattr__(self, "laplacian_params", laplacian_params)
         object.__setattr__(self, "normalize", normalize)
         object.__setattr__(self, "sample_size", sample_size)
+        object.__setattr__(self, "max_vertices", max_vertices)
         self.__post_init__()
 
     def __post_init__(self) -> None:
@@ -220,6 +233,12 @@ class SpectrumSettings:
         object.__setattr__(self, "n_eigs", _count("n_eigs", self.n_eigs))
         object.__setattr__(self, "normalize", bool(self.normalize))
         object.__setattr__(self, "sample_size", _count("sample_size", self.sample_size))
+        if self.max_vertices is not None:
+            limit = _count("max_vertices", self.max_vertices)
+            if limit < MIN_MAX_VERTICES:
+                raise ValueError(f"max_vertices must be at least {MIN_MAX_VERTICES} (or "
+                                 f"None: no limit), got {limit}")
+            object.__setattr__(self, "max_vertices", limit)
 
     def as_dict(self) -> dict:
         """The settings dictionary recorded in every :class:`Spectrum`, model and cache key.
@@ -228,13 +247,16 @@ class SpectrumSettings:
         -------
         dict
             ``{"laplacian": str, "laplacian_params": dict (sorted by name), "n_eigs": int,
-            "normalize": bool}``; ``sample_size`` is not part of it.
+            "normalize": bool}``, and ``"max_vertices": int`` when it is set (left out when
+            ``None``, so that the records and cache keys of full-resolution spectra are
+            those of earlier versions); ``sample_size`` is not part of it.
         """
         return {
             "laplacian": self.laplacian,
             "laplacian_params": dict(self.laplacian_params),
             "n_eigs": self.n_eigs,
             "normalize": self.normalize,
+            **({} if self.max_vertices is None else {"max_vertices": self.max_vertices}),
         }
 
     @classmethod
@@ -247,12 +269,13 @@ class SpectrumSettings:
         ------
         KeyError
             When a recorded key (``laplacian``, ``laplacian_params``, ``n_eigs``,
-            ``normalize``) is missing.
+            ``normalize``) is missing (``max_vertices`` may be: ``None``).
         ValueError
             As the constructor.
         """
         fields = {k: settings[k] for k in ("laplacian", "laplacian_params", "n_eigs",
                                            "normalize")}
+        fields["max_vertices"] = settings.get("max_vertices")  # absent: no limit
         return cls(**{**fields, **overrides})
 
     def replace(self, **changes: Any) -> SpectrumSettings:
@@ -304,7 +327,8 @@ def compute_spectrum(
     mesh : Mesh
         A validated mesh (see :func:`rmvm.mesh_io.load_mesh`).
     settings : SpectrumSettings, optional
-        Operator, ``p``, operator parameters, normalisation, sample length; default
+        Operator, ``p``, operator parameters, normalisation, sample length, working
+        resolution (``max_vertices``: a larger mesh is decimated first); default
         ``SpectrumSettings()``.
     **overrides
         Fields of :class:`SpectrumSettings` replacing those of ``settings``
@@ -314,7 +338,8 @@ def compute_spectrum(
     Returns
     -------
     Spectrum
-        Its ``settings`` is ``settings.as_dict()``.
+        Its ``settings`` is ``settings.as_dict()``; with ``max_vertices``, its eigenvectors
+        (and ``n_vertices``, ``faces_digest``) are those of the decimated mesh.
 
     Raises
     ------
@@ -324,6 +349,7 @@ def compute_spectrum(
         For invalid settings (:class:`SpectrumSettings`).
     """
     settings = resolve_settings(settings, overrides)
+    mesh = limit_vertices(mesh, settings.max_vertices)
     n_eigs = settings.n_eigs
     where = mesh.source or "<array>"
     n = mesh.n_vertices

@@ -109,6 +109,17 @@ def test_spectrum_and_info(capsys, synthetic_manifest, tmp_path):
     assert code == 0 and json.loads(out)["defaults"]["laplacian"] == "cotangent"
 
 
+def test_spectrum_max_vertices_decimates_and_is_checked(capsys, synthetic_manifest, tmp_path):
+    mesh = str(sorted(synthetic_manifest.parent.glob("class-1/*.off"))[0])
+    code, out, _ = _run(capsys, "spectrum", mesh, "-p", "6", "--no-cache", "--json")
+    full = json.loads(out)["spectra"][0]["n_vertices"]
+    code, out, _ = _run(capsys, "spectrum", mesh, "-p", "6", "--no-cache", "--json",
+                        "--max-vertices", str(full - 50))
+    assert code == 0 and 0 < json.loads(out)["spectra"][0]["n_vertices"] <= full - 50
+    code, _, err = _run(capsys, "spectrum", mesh, "--max-vertices", "50")
+    assert code == 2 and "--max-vertices must be at least 100" in err
+
+
 def test_demo_runs_end_to_end(capsys, tmp_path):
     code, out, _ = _run(capsys, "demo", "--classes", "3", "--poses", "4", "--n-samples", "100",
                         "-p", "10", "--keep", str(tmp_path / "demo"), "--json")

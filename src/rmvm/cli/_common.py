@@ -152,6 +152,11 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
         g.add_argument("-p", "--n-eigs", type=int, default=None,
                        help="number of non-trivial eigenpairs, at least 1 (preset default: "
                        "%(preset_default)s)")
+        g.add_argument("--max-vertices", type=int, default=None, metavar="N",
+                       help="working resolution: decimate meshes with more than N vertices "
+                       "to at most N (quadric edge collapse) before the eigensolve, at "
+                       "least 100; recorded in the cache keys and the model (preset "
+                       "default: %(preset_default)s, full resolution; benchmarks/bigmesh.md)")
         g.add_argument("--t", type=positive_float, help="Belkin kernel parameter t > 0 "
                        "(default: squared mean edge length of the unit-area mesh)")
         g.add_argument("--rho", type=positive_float, help="Belkin truncation radius > 0 in "
@@ -324,7 +329,7 @@ def _classifier_params(args: argparse.Namespace) -> dict:
 _OPTION_OF_PARAM = {"n_eigs": "-p/--n-eigs", "n_samples": "--n-samples",
                     "n_refine": "--n-refine", "refine_iter": "--refine-iter",
                     "shrinkage": "--shrinkage", "vector_weight": "--vector-weight",
-                    "damage_copies": "--damage-copies"}
+                    "damage_copies": "--damage-copies", "max_vertices": "--max-vertices"}
 _PARAM_WORD = re.compile(r"\b(" + "|".join(_OPTION_OF_PARAM) + r")\b")
 
 
