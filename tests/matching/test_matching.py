@@ -8,6 +8,7 @@ from rmvm.matching import (
     Embedding,
     ExactMatcher,
     Matcher,
+    MatchResult,
     RefinedMatcher,
     SampledMatcher,
     align_identity,
@@ -20,6 +21,7 @@ from rmvm.matching import (
     upsample_map,
     weighted_quantiles,
 )
+from rmvm.matching.base import fit_centroid_by_matching
 from rmvm.model import embedding_of
 from rmvm.spectrum import compute_spectrum
 
@@ -258,3 +260,32 @@ def test_fit_centroid_of_each_strategy(pair):
         # the centroid lives on the reference view's rows and keeps their vertex ids
         np.testing.assert_array_equal(fit.centroid.vertices, views[1].vertices)
         np.testing.assert_array_equal(fit.centroid.order, views[1].order)
+
+
+class _CyclingMatcher:
+    """Stub whose assignments alternate by round: good (all rows, rotation ``Q``), then bad
+    (every row mapped from row 0), as discrete assignments can cycle on a class of
+    different objects."""
+
+    def __init__(self, n_views: int, q: np.ndarray) -> None:
+        self.calls, self.n_views, self.q = 0, n_views, q
+
+    def match(self, view, centroid, init=None):
+        good = (self.calls // self.n_views) % 2 == 0
+        self.calls += 1
+        n = view.values.shape[0]
+        rows = np.arange(n, dtype=np.int64)
+        query = rows if good else np.zeros(n, dtype=np.int64)
+        return MatchResult(self.q, query, rows, 0.0 if good else 1.0, 1, True)
+
+
+def test_centroid_fit_stops_when_the_assignments_cycle_and_keeps_the_best_round(pair):
+    emb, _, _, _ = pair
+    view = SampledMatcher(n_samples=80).view(emb)
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(10, 10)))
+    fit = fit_centroid_by_matching(_CyclingMatcher(3, q), [view] * 3, 0, max_iter=20,
+                                   tol=1e-8)
+    # round 1 (good) moves the centroid to X Q; round 2 (bad) lowers the objective: stop
+    assert fit.converged and fit.n_iter == 2
+    np.testing.assert_allclose(fit.centroid.stiefel(), view.stiefel() @ q, atol=1e-10)
+    np.testing.assert_array_equal(fit.distances, np.zeros(3))  # matched to the kept round

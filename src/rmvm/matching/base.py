@@ -20,6 +20,7 @@ as they are and by ``refined`` through its sampled start:
 from __future__ import annotations
 
 import inspect
+import logging
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 
@@ -33,6 +34,8 @@ from rmvm.matching.linalg import (
     polar,
     procrustes,
 )
+
+logger = logging.getLogger(__name__)
 
 #: Points (farthest-point prefix) and eigenvectors of the coarse sign search.
 COARSE_POINTS = 64
@@ -284,9 +287,15 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
 
     The centroid starts as the reference view; each round matches every view to it
     (``matcher.match``, from the view's last rotation after the first round: the centroid
-    then moves little) and sets ``Phi_0 = polar(sum_i P_i^T X_i R_i)`` on the reference
-    view's rows, until ``Phi_0`` moves less than ``tol`` (Frobenius). The distances are
-    each view's final ``d^2`` to the centroid, matched from its last rotation.
+    then moves little) and sets ``Phi_0 = polar(A)``, ``A = sum_i P_i^T X_i R_i``, on the
+    reference view's rows. The round's objective is ``Tr(Phi_0^T A)``, the nuclear norm of
+    ``A`` (how well the matched meshes agree with the centroid). The alternation stops,
+    *converged*, when ``Phi_0`` moves less than ``tol`` (Frobenius), or when a round lowers
+    the objective below the best one so far: the assignments, which are discrete, then
+    cycle (as on a class of different objects, where no centroid fits every mesh), and the
+    centroid of the best round is kept. It stops unconverged after ``max_iter`` rounds.
+    The distances are each view's final ``d^2`` to the centroid, matched from its last
+    rotation.
 
     Parameters
     ----------
@@ -307,6 +316,7 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
     phi0 = base.stiefel()
     centroid = base
     rotations: list[np.ndarray | None] = [None] * len(views)
+    best: tuple[float, Embedding, list[np.ndarray | None]] | None = None
     converged, n_iter = False, 0
     for n_iter in range(1, max_iter + 1):
         acc = np.zeros_like(phi0)
@@ -315,10 +325,18 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
             m = matcher.match(view, centroid, init=rotations[i])
             rotations[i] = m.rotation
             acc[m.target_rows] += view.stiefel()[m.query_rows] @ m.rotation
+        objective = float(np.linalg.svd(acc, compute_uv=False).sum())
+        if best is not None and objective < best[0] * (1.0 - 1e-9):
+            _, centroid, rotations = best  # the assignments cycle: keep the best round
+            converged = True
+            logger.info("centroid: round %d lowered the objective (%.6g < %.6g); kept the "
+                        "best round", n_iter, objective, best[0])
+            break
         new = polar(acc)
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
         centroid = Embedding(phi0 / sqrt_w, base.mass, base.order, base.vertices)
+        best = (objective, centroid, list(rotations))
         if change < tol:
             converged = True
             break

@@ -100,7 +100,9 @@ class CentroidFit:
     n_iter : int
         Centroid/rotation alternations performed.
     converged : bool
-        Whether the centroid stopped moving within ``max_iter``.
+        Whether the alternation stopped by its criterion within ``max_iter``: the centroid
+        stopped moving, or the assignments cycle
+        (:func:`rmvm.matching.base.fit_centroid_by_matching`).
     rotations : tuple of numpy.ndarray, each shape (p, p)
         Each mesh's rotation into the centroid's frame (``W = X_i R_i X_0^T``), in the
         order of the views.
