@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from rmvm.batch import compute_spectra
     from rmvm.cache import SpectrumCache
     from rmvm.classifier import RMVMClassifier
+    from rmvm.damage import damage_profiles
     from rmvm.datasets import Dataset, load_dataset
     from rmvm.evaluation import evaluate
     from rmvm.mesh import Mesh, mesh_from_arrays
@@ -37,14 +38,14 @@ if TYPE_CHECKING:
 __all__ = [
     "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError", "RMVMClassifier",
     "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
-    "as_mesh", "compute_spectra",
+    "as_mesh", "compute_spectra", "damage_profiles",
     "compute_spectrum", "evaluate", "load_dataset", "load_mesh", "load_model",
     "mesh_from_arrays", "save_model", "__version__",
 ]
 
 #: Public name -> the module that defines it (imported by :func:`__getattr__`).
 _LAZY = {
-    "compute_spectra": "rmvm.batch", "SpectrumCache": "rmvm.cache",
+    "compute_spectra": "rmvm.batch", "damage_profiles": "rmvm.damage", "SpectrumCache": "rmvm.cache",
     "RMVMClassifier": "rmvm.classifier", "Dataset": "rmvm.datasets",
     "load_dataset": "rmvm.datasets", "evaluate": "rmvm.evaluation", "Mesh": "rmvm.mesh",
     "mesh_from_arrays": "rmvm.mesh", "load_mesh": "rmvm.mesh_io", "as_mesh": "rmvm.mesh_io",

@@ -212,6 +212,7 @@ def evaluate(
     progress: bool = False,
     test_spectra: Sequence[Spectrum] | None = None,
     train_per_class: int | None = None,
+    damage: Sequence[np.ndarray | None] | None = None,
 ) -> EvaluationResult:
     """Run the k-fold protocol (docs/method.md §5.1) for one RMVM classifier.
 
@@ -236,13 +237,23 @@ def evaluate(
         Few-shot protocol instead of k-fold: each repeat trains on this many random meshes
         per class (seeded, :func:`few_shot_split`) and tests all the others; ``n_folds``
         is then ignored (reported as 0).
+    damage : sequence of numpy.ndarray or None, optional
+        The damage profile of each mesh (:func:`rmvm.damage.damage_profiles`), for the
+        default ``eigen_model="damage"``: each fold's model uses those of its training
+        meshes. Without them that model falls back to the pooled one (with a warning).
 
     Returns
     -------
     EvaluationResult
     """
     template = classifier if classifier is not None else RMVMClassifier()
-    method = RMVMMethod(**template.get_params())
+    profiles = None
+    if damage is not None:
+        if len(damage) != len(spectra):
+            raise ValueError(f"damage has {len(damage)} profiles for {len(spectra)} spectra")
+        profiles = {str(s.source): d for s, d in zip(spectra, damage, strict=True)
+                    if d is not None}
+    method = RMVMMethod(**template.get_params(), damage=profiles)
     return compare(spectra, labels, {method.name: method}, n_folds=n_folds,
                    n_repeats=n_repeats, seed=seed, progress=progress,
                    test_spectra=test_spectra, train_per_class=train_per_class)[method.name]
