@@ -45,7 +45,8 @@ __all__ = [
 
 #: Public name -> the module that defines it (imported by :func:`__getattr__`).
 _LAZY = {
-    "compute_spectra": "rmvm.batch", "damage_profiles": "rmvm.damage", "SpectrumCache": "rmvm.cache",
+    "compute_spectra": "rmvm.batch", "damage_profiles": "rmvm.damage",
+    "SpectrumCache": "rmvm.cache",
     "RMVMClassifier": "rmvm.classifier", "Dataset": "rmvm.datasets",
     "load_dataset": "rmvm.datasets", "evaluate": "rmvm.evaluation", "Mesh": "rmvm.mesh",
     "mesh_from_arrays": "rmvm.mesh", "load_mesh": "rmvm.mesh_io", "as_mesh": "rmvm.mesh_io",

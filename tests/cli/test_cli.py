@@ -29,6 +29,8 @@ def test_fit_predict_retrieve(capsys, model_file, synthetic_manifest):
     assert len(res["predictions"]) == 12 and res["accuracy"] == 100.0
     row = res["predictions"][0]
     assert {"low_confidence", "distance", "p_value", "damaged"} <= set(row)
+    assert all(r["correct"] is (r["label"] == r["predicted"]) for r in res["predictions"])
+    assert {r["label"] for r in res["predictions"]} == {"class-0", "class-1", "class-2"}
     assert 0.0 <= row["damaged"] <= 1.0 and 0.0 <= row["p_value"] <= 1.0
 
 
@@ -146,6 +148,7 @@ def test_evaluate_methods_transforms_and_report(capsys, synthetic_manifest, tmp_
     for r in rows.values():
         assert 0 <= r["map"] <= 100 and set(r["retrieval"]) >= {"nn", "ft", "st", "dcg", "map"}
     assert rows["clean", "rmvm"]["map"] == res["map"]
+    assert (res["method"], res["test_set"]) == ("rmvm", "clean")  # whose top-level figures
     summary = (report / "summary.md").read_text()
     assert "rmvm [noise:2]" in summary and (report / "results.json").is_file()
     row = next(line for line in summary.splitlines() if line.startswith("| hks |"))

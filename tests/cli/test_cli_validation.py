@@ -337,3 +337,10 @@ def _common_file() -> str:
     from rmvm.cli import _common
 
     return _common.__file__
+
+
+def test_json_floats_are_rounded_to_twelve_digits():
+    from rmvm.cli._common import _rounded
+
+    assert _rounded({"map": 99.99999999999997, "x": [np.float64(0.1 + 0.2)],
+                     "n": 3, "s": "a"}) == {"map": 100.0, "x": [0.3], "n": 3, "s": "a"}

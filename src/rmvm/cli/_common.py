@@ -499,7 +499,24 @@ def out(text: str) -> None:
 
 
 def out_json(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj, indent=2, default=_json_default) + "\n")
+    """``obj`` as one JSON document on standard output, floats to 12 significant digits
+    (``100.0``, not ``99.99999999999997``: the last digits are rounding noise)."""
+    sys.stdout.write(json.dumps(_rounded(obj), indent=2, default=_json_default) + "\n")
+
+
+def _rounded(obj: object) -> object:
+    """``obj`` with every float (also in numpy scalars and arrays) to 12 significant digits."""
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_rounded(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _rounded(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _rounded(obj.item())
+    if isinstance(obj, float) and np.isfinite(obj):
+        return float(f"{obj:.12g}")
+    return obj
 
 
 def _json_default(obj: object) -> object:

@@ -293,8 +293,9 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
     name = run.name
     first = rows[0]
     n_meshes = run.n_meshes
-    summary = {
-        "dataset": name, "map": first["map"], "map_std": first["map_std"],
+    summary = {  # the top-level figures are the first row's: say whose
+        "dataset": name, "method": first["method"], "test_set": first.get("test_set"),
+        "map": first["map"], "map_std": first["map_std"],
         "accuracy": first["accuracy"], "accuracy_std": first["accuracy_std"],
         "confusion": first["confusion"], "classes": first["classes"],
         "results": rows, "wall_seconds": seconds, "n_meshes": n_meshes,

@@ -154,6 +154,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     result: dict = {"predictions": rows, "failures": failure_rows(batch, paths)}
     if labels is not None and rows:
         truth = [labels[i] for i in ok]
+        for r, t in zip(rows, truth, strict=True):
+            r["label"], r["correct"] = t, r["predicted"] == t
         result["accuracy"] = 100.0 * float(np.mean([r["predicted"] == t
                                                  for r, t in zip(rows, truth, strict=True)]))
     if args.json:
