@@ -163,7 +163,7 @@ def test_tests_mirror_the_package() -> None:
 #: The data flow, first to last: a module may import only modules of earlier layers (or of
 #: its own subpackage); ``docs/architecture.md`` draws the same order.
 LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in (
-    "_version _errors _json _npzio _imports _text",
+    "_version _errors _json _npzio _imports _text _progress",
     "geometry",
     "mesh",
     "mesh_io transforms",
@@ -172,6 +172,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in
     "cache parallel",
     "batch damage",
     "stats matching",
+    "pooling",
     "model",
     "classifier",
     "presets persistence",

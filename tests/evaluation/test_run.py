@@ -9,6 +9,7 @@ import pytest
 
 from rmvm.cache import SpectrumCache
 from rmvm.cli import main
+from rmvm.cli._common import _rounded
 from rmvm.evaluation import (
     Augmentation,
     AugmentationError,
@@ -50,7 +51,7 @@ def test_run_evaluation_gives_what_the_cli_prints(collection, capsys):
                          cache=SpectrumCache(cache), name=str(manifest))
     assert isinstance(run, EvaluationRun)
     assert run.test_sets == [CLEAN, "noise:1"] and run.methods == ["rmvm", "shapedna"]
-    rows = json.loads(json.dumps(run.rows()))
+    rows = _rounded(json.loads(json.dumps(run.rows())))  # the CLI prints 12 digits
     assert [_untimed(r) for r in rows] == [_untimed(r) for r in printed["results"]]
     assert run.name == printed["dataset"] and run.n_meshes == printed["n_meshes"] == 24
     assert run.n_cached == 24 and run.failures == printed["failures"] == []
