@@ -36,7 +36,7 @@ def test_equal_spreads_keep_the_pooled_model_exactly():
     rng = np.random.default_rng(1)
     means = [np.log(np.arange(1, 7) ** 2.0) + 0.15 * k for k in range(4)]
     groups = _groups(rng, [0.05] * 4, means, 12)
-    assert choose_pooling([np.log(g) for g in groups],
+    assert choose_pooling(groups,
                           fit_pooled_lognormal(groups)[0].cov) == 1.0
     rda = fit_rda_lognormal(groups)
     pooled = fit_pooled_lognormal(groups)

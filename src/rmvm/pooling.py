@@ -26,7 +26,12 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.special import logsumexp
 
-from rmvm.stats import PooledLogNormalFit, _log_eigenvalues, fit_pooled_lognormal
+from rmvm.stats import (
+    PooledLogNormalFit,
+    _kernel_logpdf,
+    _log_eigenvalues,
+    fit_pooled_lognormal,
+)
 
 __all__ = ["POOLING_GRID", "choose_pooling", "class_covariances", "fit_rda_lognormal",
            "loo_log_posterior"]
@@ -40,7 +45,8 @@ POOLING_GRID = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 
 
 def class_covariances(scatters: Sequence[np.ndarray], counts: Sequence[float],
-                      pooled: np.ndarray, pooling: float) -> list[np.ndarray]:
+                      pooled: np.ndarray, pooling: float,
+                      total: float | None = None) -> list[np.ndarray]:
     """``Sigma_c(a)`` of every class (module docstring).
 
     Parameters
@@ -53,6 +59,9 @@ def class_covariances(scatters: Sequence[np.ndarray], counts: Sequence[float],
         ``S``, symmetric positive definite.
     pooling : float in (0, 1]
         ``a``.
+    total : float, optional
+        ``N``; default ``sum(counts)`` (given when one class's scatter has a mesh left out
+        of it, while ``S`` and ``N`` stay those of the whole training set).
 
     Returns
     -------
@@ -60,21 +69,21 @@ def class_covariances(scatters: Sequence[np.ndarray], counts: Sequence[float],
     """
     if not 0.0 < pooling <= 1.0:
         raise ValueError(f"pooling must be in (0, 1], got {pooling}")
-    total = float(np.sum(counts))
+    total = float(np.sum(counts)) if total is None else float(total)
     return [((1.0 - pooling) * w + pooling * total * pooled)
             / ((1.0 - pooling) * n + pooling * total) for w, n in zip(scatters, counts,
                                                                       strict=True)]
 
 
-def _gauss_logpdf(x: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Log-density of ``N(mu, cov)`` at the rows of ``x`` (shape (n, p))."""
-    chol = np.linalg.cholesky(cov)
-    z = np.linalg.solve(chol, (x - mu).T)
-    return (-0.5 * np.einsum("ij,ij->j", z, z) - np.log(np.diag(chol)).sum()
-            - 0.5 * x.shape[1] * np.log(2 * np.pi))
+def _class_scatters(logs: Sequence[np.ndarray]
+                    ) -> tuple[list[np.ndarray], list[np.ndarray], list[float]]:
+    """Means, scatter matrices ``W_c`` and counts ``n_c`` of the classes' ``log lambda``."""
+    mus = [g.mean(axis=0) for g in logs]
+    scatters = [(g - m).T @ (g - m) for g, m in zip(logs, mus, strict=True)]
+    return mus, scatters, [float(len(g)) for g in logs]
 
 
-def loo_log_posterior(logs: Sequence[np.ndarray], pooled: np.ndarray,
+def loo_log_posterior(groups: Sequence[np.ndarray], pooled: np.ndarray,
                       pooling: float) -> float:
     """Mean leave-one-out log-posterior of the true class at pooling weight ``a``.
 
@@ -85,8 +94,8 @@ def loo_log_posterior(logs: Sequence[np.ndarray], pooled: np.ndarray,
 
     Parameters
     ----------
-    logs : sequence of numpy.ndarray, each shape (n_c, p)
-        ``log lambda`` of each class's training meshes.
+    groups : sequence of numpy.ndarray, each shape (n_c, p)
+        Positive eigenvalues of each class's training meshes.
     pooled : numpy.ndarray, shape (p, p)
     pooling : float in (0, 1]
 
@@ -95,43 +104,50 @@ def loo_log_posterior(logs: Sequence[np.ndarray], pooled: np.ndarray,
     float
         ``nan`` when no class has two meshes.
     """
-    mus = [g.mean(axis=0) for g in logs]
-    scatters = [(g - m).T @ (g - m) for g, m in zip(logs, mus, strict=True)]
-    counts = [float(len(g)) for g in logs]
+    logs = [_log_eigenvalues(lam, "every group needs an (n_meshes, p) array")
+            for lam in groups]
+    mus, scatters, counts = _class_scatters(logs)
     covs = class_covariances(scatters, counts, pooled, pooling)
     total = float(np.sum(counts))
-    out: list[np.ndarray] = []
-    for c, g in enumerate(logs):
+    out: list[float] = []
+    for c, (lam, g) in enumerate(zip(groups, logs, strict=True)):
         n = len(g)
         if n < 2:
             continue
-        others = np.stack([_gauss_logpdf(g, mus[k], covs[k]) for k in range(len(logs))],
-                          axis=1)
+        # densities of lambda (the Jacobian is the same for every class: it cancels)
+        others = np.stack([_kernel_logpdf(lam, mus[k][None, :], covs[k])
+                           for k in range(len(logs))], axis=1)
         for i in range(n):
             r = g[i] - mus[c]
             mu = (n * mus[c] - g[i]) / (n - 1)
             w = scatters[c] - (n / (n - 1)) * np.outer(r, r)
-            cov = (((1.0 - pooling) * w + pooling * total * pooled)
-                   / ((1.0 - pooling) * (n - 1) + pooling * total))
+            (cov,) = class_covariances([w], [n - 1.0], pooled, pooling, total=total)
             row = others[i].copy()
-            row[c] = _gauss_logpdf(g[i:i + 1], mu, cov)[0]
-            out.append(row[c] - logsumexp(row))
+            row[c] = _kernel_logpdf(lam[i], mu[None, :], cov)
+            out.append(float(row[c] - logsumexp(row)))
     return float(np.mean(out)) if out else float("nan")
 
 
-def choose_pooling(logs: Sequence[np.ndarray], pooled: np.ndarray,
+def choose_pooling(groups: Sequence[np.ndarray], pooled: np.ndarray,
                    grid: Sequence[float] = POOLING_GRID) -> float:
     """The pooling weight of ``grid`` with the highest :func:`loo_log_posterior`.
 
     Ties (within ``1e-3`` nats per mesh) go to the largest weight, the pooled side: a
     collection whose classes spread alike keeps the pooled model.
 
+    Parameters
+    ----------
+    groups : sequence of numpy.ndarray, each shape (n_c, p)
+        Positive eigenvalues of each class's training meshes.
+    pooled : numpy.ndarray, shape (p, p)
+    grid : sequence of float in (0, 1]
+
     Returns
     -------
     float
         1.0 when no class has two training meshes.
     """
-    scores = np.array([loo_log_posterior(logs, pooled, a) for a in grid])
+    scores = np.array([loo_log_posterior(groups, pooled, a) for a in grid])
     if not np.isfinite(scores).any():
         return 1.0
     best = np.nanmax(scores)
@@ -166,14 +182,14 @@ def fit_rda_lognormal(groups: Sequence[np.ndarray], *, pooling: float | None = N
         shared matrix).
     """
     pooled = fit_pooled_lognormal(groups, shrinkage=shrinkage, min_sigma=min_sigma)
-    logs = [_log_eigenvalues(lam, "every group needs an (n_meshes, p) array") for lam in groups]
     s = pooled[0].cov
-    a = choose_pooling(logs, s) if pooling is None else float(pooling)
+    a = choose_pooling(groups, s) if pooling is None else float(pooling)
     logger.info("class covariances: pooling weight %.3g", a)
     if a == 1.0:
         return pooled  # exactly the pooled model, one shared matrix
-    mus = [f.mu for f in pooled]
-    scatters = [(g - m).T @ (g - m) for g, m in zip(logs, mus, strict=True)]
-    covs = class_covariances(scatters, [float(len(g)) for g in logs], s, a)
+    logs = [_log_eigenvalues(lam, "every group needs an (n_meshes, p) array")
+            for lam in groups]
+    mus, scatters, counts = _class_scatters(logs)
+    covs = class_covariances(scatters, counts, s, a)
     return [PooledLogNormalFit(m, cov, pooled[0].shrinkage, pooling=a)
             for m, cov in zip(mus, covs, strict=True)]

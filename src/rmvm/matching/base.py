@@ -31,7 +31,7 @@ from rmvm.matching.linalg import (
     affinity,
     initial_signs,
     matched_distance,
-    polar,
+    polar_with_norm,
     procrustes,
 )
 
@@ -325,14 +325,13 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
             m = matcher.match(view, centroid, init=rotations[i])
             rotations[i] = m.rotation
             acc[m.target_rows] += view.stiefel()[m.query_rows] @ m.rotation
-        objective = float(np.linalg.svd(acc, compute_uv=False).sum())
+        new, objective = polar_with_norm(acc)
         if best is not None and objective < best[0] * (1.0 - 1e-9):
             _, centroid, rotations = best  # the assignments cycle: keep the best round
             converged = True
             logger.info("centroid: round %d lowered the objective (%.6g < %.6g); kept the "
                         "best round", n_iter, objective, best[0])
             break
-        new = polar(acc)
         change = float(np.linalg.norm(new - phi0))
         phi0 = new
         centroid = Embedding(phi0 / sqrt_w, base.mass, base.order, base.vertices)

@@ -74,8 +74,23 @@ def polar(m: np.ndarray) -> np.ndarray:
     -------
     numpy.ndarray, shape (n, p)
     """
-    u, _, vt = np.linalg.svd(m, full_matrices=False)
-    return u @ vt
+    return polar_with_norm(m)[0]
+
+
+def polar_with_norm(m: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`polar` of ``m`` and its nuclear norm ``Tr((U V^T)^T m) = sum L`` (how well the
+    nearest orthonormal columns agree with ``m``), from one SVD.
+
+    Parameters
+    ----------
+    m : numpy.ndarray, shape (n, p)
+
+    Returns
+    -------
+    (numpy.ndarray, shape (n, p), float)
+    """
+    u, singular, vt = np.linalg.svd(m, full_matrices=False)
+    return u @ vt, float(singular.sum())
 
 
 def matched_distance(xq: np.ndarray, xt: np.ndarray, rot: np.ndarray, norm: float) -> float:
