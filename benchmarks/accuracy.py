@@ -28,6 +28,7 @@ import os
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -205,14 +206,14 @@ def section_presets(args: argparse.Namespace, cache: str, emit) -> None:
 
 
 def section_categories(args: argparse.Namespace, cache: str, emit) -> None:
-    from categories import build_manifest  # benchmarks/categories.py, beside this script
+    from categories import category_rows, write_manifest  # beside this script
 
-    manifest = build_manifest(args.data, Path(cache) / "categories" / "labels.csv")
-    counts = np.unique(np.loadtxt(manifest, delimiter=",", skiprows=1, usecols=1, dtype=str),
-                       return_counts=True)
+    rows = category_rows(args.data)
+    manifest = write_manifest(rows, Path(cache) / "categories" / "labels.csv")
+    counts = sorted(Counter(label for _, label, _ in rows).items())
     emit("## Categories: classes of different objects\n\n"
          "The manifest of `benchmarks/categories.py` (paths into the data folder, nothing "
-         "copied): " + ", ".join(f"{c} {n}" for c, n in zip(*counts, strict=True))
+         "copied): " + ", ".join(f"{c} {n}" for c, n in counts)
          + " meshes; each category is several objects (e.g. `people`: the ten FAUST "
          "subjects and TOSCA's david, michael, victoria), at most 6 poses each (2 per FAUST "
          "subject). In 10 folds every test mesh has other poses of its own object in the "

@@ -99,11 +99,6 @@ def write_manifest(rows: list[tuple[str, str, str]], out: Path) -> Path:
     return out
 
 
-def build_manifest(data: Path, out: Path, per_object: int = 6) -> Path:
-    """:func:`category_rows` written to ``out`` (see :func:`write_manifest`)."""
-    return write_manifest(category_rows(data, per_object), out)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path,
