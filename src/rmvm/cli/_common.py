@@ -520,10 +520,7 @@ def _rounded(obj: object) -> object:
 
 
 def _json_default(obj: object) -> object:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
+    """What :func:`_rounded` leaves that JSON lacks: paths (numpy is converted there)."""
     if isinstance(obj, os.PathLike):
         return os.fspath(obj)
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
