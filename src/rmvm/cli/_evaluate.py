@@ -67,7 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--transform", action="append", default=[], metavar="NAME[:K]",
                    help="also test on transformed copies (e.g. partiality:3, noise:1-5, "
                    "comma-separated or repeated); training stays on the clean meshes")
-    p.add_argument("--report", type=Path, help="write results.json, summary.md and figures here")
+    p.add_argument("--report", type=Path,
+                   help="write results.json, summary.md, figures and index.html here")
     help_values(p.add_argument(
         "--correspondence-pairs", type=non_negative_int, default=None, metavar="N",
         help="with --report, on a collection with ground-truth .vts files "
@@ -182,7 +183,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                           "seed": args.seed},  # None for cross-collection
                                 progress=show_progress(args))
         if not args.json:
-            out(f"report written to {path}\n")
+            out(f"report written to {path} (open {path.parent / 'index.html'})\n")
     return max(exit_code_for(b) for b in run.batches)
 
 

@@ -182,10 +182,13 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     rot = matcher.match(matcher.view(embedding_of(b)), matcher.view(embedding_of(a))).rotation
     nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
     k = min(1, clf.n_eigs - 1)
+    name_a, name_b = (Path(paths[i]).name for i in members[:2])
     corr = CorrespondenceExample(
         vertices_a=mesh_a.vertices, faces_a=mesh_a.faces, values_a=a.eigenvectors[:, k],
         vertices_b=mesh_b.vertices, faces_b=mesh_b.faces,
-        values_b=a.eigenvectors[nearest, k],
-        title=f"eigenvector {k + 1} of {Path(paths[members[0]]).name} and its transfer to "
-              f"{Path(paths[members[1]]).name} through the {matcher.name} matching")
+        values_b=a.eigenvectors[nearest, k], matches_b=nearest,
+        title=f"eigenvector {k + 1} of {name_a} and its transfer to {name_b} through the "
+              f"{matcher.name} matching",
+        label_a=f"A ({name_a}): eigenvector {k + 1}",
+        label_b=f"B ({name_b}): transferred through the correspondence")
     return density, corr

@@ -9,6 +9,10 @@
 ``summary.md``
     A title, the settings, one table row per method, the figures with captions, and any
     extra Markdown sections given by the caller.
+``index.html``
+    The same as one self-contained page (:mod:`.html`): the tables, per test set and per
+    class results, the confusion matrices, every figure embedded, and a small interactive
+    3D viewer of the correspondence example's meshes (inline JavaScript, no network).
 PNG figures
     ``pr_curves.png``, ``per_class_ap.png``, ``confusion_<method>.png``, ``densities.png``,
     ``correspondence.png``, ``correspondence_curves.png`` (correspondence quality against
@@ -42,6 +46,8 @@ Modules
     The figures (matplotlib, imported when drawing).
 :mod:`.summary`
     The Markdown tables, ``summary.md`` and ``results.json``.
+:mod:`.html`
+    ``index.html``.
 """
 
 from __future__ import annotations
@@ -69,6 +75,7 @@ from rmvm.evaluation.report.figures import (
     plot_per_class_ap,
     plot_precision_recall,
 )
+from rmvm.evaluation.report.html import write_html
 from rmvm.evaluation.report.mesh_views import plot_correspondence
 from rmvm.evaluation.report.records import (
     CorrespondenceExample,
@@ -102,6 +109,7 @@ __all__ = [
     "plot_precision_recall",
     "precision_recall_curves",
     "results_table",
+    "write_html",
     "write_report",
 ]
 
@@ -121,7 +129,7 @@ def write_report(
     extra_tables: Mapping[str, str] | None = None,
     max_confusions: int = 3,
 ) -> Path:
-    """Write ``results.json``, the figures and ``summary.md`` into ``directory``.
+    """Write ``results.json``, the figures, ``summary.md`` and ``index.html`` into ``directory``.
 
     Parameters
     ----------
@@ -138,7 +146,7 @@ def write_report(
     density : DensityExample, optional
         Adds ``densities.png``.
     correspondence : CorrespondenceExample, optional
-        Adds ``correspondence.png``.
+        Adds ``correspondence.png`` and the 3D viewer of ``index.html``.
     correspondence_curves : sequence of CorrespondenceResult, optional
         Correspondence quality against ground truth
         (:func:`rmvm.evaluation.correspondence.evaluate_correspondence`): adds
@@ -182,6 +190,9 @@ def write_report(
         title=title, settings=settings, summaries=summaries, figures=drawn.figures,
         errors=drawn.errors, correspondence_curves=curves_c, extra_tables=extra_tables,
     ), encoding="utf-8")
+    write_html(out, title=title, settings=settings, summaries=summaries,
+               figures=drawn.figures, errors=drawn.errors, correspondence_curves=curves_c,
+               extra_tables=extra_tables, correspondence=correspondence)
     return path
 
 

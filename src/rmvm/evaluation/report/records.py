@@ -200,6 +200,9 @@ class CorrespondenceExample:
     title : str
     label_a, label_b : str
         Captions of the two views.
+    matches_b : numpy.ndarray, shape (k,), int, optional
+        The recovered map: index of the vertex of A matched to each vertex of B. With it
+        the 3D viewer of ``index.html`` also colours B by the positions of its matches on A.
     """
 
     vertices_a: np.ndarray
@@ -211,3 +214,4 @@ class CorrespondenceExample:
     title: str
     label_a: str = "A: function"
     label_b: str = "B: transferred through the correspondence"
+    matches_b: np.ndarray | None = None
