@@ -187,3 +187,18 @@ def test_polygon_faces_are_fan_triangulated():
     r = diagnose((v, [[0, 1, 2, 3]]), spectrum=False)
     assert (r.n_faces, r.n_edges, r.n_boundary_edges) == (2, 5, 4)
 
+
+
+@pytest.mark.parametrize("high", [1, 7, 5000])
+def test_unique_pairs_is_numpy_unique_of_the_rows(high):
+    """The keyed unique of the edge and fan counts: ``np.unique(axis=0)``'s rows, order and
+    counts."""
+    from rmvm.diagnosis import _unique_pairs
+
+    rng = np.random.default_rng(high)
+    pairs = rng.integers(0, high, size=(3000, 2))
+    rows, counts = _unique_pairs(pairs)
+    expected, expected_counts = np.unique(pairs, axis=0, return_counts=True)
+    np.testing.assert_array_equal(rows, expected)
+    np.testing.assert_array_equal(counts, expected_counts)
+    assert rows.dtype == np.int64 and rows.shape[1] == 2

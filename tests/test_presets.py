@@ -5,7 +5,7 @@ import pytest
 from rmvm.classifier import RMVMClassifier
 from rmvm.cli import build_parser
 from rmvm.cli._common import CommandError, apply_preset, classifier_from_args, settings_from_args
-from rmvm.presets import PRESETS, preset, preset_params
+from rmvm.presets import DEFAULTS, PRESETS, preset, preset_params
 from rmvm.spectrum import SpectrumSettings
 
 #: The best measured choices, which the defaults are.
@@ -39,9 +39,10 @@ def test_paper_preset_is_the_papers_choices_and_explicit_options_win():
 
 
 def test_the_defaults_are_the_default_preset_and_the_spectrum_settings():
-    assert PRESETS["default"] == {}  # derived, not restated
+    assert PRESETS["default"] == {}  # the defaults themselves, not restated
     defaults = RMVMClassifier().get_params()
     assert preset_params() == preset_params("default") == defaults
+    assert list(preset_params()) == list(defaults)  # in the same order too
     assert {k: defaults[k] for k in BEST} == BEST
     assert {k: defaults[k] for k in DAMAGE} == DAMAGE
     assert RMVMClassifier().spectrum_settings() == SpectrumSettings()
@@ -91,3 +92,17 @@ def test_unknown_preset():
     with pytest.raises(ValueError, match="unknown preset 'fast'"):
         preset("fast")
     assert preset("paper") == PRESETS["paper"] and preset("paper") is not PRESETS["paper"]
+
+
+def test_plain_data_defaults_are_the_classifier_signature():
+    """:data:`DEFAULTS` restates the signature of ``RMVMClassifier`` (for the command line,
+    which must not import it): same names in the same order, same values and types."""
+    import inspect
+
+    signature = inspect.signature(RMVMClassifier).parameters
+    assert list(DEFAULTS) == list(signature)
+    for name, parameter in signature.items():
+        assert DEFAULTS[name] == parameter.default, name
+        assert type(DEFAULTS[name]) is type(parameter.default), name
+    with pytest.raises(TypeError):
+        DEFAULTS["n_eigs"] = 3  # type: ignore[index]

@@ -78,8 +78,7 @@ def progress_bar(*, total: int | None, desc: str, unit: str = "it", enabled: boo
     -------
     tqdm.tqdm
     """
-    from tqdm.auto import tqdm  # imported when a bar is made, not when rmvm is
-
+    tqdm = _tqdm_class()
     stream = sys.stderr
     terminal = bool(getattr(stream, "isatty", lambda: False)())
     if not terminal:
@@ -88,3 +87,18 @@ def progress_bar(*, total: int | None, desc: str, unit: str = "it", enabled: boo
                   "ascii": True, "ncols": 100, **kwargs}
     return tqdm(total=total, desc=desc, unit=unit, disable=not enabled,
                 **{"leave": False, **kwargs})
+
+
+def _tqdm_class() -> Any:
+    """The bar class of ``tqdm.auto`` (the notebook widget in Jupyter, the console bar
+    elsewhere) without its ``asyncio`` part, which rmvm does not use and whose import
+    (:mod:`asyncio`) costs a tenth of a second of every command's start-up
+    (``benchmarks/startup.md``). Imported when a bar is made, not when rmvm is."""
+    import warnings
+
+    from tqdm.std import TqdmExperimentalWarning
+
+    with warnings.catch_warnings():  # as tqdm.auto does: notebook mode is not a warning here
+        warnings.simplefilter("ignore", category=TqdmExperimentalWarning)
+        from tqdm.autonotebook import tqdm
+    return tqdm

@@ -69,6 +69,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     largest score (plus log prior). The paper's choices are per-class independent
     log-normal eigenvalues, a per-class Gamma and ``w = 1`` (``rmvm.presets.PRESETS
     ["paper"]``); the defaults are the best measured ones (pooled statistics, ``w = 0.5``).
+    They are restated in :data:`rmvm.presets.DEFAULTS` (which the command line reads
+    without importing this module): a changed default changes both.
 
     Parameters
     ----------

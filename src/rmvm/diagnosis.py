@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from threadpoolctl import threadpool_limits
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
@@ -296,8 +297,8 @@ def diagnose(
         ``p``: loading requires ``p + 2`` vertices and the spectrum has ``p`` eigenpairs,
         as in ``rmvm spectrum``.
     spectrum : bool
-        Try the eigensolve (the costly part: about a second for 5,000 vertices); when false,
-        only loading is tried.
+        Try the eigensolve (the costly part: a few tenths of a second for 5,000 vertices);
+        when false, only loading is tried.
 
     Returns
     -------
@@ -364,7 +365,13 @@ def _with_spectrum(
     if not spectrum:
         return report
     try:
-        spec = compute_spectrum(mesh, n_eigs=report.n_eigs)
+        # Only whether a spectrum is computed (and by which solver) is reported, so: one
+        # BLAS thread, as in the eigensolve itself (the solver's checks multiply (n, p) by
+        # (p, n) matrices, 0.16 s each on two threads of a busy 2-core machine against
+        # 1 ms on one: benchmarks/startup.md), and no farthest-point sample order
+        # (sample_size=1; 0.15 s at 5,000 vertices).
+        with threadpool_limits(limits=1, user_api="blas"):
+            spec = compute_spectrum(mesh, n_eigs=report.n_eigs, sample_size=1)
     except RMVMError as exc:
         return dataclasses.replace(report, spectrum_checked=True, spectrum_ok=False,
                                    spectrum_error=str(exc))
@@ -424,7 +431,7 @@ def _structure(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     # -- edges
     if len(f2):
         e = np.sort(np.concatenate([f2[:, [0, 1]], f2[:, [1, 2]], f2[:, [2, 0]]]), axis=1)
-        edges, per_edge = np.unique(e, axis=0, return_counts=True)
+        edges, per_edge = _unique_pairs(e)
     else:
         edges, per_edge = np.zeros((0, 2), dtype=np.int64), np.zeros(0, dtype=np.int64)
     boundary = edges[per_edge == 1]
@@ -471,6 +478,29 @@ def _graph(edges: np.ndarray, n: int) -> sp.coo_matrix:
     return sp.coo_matrix((ones, (edges[:, 0], edges[:, 1])), shape=(n, n))
 
 
+def _unique_pairs(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(pairs, axis=0, return_counts=True)`` of non-negative integer pairs.
+
+    By one int64 key per row, a 1-D sort: at 30,000 rows about 40x faster than ``axis=0``
+    (which sorts the rows as opaque bytes). The same rows in the same (lexicographic)
+    order, and the same counts.
+
+    Parameters
+    ----------
+    pairs : numpy.ndarray, shape (n_pairs, 2), integer
+        Non-empty; entries at least 0 and below 2**31.
+
+    Returns
+    -------
+    rows : numpy.ndarray, shape (n_unique, 2), int64
+    counts : numpy.ndarray, shape (n_unique,), int64
+    """
+    pairs = np.asarray(pairs, dtype=np.int64)
+    base = int(pairs[:, 1].max()) + 1
+    keys, counts = np.unique(pairs[:, 0] * base + pairs[:, 1], return_counts=True)
+    return np.stack([keys // base, keys % base], axis=1), counts
+
+
 def _nonmanifold_vertices(faces: np.ndarray, n: int) -> int:
     """Vertices whose incident faces form more than one edge-connected fan.
 
@@ -500,6 +530,6 @@ def _nonmanifold_vertices(faces: np.ndarray, n: int) -> int:
     ones = np.ones(int(np.count_nonzero(same)), dtype=np.int8)
     graph = sp.coo_matrix((ones, (kc[:-1][same], kc[1:][same])), shape=(3 * m, 3 * m))
     _, fan = connected_components(graph, directed=False)
-    pairs = np.unique(np.stack([corner_vertex, fan], axis=1), axis=0)
+    pairs, _ = _unique_pairs(np.stack([corner_vertex, fan], axis=1))
     fans_per_vertex = np.bincount(pairs[:, 0], minlength=n)
     return int(np.count_nonzero(fans_per_vertex > 1))

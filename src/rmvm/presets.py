@@ -1,7 +1,7 @@
 """Named sets of choices: the paper's, and the best measured one (the default).
 
 A preset is a set of :class:`~rmvm.classifier.RMVMClassifier` parameter values over the
-classifier's defaults (its signature; the spectrum ones are
+classifier's defaults (:data:`DEFAULTS`; the spectrum ones are
 :class:`~rmvm.spectrum.SpectrumSettings`'s); anything given explicitly (a keyword argument,
 a command-line option) overrides it. :func:`preset_params` applies one::
 
@@ -30,6 +30,27 @@ a command-line option) overrides it. :func:`preset_params` applies one::
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
+
+from rmvm.spectrum import SpectrumSettings
+
+#: Every :class:`~rmvm.classifier.RMVMClassifier` parameter -> its default (the ``default``
+#: preset), as plain data: the values of the classifier's signature, restated here so that
+#: the command line can show and apply them without importing the classifier, which imports
+#: scikit-learn (seconds: ``benchmarks/startup.md``). ``tests/test_presets.py`` checks that
+#: the two agree.
+DEFAULTS: Mapping[str, object] = MappingProxyType({
+    "laplacian": SpectrumSettings.laplacian, "n_eigs": SpectrumSettings.n_eigs,
+    "laplacian_params": None, "max_vertices": None,
+    "matching": "refined", "n_samples": 300, "match_iter": 5, "n_refine": 1000,
+    "refine_iter": 10, "terms": "both", "correspondence": True, "fit_iter": 20,
+    "min_sigma": 1e-2, "priors": "uniform", "eigen_model": "damage", "shrinkage": None,
+    "pooling": None, "gamma_model": "pooled", "vector_weight": 0.5, "damage_copies": 8,
+    "damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5,
+    "n_jobs": 1, "backend": None,
+})
+
 #: Preset name -> the parameter values it sets over the classifier's defaults (names as in
 #: RMVMClassifier and the CLI). ``default`` sets none: it is the defaults.
 PRESETS: dict[str, dict[str, object]] = {
@@ -55,8 +76,10 @@ def preset(name: str) -> dict[str, object]:
 def preset_params(name: str = "default", **explicit: object) -> dict[str, object]:
     """Every :class:`~rmvm.classifier.RMVMClassifier` parameter under a preset.
 
-    The classifier's defaults, the preset's values over them, the ``explicit`` values over
-    those (``None`` included: it is a value, e.g. ``shrinkage=None`` for Ledoit-Wolf).
+    The classifier's defaults (:data:`DEFAULTS`), the preset's values over them, the
+    ``explicit`` values over those (``None`` included: it is a value, e.g.
+    ``shrinkage=None`` for Ledoit-Wolf). Imports nothing: the command line builds its help
+    texts from it.
 
     Parameters
     ----------
@@ -76,10 +99,8 @@ def preset_params(name: str = "default", **explicit: object) -> dict[str, object
     ValueError
         For an unknown preset, or a name that is not a classifier parameter.
     """
-    from rmvm.classifier import RMVMClassifier  # here: it imports scikit-learn (slow)
-
     values = preset(name)
-    params = RMVMClassifier().get_params()
+    params = dict(sorted(DEFAULTS.items()))  # in the order of RMVMClassifier.get_params()
     unknown = sorted(set(explicit) - set(params))
     if unknown:
         raise ValueError(f"not RMVMClassifier parameters: {', '.join(unknown)}")

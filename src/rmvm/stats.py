@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.special import digamma, gammaln, logsumexp, polygamma
+
+# scipy.special (digamma, gammaln, logsumexp, polygamma) is named as ``scipy.special.f``:
+# scipy imports the submodule on first use, so importing this module (the command line
+# does, for its option choices) does not pay for it (benchmarks/startup.md).
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +54,7 @@ class GammaFit:
         """
         x = np.maximum(np.asarray(x, dtype=np.float64), MIN_DISTANCE)
         k, th = self.shape, self.scale
-        return (k - 1.0) * np.log(x) - x / th - k * np.log(th) - gammaln(k)
+        return (k - 1.0) * np.log(x) - x / th - k * np.log(th) - scipy.special.gammaln(k)
 
 
 def fit_gamma(x: np.ndarray, *, tol: float = 1e-10, max_steps: int = 50) -> GammaFit:
@@ -97,8 +100,8 @@ def fit_gamma(x: np.ndarray, *, tol: float = 1e-10, max_steps: int = 50) -> Gamm
     k = (3.0 - s + np.sqrt((s - 3.0) ** 2 + 24.0 * s)) / (12.0 * s)
     steps = 0
     for steps in range(1, max_steps + 1):
-        f = np.log(k) - digamma(k) - s
-        fprime = 1.0 / k - polygamma(1, k)
+        f = np.log(k) - scipy.special.digamma(k) - s
+        fprime = 1.0 / k - scipy.special.polygamma(1, k)
         k_new = k - f / fprime
         if k_new <= 0:  # Newton overshoot: halve towards zero instead
             k_new = k / 2.0
@@ -578,8 +581,8 @@ def _kernel_logpdf(eigenvalues: np.ndarray, centres: np.ndarray, cov: np.ndarray
     for start in range(0, wc.shape[0], _CENTRE_BLOCK):
         diff = wx[:, None, :] - wc[None, start:start + _CENTRE_BLOCK, :]
         d2[:, start:start + _CENTRE_BLOCK] = np.einsum("ijk,ijk->ij", diff, diff)
-    out = (logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0]) - np.log(np.diag(chol)).sum()
-           - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
+    out = (scipy.special.logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0])
+           - np.log(np.diag(chol)).sum() - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
     return out if lam.ndim == 2 else out[0]
 
 

@@ -1,6 +1,6 @@
 """Start-up: the command line imports the heavy dependencies only in the commands that use
-them (a structural check of ``sys.modules`` in a fresh interpreter, not a timing;
-benchmarks/startup.md has the times)."""
+them, and its help texts none (a structural check of ``sys.modules`` in a fresh interpreter,
+not a timing; benchmarks/startup.md has the times)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ import sys
 import pytest
 from helpers import bumpy_ellipsoid
 
-#: Imported by no part of building the parser or of ``rmvm check``.
+#: Imported by no part of building the parser, of any help text or of ``rmvm check``.
 HEAVY = ("sklearn", "trimesh", "matplotlib", "distributed", "dask", "scipy.stats",
-         "scipy.spatial", "scipy.optimize", "rmvm.classifier", "rmvm.evaluation.run")
+         "scipy.spatial", "scipy.optimize", "scipy.special", "asyncio", "rmvm.classifier",
+         "rmvm.evaluation.run")
 
 
 def _loaded(code: str) -> dict[str, bool]:
@@ -34,6 +35,24 @@ def _loaded(code: str) -> dict[str, bool]:
 ])
 def test_import_and_parser_import_nothing_heavy(code: str) -> None:
     loaded = _loaded(code)
+    assert not any(loaded.values()), [m for m, yes in loaded.items() if yes]
+
+
+#: Every subcommand ("" for ``rmvm --help`` itself).
+SUBCOMMANDS = ("", "spectrum", "check", "fit", "predict", "retrieve", "evaluate", "demo",
+               "info")
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_help_imports_nothing_heavy(command: str) -> None:
+    """``rmvm [COMMAND] --help`` as the console script runs it (its help texts show the
+    preset defaults and the method names) imports none of :data:`HEAVY`."""
+    argv = [*command.split(), "--help"]
+    loaded = _loaded("from rmvm.cli import main\n"
+                     "try:\n"
+                     f"    main({argv!r})\n"
+                     "except SystemExit as exc:\n"
+                     "    assert exc.code == 0, exc.code")
     assert not any(loaded.values()), [m for m, yes in loaded.items() if yes]
 
 

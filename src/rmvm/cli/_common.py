@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import functools
 import json
 import logging
 import math
@@ -37,7 +36,7 @@ from rmvm.laplacian import OPERATORS
 from rmvm.matching import MATCHERS, matcher_params
 from rmvm.model import TERMS
 from rmvm.parallel import Backend, available_cores, make_backend
-from rmvm.presets import PRESETS, preset_params
+from rmvm.presets import DEFAULTS, PRESETS, preset_params
 from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.stats import EIGEN_MODELS
 from rmvm.transforms import parse_transform
@@ -46,15 +45,6 @@ if TYPE_CHECKING:  # the classifier imports scikit-learn (slow): imported where 
     from rmvm.classifier import RMVMClassifier
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
-
-
-
-@functools.cache
-def _defaults() -> dict[str, object]:
-    """The classifier's defaults (the ``default`` preset): computed on first use, since it
-    imports the classifier (and scikit-learn), which ``rmvm --help`` and ``rmvm check`` do
-    not need."""
-    return preset_params()
 
 
 class CommandError(Exception):
@@ -66,9 +56,10 @@ class UsageError(CommandError):
 
 
 class HelpFormatter(argparse.HelpFormatter):
-    """Help texts may name values that are looked up only when the help is shown (they need
-    slow imports): ``%(preset_default)s``, the ``default`` preset's value of the option's
-    parameter (its ``dest``), and those :func:`help_values` attaches to the option."""
+    """Help texts may name values that are looked up only when the help is shown:
+    ``%(preset_default)s``, the ``default`` preset's value of the option's parameter (its
+    ``dest``, in :data:`rmvm.presets.DEFAULTS`), and those :func:`help_values` attaches to
+    the option (values that need slower imports)."""
 
     def _expand_help(self, action: argparse.Action) -> str:
         lazy = getattr(action, "help_values", {})
@@ -76,7 +67,7 @@ class HelpFormatter(argparse.HelpFormatter):
         if "%(preset_default)" in text or lazy:
             action = copy.copy(action)
             if "%(preset_default)" in text:
-                lazy = {**lazy, "preset_default": lambda: _defaults()[action.dest]}
+                lazy = {**lazy, "preset_default": lambda: DEFAULTS[action.dest]}
             for key, value in lazy.items():
                 setattr(action, key, value())
         return super()._expand_help(action)
@@ -312,7 +303,7 @@ def _explicit_params(args: argparse.Namespace) -> dict:
     from rmvm.classifier import EXECUTION_PARAMS
 
     return {k: v for k, v in vars(args).items()
-            if k in _defaults() and k not in EXECUTION_PARAMS and v is not None}
+            if k in DEFAULTS and k not in EXECUTION_PARAMS and v is not None}
 
 
 def _classifier_params(args: argparse.Namespace) -> dict:

@@ -107,7 +107,7 @@ def _available_methods() -> list[str]:
 
 
 def _correspondence_pairs() -> int:
-    from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS
+    from rmvm.evaluation.correspondence import CORRESPONDENCE_PAIRS
 
     return CORRESPONDENCE_PAIRS
 

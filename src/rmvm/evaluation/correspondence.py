@@ -65,6 +65,7 @@ if TYPE_CHECKING:
     from rmvm.cache import SpectrumCache
 
 __all__ = [
+    "CORRESPONDENCE_PAIRS",
     "DEFAULT_RADII",
     "DENSE_POINTS",
     "CorrespondenceResult",
@@ -86,6 +87,10 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+#: Default number of seeded same-class pairs of the correspondence curves of a report
+#: (:func:`rmvm.evaluation.run_report.correspondence_curves`, ``rmvm evaluate
+#: --correspondence-pairs``).
+CORRESPONDENCE_PAIRS = 5
 #: Default radii of the error curve, in units of ``sqrt(total area)``.
 DEFAULT_RADII = np.linspace(0.0, 0.25, 51)
 #: Query vertices evaluated for a dense map (the first of the farthest-point order): as many

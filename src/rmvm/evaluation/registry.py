@@ -1,36 +1,65 @@
 """The methods an evaluation can compare, by name.
 
-:data:`METHODS` maps a name to a factory; it imports the modules of the built-in methods
+:data:`METHODS` maps a name to a factory; each factory imports the module of its method
 (:mod:`rmvm.evaluation.methods` for RMVM, :mod:`rmvm.evaluation.baselines` for the
-spectral descriptors), which import nothing from here. Adding a method: write its
-:class:`~rmvm.evaluation.methods.Method` subclass in a module of its own and add a factory
-below.
+spectral descriptors, which import nothing from here) when it is called, so that the names
+are known without importing the classifier and scikit-learn (``rmvm evaluate --help``
+lists them). Adding a method: write its :class:`~rmvm.evaluation.methods.Method` subclass
+in a module of its own and add a factory below.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any
 
-from rmvm.evaluation.baselines import HKSDescriptor, ShapeDNA, WKSDescriptor
-from rmvm.evaluation.methods import Method, RMVMMethod
+if TYPE_CHECKING:
+    from rmvm.evaluation.methods import Method
 
 __all__ = ["METHODS", "available_methods", "make_method", "make_methods"]
 
 
-def _n_eigs(kw: dict) -> int:
+def _n_eigs(kw: dict[str, Any]) -> int:
     value = kw.get("n_eigs")
     return 20 if value is None else int(value)
+
+
+def _rmvm(terms: str) -> Callable[..., Method]:
+    """The factory of :class:`~rmvm.evaluation.methods.RMVMMethod` with ``terms``."""
+    def make(**kw: Any) -> Method:
+        from rmvm.evaluation.methods import RMVMMethod
+
+        return RMVMMethod(**{**kw, "terms": terms})
+    return make
+
+
+def _shapedna(**kw: Any) -> Method:
+    from rmvm.evaluation.baselines import ShapeDNA
+
+    return ShapeDNA(n_eigs=_n_eigs(kw))
+
+
+def _hks(**kw: Any) -> Method:
+    from rmvm.evaluation.baselines import HKSDescriptor
+
+    return HKSDescriptor(n_eigs=_n_eigs(kw))
+
+
+def _wks(**kw: Any) -> Method:
+    from rmvm.evaluation.baselines import WKSDescriptor
+
+    return WKSDescriptor(n_eigs=_n_eigs(kw))
 
 
 #: Method name -> factory taking RMVM classifier parameters (baselines ignore those they
 #: do not use, except ``n_eigs``).
 METHODS: dict[str, Callable[..., Method]] = {
-    "rmvm": lambda **kw: RMVMMethod(**{**kw, "terms": "both"}),
-    "rmvm-eigenvalues": lambda **kw: RMVMMethod(**{**kw, "terms": "eigenvalues"}),
-    "rmvm-eigenvectors": lambda **kw: RMVMMethod(**{**kw, "terms": "eigenvectors"}),
-    "shapedna": lambda **kw: ShapeDNA(n_eigs=_n_eigs(kw)),
-    "hks": lambda **kw: HKSDescriptor(n_eigs=_n_eigs(kw)),
-    "wks": lambda **kw: WKSDescriptor(n_eigs=_n_eigs(kw)),
+    "rmvm": _rmvm("both"),
+    "rmvm-eigenvalues": _rmvm("eigenvalues"),
+    "rmvm-eigenvectors": _rmvm("eigenvectors"),
+    "shapedna": _shapedna,
+    "hks": _hks,
+    "wks": _wks,
 }
 
 

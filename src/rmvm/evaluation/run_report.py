@@ -19,6 +19,12 @@ import numpy as np
 from rmvm._progress import progress_bar
 from rmvm.classifier import RMVMClassifier
 from rmvm.datasets import Dataset
+from rmvm.evaluation.correspondence import (
+    CORRESPONDENCE_PAIRS,
+    evaluate_correspondence,
+    has_ground_truth,
+    same_class_pairs,
+)
 from rmvm.evaluation.run import CLEAN, EvaluationRun
 from rmvm.matching import point_map
 from rmvm.mesh_io import load_mesh
@@ -29,9 +35,6 @@ __all__ = ["CORRESPONDENCE_PAIRS", "correspondence_curves", "report_examples",
            "write_run_report"]
 
 logger = logging.getLogger(__name__)
-
-#: Default number of seeded same-class pairs of the correspondence curves.
-CORRESPONDENCE_PAIRS = 5
 
 
 def write_run_report(run: EvaluationRun, directory: str | Path, *,
@@ -103,8 +106,6 @@ def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier
 
 def _curve_steps(dataset: Dataset, classifier: RMVMClassifier, n_pairs: int, seed: int) -> int:
     """Pair measurements :func:`correspondence_curves` will make (for the progress bar)."""
-    from rmvm.evaluation.correspondence import has_ground_truth, same_class_pairs
-
     if n_pairs <= 0 or not has_ground_truth(dataset.paths):
         return 0
     runs = 1 if _copy(classifier).matcher().full_resolution else 2
@@ -129,8 +130,6 @@ def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
     ``on_pair`` is called after each pair of each run (see
     :func:`rmvm.evaluation.correspondence.evaluate_correspondence`).
     """
-    from rmvm.evaluation.correspondence import evaluate_correspondence, has_ground_truth
-
     if n_pairs <= 0 or not has_ground_truth(dataset.paths):
         return None
     clf = _copy(classifier)
