@@ -4,6 +4,7 @@ import copy
 import multiprocessing
 import os
 import signal
+import struct
 import threading
 import time
 from pathlib import Path
@@ -74,6 +75,29 @@ def test_ctrl_c_ends_the_workers_without_waiting_for_their_tasks(tmp_path):
     assert backend._pool is None
     assert multiprocessing.active_children() == []  # ended and reaped
     assert list(tmp_path.glob("*.tmp")) == []
+    with backend:
+        assert backend.map(_square, [(2,), (3,)]) == [4, 9]
+
+
+def test_abort_ends_a_pool_thread_stuck_on_half_a_result():
+    # A worker ended while sending a large result leaves half a message in the results
+    # pipe; the pool's thread then waits for the rest, and the interpreter joins that
+    # thread at exit: Ctrl-C with --jobs 2 hung (seen in 3 runs of 10). Half a message
+    # (a header announcing 1 MiB, then 7 bytes) is written here, as such a worker leaves it.
+    backend = ProcessBackend(2)
+    assert backend.map(_square, [(2,), (3,)]) == [4, 9]
+    pool = backend._pool
+    thread, writer = pool._executor_manager_thread, pool._result_queue._writer
+    os.write(writer.fileno(), struct.pack("!i", 1 << 20) + b"partial")
+    try:
+        backend.abort()
+        thread.join(30.0)  # a safety net on a loaded machine, not a timing
+        assert not thread.is_alive(), "the pool's thread still waits for the message"
+    finally:
+        if thread.is_alive():  # the old behaviour: unblock it, or this process never exits
+            writer.close()
+    assert backend._pool is None
+    assert multiprocessing.active_children() == []
     with backend:
         assert backend.map(_square, [(2,), (3,)]) == [4, 9]
 

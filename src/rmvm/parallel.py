@@ -20,8 +20,9 @@ functions with picklable arguments.
 
 **Interrupts.** Ctrl-C (``KeyboardInterrupt`` in this process) during a map of local
 processes cancels the tasks that have not started and ends the workers at once (their
-current task is abandoned: the cache writes are atomic, so nothing half-written is left);
-the pool is started afresh by the next map.
+current task is abandoned: the cache writes are atomic, so nothing half-written is left),
+and the pool's management thread with them (the interpreter waits for it at exit); the
+pool is started afresh by the next map.
 
 **Failures.** Tasks that may fail on bad input (a mesh) return the failure as a value, so
 it is reported per item and never retried; an exception raised by a task is a bug and is
@@ -155,15 +156,22 @@ class _ExecutorBackend(Backend):
                     results[futures[fut]] = fut.result()
                     bar.update()
         except BaseException as exc:
-            for fut in futures:
-                fut.cancel()
-            if not isinstance(exc, Exception):  # Ctrl-C, SystemExit: do not wait for them
-                self.abort()
+            if isinstance(exc, Exception):
+                for fut in futures:
+                    fut.cancel()
+            else:  # Ctrl-C, SystemExit: do not wait for the tasks
+                self._interrupted(futures)
             raise
         return results
 
     def _submit(self, executor: Executor, fn: Callable[..., Any], args: tuple) -> Future:
         return executor.submit(fn, *args)
+
+    def _interrupted(self, futures: dict[Future, int]) -> None:
+        """A map was interrupted (Ctrl-C): cancel its tasks and :meth:`abort`."""
+        for fut in futures:
+            fut.cancel()
+        self.abort()
 
 
 class ProcessBackend(_ExecutorBackend):
@@ -185,6 +193,7 @@ class ProcessBackend(_ExecutorBackend):
             raise ValueError(f"n_jobs must be at least 1, got {n_jobs}")
         self.n_jobs = int(n_jobs)
         self._pool: ProcessPoolExecutor | None = None
+        self._remains: list[_PoolRemains] = []  # pools aborted, not yet fully ended
 
     @property
     def workers(self) -> int:
@@ -202,28 +211,31 @@ class ProcessBackend(_ExecutorBackend):
     def _submit(self, executor: Executor, fn: Callable[..., Any], args: tuple) -> Future:
         return executor.submit(_in_worker, fn, args)
 
+    def _interrupted(self, futures: dict[Future, int]) -> None:
+        # The futures are not cancelled here: the pool's thread cancels the ones not started
+        # (shutdown(cancel_futures=True) in abort) and fails the running ones when it sees
+        # the workers end; a future cancelled behind its back makes it raise
+        # InvalidStateError (a traceback on standard error) instead.
+        self.abort()
+
     def abort(self) -> None:
-        """End the workers now (SIGTERM, then SIGKILL after :data:`_GRACE` seconds).
+        """End the workers now (SIGTERM, then SIGKILL after :data:`_GRACE` seconds) and the
+        pool's management thread with them.
 
         A worker that is running a task unwinds it (``finally`` blocks run: a cache write
         removes its temporary file) and exits; an idle one exits at once. The next map
-        starts a new pool.
+        starts a new pool. Returns within about ``_GRACE + 1`` seconds; a second Ctrl-C
+        during it leaves the rest to the next call (the CLI makes one).
         """
         pool, self._pool = self._pool, None
-        if pool is None:
-            return
-        # The pool's own processes (a private attribute; no public way to end them).
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            if proc.is_alive():
-                proc.terminate()
-        deadline = time.monotonic() + _GRACE
-        for proc in procs:
-            proc.join(max(0.0, deadline - time.monotonic()))
-            if proc.is_alive():
-                proc.kill()
-                proc.join(1.0)
+        if pool is not None:
+            remains = _PoolRemains(pool)  # before shutdown, which drops these references
+            self._remains.append(remains)
+            pool.shutdown(wait=False, cancel_futures=True)
+            remains.wait_for_shutdown_seen(pool)
+        while self._remains:
+            self._remains[0].end()
+            del self._remains[0]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -371,6 +383,60 @@ def _bar(tasks: Sequence[tuple], desc: str, unit: str, progress: bool | None) ->
 
 #: Seconds a worker has to unwind its task after SIGTERM before it is killed.
 _GRACE = 0.5
+#: Seconds :meth:`ProcessBackend.abort` waits for the pool's thread to take in the shutdown.
+_SHUTDOWN_SEEN = 0.25
+#: Seconds :meth:`ProcessBackend.abort` waits for the pool's thread once the workers ended.
+_THREAD_END = 1.0
+
+
+class _PoolRemains:
+    """What an aborted :class:`~concurrent.futures.ProcessPoolExecutor` leaves to end: its
+    worker processes and its management thread (private attributes of the executor: there
+    is no public way to end them).
+
+    Why the thread needs help: it reads the workers' results from one pipe. A worker ended
+    while it was sending a result (a large one fills the pipe and is written in parts)
+    leaves half a message there, and the thread waits for the rest forever, since this
+    process holds the pipe's write end open too. The interpreter joins that thread at exit
+    (``threading._register_atexit`` in :mod:`concurrent.futures.process`, and it is not a
+    daemon), so the process never exits. Closing this process's write end once every
+    worker is gone ends the read (end of file); the thread then finds the pool broken,
+    fails the running futures and exits.
+    """
+
+    def __init__(self, pool: ProcessPoolExecutor) -> None:
+        self.procs = list((getattr(pool, "_processes", None) or {}).values())
+        self.thread = getattr(pool, "_executor_manager_thread", None)
+        queue = getattr(pool, "_result_queue", None)
+        self.writer = getattr(queue, "_writer", None)
+
+    def wait_for_shutdown_seen(self, pool: ProcessPoolExecutor) -> None:
+        """Give the pool's thread a moment to take in ``shutdown(cancel_futures=True)``
+        while the workers still live: it then finishes reading a result being sent, and
+        drops the cancelled futures (a cancelled future it later fails as broken would
+        raise InvalidStateError in it)."""
+        deadline = time.monotonic() + _SHUTDOWN_SEEN
+        while (getattr(pool, "_cancel_pending_futures", False) and self.thread is not None
+               and self.thread.is_alive() and time.monotonic() < deadline):
+            time.sleep(0.002)
+
+    def end(self) -> None:
+        """End the workers, then the thread (idempotent)."""
+        for proc in self.procs:
+            if proc.is_alive():
+                proc.terminate()
+        deadline = time.monotonic() + _GRACE
+        for proc in self.procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
+        if self.writer is not None and not any(p.is_alive() for p in self.procs):
+            self.writer.close()  # no worker can write any more: end of file for the reader
+        if self.thread is not None:
+            self.thread.join(_THREAD_END)
+            if self.thread.is_alive():
+                logger.warning("the process pool's thread did not end; exiting may hang")
 
 
 class _Terminated(BaseException):
