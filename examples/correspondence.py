@@ -4,7 +4,8 @@ a vertex-to-vertex map, with no landmarks and no shared triangulation.
     python examples/correspondence.py
 
 A mesh matched with a shuffled copy of itself shows how much of the hidden permutation is
-recovered; two poses of one class (different triangulations) give a full-resolution map.
+recovered; two poses of one class (different triangulations) give a full-resolution map;
+``rmvm.correspond`` gives the orientation-aware map between them.
 """
 
 from __future__ import annotations
@@ -47,6 +48,12 @@ def main() -> None:
           f"function in [{carried.min():.2f}, {carried.max():.2f}]")
     # On collections with ground-truth correspondences (.vts files, e.g. FAUST, TOSCA),
     # rmvm.evaluation.correspondence.evaluate_correspondence measures geodesic errors.
+
+    # 3. rmvm.correspond: the map users take away, orientation-aware (a shape is not mapped
+    # onto its mirror image); `rmvm correspond A B -o map.txt` on the command line
+    result = rmvm.correspond(second, first, n_eigs=30)
+    print(f"rmvm.correspond: {len(result.map)} vertices mapped, orientation "
+          f"{result.orientation:+.2f} (+1: preserved), {result.seconds:.1f} s")
 
 
 if __name__ == "__main__":

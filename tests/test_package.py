@@ -172,7 +172,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in
     "cache parallel",
     "batch damage",
     "stats matching signatures",
-    "pooling correspond",
+    "pooling correspondence",
     "model",
     "classifier",
     "presets persistence",

@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from rmvm.batch import compute_spectra
     from rmvm.cache import SpectrumCache
     from rmvm.classifier import RMVMClassifier
+    from rmvm.correspondence import Correspondence, correspond
     from rmvm.damage import damage_profiles
     from rmvm.datasets import Dataset, load_dataset
     from rmvm.evaluation import evaluate
@@ -36,9 +37,9 @@ if TYPE_CHECKING:
     from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum
 
 __all__ = [
-    "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError", "RMVMClassifier",
-    "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
-    "as_mesh", "compute_spectra", "damage_profiles",
+    "Correspondence", "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError",
+    "RMVMClassifier", "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
+    "as_mesh", "compute_spectra", "correspond", "damage_profiles",
     "compute_spectrum", "evaluate", "load_dataset", "load_mesh", "load_model",
     "mesh_from_arrays", "save_model", "__version__",
 ]
@@ -48,6 +49,7 @@ _LAZY = {
     "compute_spectra": "rmvm.batch", "damage_profiles": "rmvm.damage",
     "SpectrumCache": "rmvm.cache",
     "RMVMClassifier": "rmvm.classifier", "Dataset": "rmvm.datasets",
+    "Correspondence": "rmvm.correspondence", "correspond": "rmvm.correspondence",
     "load_dataset": "rmvm.datasets", "evaluate": "rmvm.evaluation", "Mesh": "rmvm.mesh",
     "mesh_from_arrays": "rmvm.mesh", "load_mesh": "rmvm.mesh_io", "as_mesh": "rmvm.mesh_io",
     "load_model": "rmvm.persistence", "save_model": "rmvm.persistence",

@@ -18,7 +18,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rmvm.cli import EXIT_ERROR, EXIT_USAGE, _check, _evaluate, _models, _spectrum, main
+from rmvm.cli import (
+    EXIT_ERROR,
+    EXIT_USAGE,
+    _check,
+    _correspond,
+    _evaluate,
+    _models,
+    _spectrum,
+    main,
+)
 from rmvm.cli._common import DEFAULT_FOLDS
 from rmvm.evaluation.run_report import CORRESPONDENCE_PAIRS
 from rmvm.parallel import available_cores
@@ -30,7 +39,7 @@ MODEL = "no-such-model.rmvm"
 
 _COMMANDS = ((_spectrum, "cmd_spectrum"), (_check, "cmd_check"), (_models, "cmd_fit"),
              (_models, "cmd_predict"), (_models, "cmd_retrieve"), (_evaluate, "cmd_evaluate"),
-             (_evaluate, "cmd_demo"))
+             (_evaluate, "cmd_demo"), (_correspond, "cmd_correspond"))
 
 
 @pytest.fixture
@@ -174,6 +183,11 @@ BAD = [
     (["demo", "--shrinkage", "2"], "--shrinkage"),
     (["demo", "--jobs", "-1"], "--jobs"),
     (["demo", "--jobs", "2", "--dask-local", "2"], "--dask-local"),
+    # correspond
+    (["correspond", M, M], "-o MAP.txt"),
+    (["correspond", M, M, "-o", "x.txt", "--n-eigs", "10"], "--n-eigs"),
+    (["correspond", M, M, "-o", "x.txt", "--n-eigs", "2"], "--n-eigs"),
+    (["correspond", M, M, "--json", "--orientation", "sideways"], "--orientation"),
 ]
 
 

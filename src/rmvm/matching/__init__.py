@@ -58,7 +58,9 @@ from rmvm.matching.base import (
     Matcher,
     alternate,
     correspondence_free_start,
+    extend_rotation,
     fit_centroid_by_matching,
+    sign_candidates,
 )
 from rmvm.matching.embedding import CentroidFit, Embedding, MatchResult
 from rmvm.matching.exact import ExactMatcher
@@ -79,10 +81,11 @@ from rmvm.matching.sampled import SampledMatcher
 __all__ = [
     "COARSE_EIGS", "COARSE_POINTS", "MATCHERS", "SIGN_SEARCH", "CentroidFit", "Embedding",
     "ExactMatcher", "MatchResult", "Matcher", "RefinedMatcher", "SampledMatcher", "affinity",
-    "align_identity", "alternate", "correspondence_free_start", "fit_centroid_by_matching",
-    "initial_signs", "make_matcher", "matched_distance", "matcher_params", "orthonormalize",
-    "point_map", "polar", "procrustes", "refine_rotation", "upsample_map",
-    "weighted_quantiles",
+    "align_identity", "alternate", "correspondence_free_start", "extend_rotation",
+    "fit_centroid_by_matching", "initial_signs", "make_matcher", "matched_distance",
+    "matcher_params", "orthonormalize",
+    "point_map", "polar", "procrustes", "refine_rotation", "sign_candidates",
+    "upsample_map", "weighted_quantiles",
 ]
 
 #: Every matching strategy, by name (classifier, CLI ``--matching``, :func:`make_matcher`).

@@ -233,13 +233,9 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
     1. On the first :data:`COARSE_POINTS` points of each farthest-point order and the
        first :data:`COARSE_EIGS` eigenvectors, try every sign pattern of the
        :data:`SIGN_SEARCH` columns whose value distributions decide their sign least
-       clearly (the others take the sign of :func:`rmvm.matching.initial_signs`: column
-       ``k`` of the query is flipped when the quantile function of ``-phi_k`` is closer
-       to the target's than that of ``phi_k``), a few alternations each, and keep the one
-       of best assignment objective.
-    2. Extend the rotation to more eigenvectors in steps, each time by Procrustes on
-       the current assignment over all points (a new column's sign and mixing then
-       follow from the correspondence found so far), and re-assign.
+       clearly (:func:`sign_candidates`), and keep the one of best assignment objective
+       (the first of equal ones).
+    2. Extend the rotation to all ``p`` eigenvectors in steps (:func:`extend_rotation`).
 
     Returns
     -------
@@ -247,14 +243,46 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
     rows, cols : numpy.ndarray, shape (n_matched,), int64
         The assignment the rotation gives on all points.
     """
+    best: tuple[float, np.ndarray | None] = (-np.inf, None)
+    for objective, rot in sign_candidates(query, target, assign):
+        if objective > best[0]:
+            best = (objective, rot)
+    # The first sign pattern beats -inf unless its objective is NaN.
+    assert best[1] is not None, "no sign pattern gave a finite objective"
+    return extend_rotation(query, target, assign, best[1])
+
+
+def sign_candidates(query: Embedding, target: Embedding, assign: Assign, *,
+                    n_eigs: int = COARSE_EIGS, n_search: int = SIGN_SEARCH
+                    ) -> list[tuple[float, np.ndarray]]:
+    """The coarse sign search of :func:`correspondence_free_start`, every pattern kept.
+
+    Column ``k`` of the query starts with the sign of :func:`rmvm.matching.initial_signs`
+    (flipped when the quantile function of ``-phi_k`` is closer to the target's than that
+    of ``phi_k``); every sign pattern of the :data:`SIGN_SEARCH` least certain of the
+    first :data:`COARSE_EIGS` columns is then tried on the first :data:`COARSE_POINTS`
+    points of each farthest-point order, with three alternations of assignment and
+    Procrustes each. ``n_eigs`` and ``n_search`` replace :data:`COARSE_EIGS` and
+    :data:`SIGN_SEARCH` (``2 ** n_search`` patterns).
+
+    Returns
+    -------
+    list of (float, numpy.ndarray of shape (k0, k0))
+        The assignment objective ``Tr`` of the affinities of the matched pairs (higher is
+        better) and the rotation on the first ``k0 = min(n_eigs, p)`` eigenvectors,
+        one per pattern, in pattern order. A mesh and its mirror image, or two poses of a
+        left/right symmetric shape, give two patterns of about the same objective: the
+        intrinsic embedding cannot tell them apart (:mod:`rmvm.correspondence` tells them by
+        orientation).
+    """
     p = query.values.shape[1]
     fq, ft = query.values, target.values
-    k0 = min(COARSE_EIGS, p)
+    k0 = min(n_eigs, p)
     cq = query.order[:COARSE_POINTS]
     ct = target.order[:COARSE_POINTS]
     signs, confidence = initial_signs(query, target, confidence=True)
-    doubtful = np.argsort(confidence[:k0])[: min(SIGN_SEARCH, k0)]
-    best: tuple[float, np.ndarray | None] = (-np.inf, None)
+    doubtful = np.argsort(confidence[:k0])[: min(n_search, k0)]
+    out = []
     for pattern in range(2 ** doubtful.size):
         trial = signs[:k0].copy()
         for bit, col in enumerate(doubtful):
@@ -264,13 +292,36 @@ def correspondence_free_start(query: Embedding, target: Embedding, assign: Assig
         for _ in range(3):
             r, c = assign(affinity(fq[cq, :k0] @ rot, ft[ct, :k0]))
             rot = procrustes(fq[cq[r], :k0].T @ ft[ct[c], :k0])
-        objective = affinity(fq[cq[r], :k0] @ rot, ft[ct[c], :k0]).trace()
-        if objective > best[0]:
-            best = (objective, rot)
-    best_rot = best[1]
-    # The first sign pattern beats -inf unless its objective is NaN.
-    assert best_rot is not None, "no sign pattern gave a finite objective"
-    rot = best_rot
+        out.append((float(affinity(fq[cq[r], :k0] @ rot, ft[ct[c], :k0]).trace()), rot))
+    return out
+
+
+def extend_rotation(query: Embedding, target: Embedding, assign: Assign, rotation: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Grow a rotation on the first ``k0`` eigenvectors to all ``p``, in steps.
+
+    The count grows by about x1.5 per step; each step solves Procrustes on the current
+    assignment over all points (a new column's sign and mixing follow from the
+    correspondence found so far) and re-assigns.
+
+    Parameters
+    ----------
+    query, target : Embedding
+        With ``p`` columns each.
+    assign : callable
+    rotation : numpy.ndarray, shape (k0, k0)
+        ``k0 <= p``.
+
+    Returns
+    -------
+    rotation : numpy.ndarray, shape (p, p)
+    rows, cols : numpy.ndarray, shape (n_matched,), int64
+        The assignment at the last rotation.
+    """
+    p = query.values.shape[1]
+    fq, ft = query.values, target.values
+    rot = rotation
+    k0 = rot.shape[0]
     rows, cols = assign(affinity(fq[:, :k0] @ rot, ft[:, :k0]))
     xq, xt = query.stiefel(), target.stiefel()
     for k in _steps(k0, p)[1:]:

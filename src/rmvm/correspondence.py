@@ -1,0 +1,333 @@
+"""Dense point-to-point correspondence between two meshes, orientation-aware.
+
+:func:`correspond` maps every vertex of a *source* mesh to a vertex of a *target* mesh with
+no landmarks and no correspondence given:
+
+1. **Spectra** of both meshes (cotangent Laplacian, unit-area meshes, ``n_eigs``
+   eigenpairs; :func:`rmvm.spectrum.compute_spectrum`).
+2. **Candidate alignments** of the first ``align_eigs`` eigenvectors: every sign pattern
+   of the classification matching's coarse search (:func:`rmvm.matching.sign_candidates`),
+   each grown to ``align_eigs`` columns (:func:`rmvm.matching.extend_rotation`) and refined
+   by closest points (:func:`rmvm.matching.refine_rotation`), duplicates dropped.
+3. **ZoomOut** (Melzi et al., "ZoomOut: spectral upsampling for efficient shape
+   correspondence", 2019) of each candidate to all ``n_eigs`` columns on the stored
+   farthest-point samples (:func:`rmvm.matching.upsample_map`).
+4. **Choice by orientation.** Intrinsic quantities cannot tell a map from its composition
+   with a reflection: a body and its mirror image have the same spectra, and the low
+   eigenvectors of a human barely tell front from back, so candidates that mirror
+   left/right or front/back fit the spectra about as well as the right one. Each
+   candidate's map is scored by :func:`orientation_score` (the sign of its local Jacobian
+   against the outward normals, which a reflection reverses); among the candidates that
+   preserve orientation (score at least ``min_orientation``) the one whose ZoomOut map
+   fits the spectra best is kept (the one of highest score when none does).
+5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
+   linear memory).
+
+Conventions
+-----------
+- **Map direction**: ``Correspondence.map[i]`` is the target vertex matched to source
+  vertex ``i`` (0-based), shape ``(n_source,)``.
+- **Functional map**: ``C`` (``functional_map``) carries source basis coefficients to
+  target coefficients (``g = Phi_target @ (C @ a)`` transfers ``f = Phi_source @ a``); the
+  point map is the nearest neighbour of each row of ``Phi_source @ C.T`` among the rows of
+  ``Phi_target`` (columns: the spectra's non-trivial, mass-orthonormal eigenvectors).
+- **Orientation**: normals point outwards (a mesh's normals are negated when its signed
+  volume about the centroid is negative), so meshes of opposite face windings are
+  compared alike; an orientation-*reversing* correspondence (a mesh onto its mirror
+  image's vertices) is asked for with ``orientation="reverse"``.
+- Holes, missing parts and very different shapes make every candidate poor; the
+  returned ``orientation`` and ``fit`` say how far to trust the map.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from rmvm.matching import (
+    Embedding,
+    RefinedMatcher,
+    SampledMatcher,
+    extend_rotation,
+    point_map,
+    refine_rotation,
+    sign_candidates,
+    upsample_map,
+)
+from rmvm.mesh import Mesh
+from rmvm.mesh_io import MeshLike, as_mesh
+from rmvm.spectrum import Spectrum, compute_spectrum, normalized_vertices
+
+__all__ = ["Correspondence", "correspond", "orientation_score", "outward_normals"]
+
+logger = logging.getLogger(__name__)
+
+#: Eigenpairs of the spectra: the size of the final ZoomOut basis.
+N_EIGS = 60
+#: Eigenvectors of the candidate alignments (the classification matching's ``p``).
+ALIGN_EIGS = 20
+#: Farthest-point samples ZoomOut iterates on (and that vote on the orientation).
+ZOOMOUT_SAMPLES = 1000
+#: Neighbours of each vote of :func:`orientation_score` among the samples.
+VOTE_NEIGHBOURS = 20
+#: Least orientation score of a candidate that counts as orientation-preserving.
+MIN_ORIENTATION = 0.3
+
+
+@dataclass(frozen=True, eq=False)
+class Correspondence:
+    """A dense vertex map from a source mesh to a target mesh.
+
+    Attributes
+    ----------
+    map : numpy.ndarray, shape (n_source,), int64
+        Target vertex (0-based) of every source vertex.
+    functional_map : numpy.ndarray, shape (n_eigs, n_eigs)
+        The final ZoomOut map ``C`` (source coefficients to target coefficients, constant
+        left out; see the module docstring).
+    orientation : float
+        :func:`orientation_score` of ``map`` on 300 farthest-point source vertices, in
+        ``[-1, 1]``: near ``+1`` when the map preserves orientation, near ``-1`` for a
+        mirror map.
+    fit : float
+        Mass-weighted mean squared distance between the samples' transferred and matched
+        eigenvector rows at the end of ZoomOut (lower is better; about 2-5 for two poses
+        of one 5k-vertex body with 60 eigenpairs).
+    source_spectrum, target_spectrum : Spectrum
+    seconds : float
+        Wall time of :func:`correspond`, spectra included.
+    info : dict
+        ``candidates``: per candidate alignment, its ``orientation`` and ``fit`` (the
+        chosen one is ``chosen``).
+    """
+
+    map: np.ndarray
+    functional_map: np.ndarray
+    orientation: float
+    fit: float
+    source_spectrum: Spectrum
+    target_spectrum: Spectrum
+    seconds: float
+    info: dict = field(default_factory=dict)
+
+
+def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
+               align_eigs: int = ALIGN_EIGS,
+               orientation: Literal["preserve", "reverse", "ignore"] = "preserve",
+               min_orientation: float = MIN_ORIENTATION,
+               spectra: tuple[Spectrum, Spectrum] | None = None) -> Correspondence:
+    """Map every vertex of ``source`` to a vertex of ``target`` (see the module docstring).
+
+    Parameters
+    ----------
+    source, target : Mesh, trimesh.Trimesh, meshio.Mesh or (vertices, faces)
+        Validated and repaired as files are (:func:`rmvm.mesh_io.as_mesh`).
+    n_eigs : int
+        Eigenpairs of the spectra and of the final map (default :data:`N_EIGS`).
+    align_eigs : int
+        Eigenvectors of the candidate alignments (default :data:`ALIGN_EIGS`); at most
+        ``n_eigs``.
+    orientation : {"preserve", "reverse", "ignore"}
+        ``"preserve"`` (default): choose among orientation-preserving candidates.
+        ``"reverse"``: among orientation-reversing ones (a mesh onto its mirror image, a
+        shape's left side onto its right). ``"ignore"``: the best-fitting candidate
+        whatever its orientation (an intrinsic method's answer, mirror-blind).
+    min_orientation : float
+        Least :func:`orientation_score` (of the chosen sign) of an admissible candidate.
+    spectra : (Spectrum, Spectrum), optional
+        Spectra of the two meshes, computed by :func:`rmvm.spectrum.compute_spectrum` with
+        at least ``n_eigs`` eigenpairs (e.g. from a cache); computed when omitted.
+
+    Returns
+    -------
+    Correspondence
+
+    Raises
+    ------
+    ValueError
+        For ``align_eigs`` outside ``[2, n_eigs]``, an unknown ``orientation`` or spectra
+        that do not fit the meshes.
+    rmvm.MeshError, rmvm.SpectrumError
+        For meshes that cannot be read, repaired or solved.
+    """
+    t0 = time.perf_counter()
+    if not 2 <= align_eigs <= n_eigs:
+        raise ValueError(f"align_eigs must lie in [2, n_eigs = {n_eigs}], got {align_eigs}")
+    signs = {"preserve": 1.0, "reverse": -1.0, "ignore": 0.0}
+    if orientation not in signs:
+        raise ValueError(f"orientation must be 'preserve', 'reverse' or 'ignore', got "
+                         f"{orientation!r}")
+    ma, mb = as_mesh(source), as_mesh(target)
+    if spectra is None:
+        sa, sb = compute_spectrum(ma, n_eigs=n_eigs), compute_spectrum(mb, n_eigs=n_eigs)
+    else:
+        sa, sb = spectra
+        for mesh, spec in ((ma, sa), (mb, sb)):
+            if spec.n_vertices != mesh.n_vertices or spec.n_eigs < n_eigs:
+                raise ValueError(f"{mesh.source or 'mesh'}: spectrum has {spec.n_vertices} "
+                                 f"vertices and {spec.n_eigs} eigenpairs; the mesh has "
+                                 f"{mesh.n_vertices} and n_eigs is {n_eigs}")
+        sa, sb = sa.truncated(n_eigs), sb.truncated(n_eigs)
+    va, na = _unit_geometry(ma)
+    vb, nb = _unit_geometry(mb)
+    za, zb = _samples(sa), _samples(sb)
+    votes = np.arange(min(300, za.n_points), dtype=np.int64)
+    sign = signs[orientation]
+    scored = [_score(rot, za, zb, va, na, vb, nb, votes)
+              for rot in _candidates(sa, sb, align_eigs)]
+    admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
+    chosen = (min(admissible, key=lambda c: c.fit) if admissible
+              else max(scored, key=lambda c: sign * c.orientation))
+    big = chosen.map
+    mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
+    final = orientation_score(va, na, vb, nb, mapping,
+                              np.asarray(sa.order[:300], dtype=np.int64))
+    seconds = time.perf_counter() - t0
+    logger.debug("correspond: %d -> %d vertices, %d candidates, %.2f s, orientation %+.2f",
+                 ma.n_vertices, mb.n_vertices, len(scored), seconds, final)
+    return Correspondence(
+        mapping, big.T, final, chosen.fit, sa, sb, seconds,
+        {"candidates": [{"orientation": c.orientation, "fit": c.fit, "chosen": c is chosen}
+                        for c in scored]})
+
+
+class _Candidate(NamedTuple):
+    orientation: float
+    fit: float
+    map: np.ndarray
+
+
+def _score(rot: np.ndarray, za: Embedding, zb: Embedding, va: np.ndarray, na: np.ndarray,
+           vb: np.ndarray, nb: np.ndarray, votes: np.ndarray) -> _Candidate:
+    """ZoomOut from ``rot``, the fit of its last map and the orientation of its votes."""
+    big, mp = upsample_map(za, zb, rot)
+    residual = za.values @ big - zb.values[mp]
+    fit = float(za.mass @ np.einsum("ij,ij->i", residual, residual))
+    score = orientation_score(va[za.vertices], na[za.vertices], vb[zb.vertices],
+                              nb[zb.vertices], mp, votes, neighbours=VOTE_NEIGHBOURS)
+    return _Candidate(score, fit, big)
+
+
+def _candidates(sa: Spectrum, sb: Spectrum, p: int, n_eigs: int = 6, n_search: int = 4
+                ) -> list[np.ndarray]:
+    """Distinct refined rotations (``p x p``) of every coarse sign pattern, best first."""
+    ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
+    eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
+    sampled, refined = SampledMatcher(), RefinedMatcher()
+    qa, qb = sampled.view(ea), sampled.view(eb)
+    ra, rb = refined.view(ea), refined.view(eb)
+    out: list[np.ndarray] = []
+    starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
+                    key=lambda c: -c[0])
+    for _, start in starts:
+        rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
+        if not any(np.abs(rot - seen).max() < 1e-6 for seen in out):
+            out.append(rot)
+    return out
+
+
+def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of the unit-area mesh and their outward unit normals."""
+    v = normalized_vertices(mesh)
+    return v, outward_normals(v, np.asarray(mesh.faces, dtype=np.int64))[1]
+
+
+def _samples(spectrum: Spectrum) -> Embedding:
+    """The first :data:`ZOOMOUT_SAMPLES` farthest-point vertices, areas renormalised."""
+    idx = np.asarray(spectrum.order[:ZOOMOUT_SAMPLES], dtype=np.int64)
+    w = spectrum.mass[idx]
+    return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face and vertex normals, pointing outwards.
+
+    Face normals follow the winding ``(v1 - v0) x (v2 - v0)``; both are negated when the
+    signed volume about the area-weighted centroid is negative (inward winding), so that
+    meshes of either winding give outward normals. Vertex normals are the area-weighted
+    means of the incident faces' normals.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray, shape (n_vertices, 3)
+    faces : numpy.ndarray, shape (n_faces, 3), int64
+
+    Returns
+    -------
+    face_normals : numpy.ndarray, shape (n_faces, 3)
+    vertex_normals : numpy.ndarray, shape (n_vertices, 3)
+    """
+    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
+    cross = np.cross(v1 - v0, v2 - v0)
+    twice_area = np.linalg.norm(cross, axis=1)
+    centre = (twice_area[:, None] * (v0 + v1 + v2) / 3).sum(0) / max(twice_area.sum(), 1e-300)
+    volume = float(np.einsum("ij,ij->", v0 - centre, np.cross(v1 - centre, v2 - centre)))
+    if volume < 0:
+        cross = -cross
+    vn = np.zeros_like(vertices)
+    for i in range(3):
+        np.add.at(vn, faces[:, i], cross)
+    fn = cross / np.maximum(twice_area, 1e-300)[:, None]
+    vn /= np.maximum(np.linalg.norm(vn, axis=1), 1e-300)[:, None]
+    return fn, vn
+
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+
+def orientation_score(source_vertices: np.ndarray, source_normals: np.ndarray,
+                      target_vertices: np.ndarray, target_normals: np.ndarray,
+                      mapping: np.ndarray, samples: np.ndarray, *,
+                      neighbours: int = 30) -> float:
+    """Whether a vertex map preserves orientation: mean sign of its local Jacobian.
+
+    Around each sample vertex, the positions of its ``neighbours`` nearest source vertices
+    in the tangent plane (a right-handed frame ``(e1, e2, n)`` of the source normal) are
+    fitted to their images on the target by least squares; the sample's vote is the sign
+    of ``(J e1 x J e2) . n_target`` at its image. A local fit over a neighbourhood keeps
+    the vote stable where the map is noisy at the scale of one triangle.
+
+    Parameters
+    ----------
+    source_vertices, source_normals : numpy.ndarray, shape (n_source, 3)
+    target_vertices, target_normals : numpy.ndarray, shape (n_target, 3)
+        Outward unit normals (:func:`outward_normals`).
+    mapping : numpy.ndarray, shape (n_source,), int64
+        Target vertex of every source vertex.
+    samples : numpy.ndarray, shape (n_samples,), int64
+        Source vertices that vote (e.g. a farthest-point sample).
+    neighbours : int
+
+    Returns
+    -------
+    float
+        In ``[-1, 1]``: ``+1`` when every vote preserves orientation, ``-1`` for a mirror
+        map.
+    """
+    k = min(int(neighbours), source_vertices.shape[0])
+    _, nb = cKDTree(source_vertices).query(source_vertices[samples], k)
+    n = source_normals[samples]
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    d = source_vertices[nb] - source_vertices[samples][:, None]
+    uv = np.stack([np.einsum("skj,sj->sk", d, e1), np.einsum("skj,sj->sk", d, e2)], -1)
+    uv -= uv.mean(axis=1, keepdims=True)
+    y = target_vertices[mapping[nb]]
+    y -= y.mean(axis=1, keepdims=True)
+    gram = np.einsum("ski,skj->sij", uv, uv) + 1e-12 * np.eye(2)
+    jac = np.linalg.solve(gram, np.einsum("ski,skj->sij", uv, y))  # (S, 2, 3)
+    votes = np.einsum("sj,sj->s", np.cross(jac[:, 0], jac[:, 1]),
+                      target_normals[mapping[samples]])
+    return float(np.sign(votes).mean())
