@@ -488,7 +488,13 @@ def compute_spectrum(
     vertices = normalized_vertices(mesh) if settings.normalize else np.asarray(mesh.vertices)
     op = compute_laplacian(settings.laplacian, vertices, mesh.faces,
                            **dict(settings.laplacian_params))
-    evals, evecs, info = _solve(op.stiffness, op.mass, n_eigs + 1, where)
+    # One BLAS thread for the whole solve (the eigensolver, the validation products, the
+    # mass-orthonormalisation): the last bits of a product depend on how BLAS splits it
+    # over threads, and a spectrum must not depend on the process that computed it (a
+    # worker of --jobs or Dask runs with one thread); it is also faster for these small
+    # products on a loaded machine.
+    with threadpool_limits(limits=1, user_api="blas"):
+        evals, evecs, info = _solve(op.stiffness, op.mass, n_eigs + 1, where)
     info["operator_params"] = op.params
     lam0 = float(evals[0])
     if not (abs(lam0) <= 1e-6 * max(abs(float(evals[1])), 1e-300) + 1e-8):
