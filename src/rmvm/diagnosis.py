@@ -60,7 +60,6 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from threadpoolctl import threadpool_limits
 
 from rmvm import geometry
 from rmvm._errors import MeshError, RMVMError
@@ -365,13 +364,9 @@ def _with_spectrum(
     if not spectrum:
         return report
     try:
-        # Only whether a spectrum is computed (and by which solver) is reported, so: one
-        # BLAS thread, as in the eigensolve itself (the solver's checks multiply (n, p) by
-        # (p, n) matrices, 0.16 s each on two threads of a busy 2-core machine against
-        # 1 ms on one: benchmarks/startup.md), and no farthest-point sample order
-        # (sample_size=1; 0.15 s at 5,000 vertices).
-        with threadpool_limits(limits=1, user_api="blas"):
-            spec = compute_spectrum(mesh, n_eigs=report.n_eigs, sample_size=1)
+        # Only whether a spectrum is computed (and by which solver) is reported, so no
+        # farthest-point sample order (sample_size=1; 0.15 s at 5,000 vertices).
+        spec = compute_spectrum(mesh, n_eigs=report.n_eigs, sample_size=1)
     except RMVMError as exc:
         return dataclasses.replace(report, spectrum_checked=True, spectrum_ok=False,
                                    spectrum_error=str(exc))

@@ -491,8 +491,10 @@ def compute_spectrum(
     # One BLAS thread for the whole solve (the eigensolver, the validation products, the
     # mass-orthonormalisation): the last bits of a product depend on how BLAS splits it
     # over threads, and a spectrum must not depend on the process that computed it (a
-    # worker of --jobs or Dask runs with one thread); it is also faster for these small
-    # products on a loaded machine.
+    # worker of --jobs or Dask runs with one thread). It is also faster: ARPACK's
+    # reorthogonalisation is many small BLAS-2 calls (benchmarks/SPEED.md, "Summary",
+    # eigensolver), and the validation multiplies (n, p) by (p, n) matrices, 0.16 s each on
+    # two threads of a busy 2-core machine against 1 ms on one (benchmarks/startup.md).
     with threadpool_limits(limits=1, user_api="blas"):
         evals, evecs, info = _solve(op.stiffness, op.mass, n_eigs + 1, where)
     info["operator_params"] = op.params
@@ -722,11 +724,8 @@ def _shift_invert(
         opinv = spla.LinearOperator(S.shape, matvec=lu.solve, dtype=np.float64)
     except RuntimeError as exc:  # e.g. "Factor is exactly singular": eigsh tries its own
         logger.debug("symmetric-mode factorisation failed (%s); eigsh factorises", exc)
-    # ARPACK's reorthogonalisation is many small BLAS-2 calls: one thread is faster than
-    # two on a loaded 2-core machine (benchmarks/SPEED.md, "Summary", eigensolver), and the
-    # result then does not depend on the thread count.
-    with threadpool_limits(limits=1, user_api="blas"):
-        return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
+    # One BLAS thread: compute_spectrum runs the whole solve under threadpool_limits(1).
+    return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
 
 
 def _lobpcg(S: sp.spmatrix, M: sp.spmatrix, k: int) -> tuple[np.ndarray, np.ndarray]:
