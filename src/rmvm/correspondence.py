@@ -47,8 +47,8 @@ from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from rmvm.geometry import vertex_normals
 from rmvm.matching import (
     Embedding,
     RefinedMatcher,
@@ -63,7 +63,8 @@ from rmvm.mesh import Mesh
 from rmvm.mesh_io import MeshLike, as_mesh
 from rmvm.spectrum import Spectrum, compute_spectrum, normalized_vertices
 
-__all__ = ["Correspondence", "correspond", "orientation_score", "outward_normals"]
+__all__ = ["Correspondence", "correspond", "orientation_score", "outward_normals",
+           "sample_embedding"]
 
 logger = logging.getLogger(__name__)
 
@@ -175,11 +176,13 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
         sa, sb = sa.truncated(n_eigs), sb.truncated(n_eigs)
     va, na = _unit_geometry(ma)
     vb, nb = _unit_geometry(mb)
-    za, zb = _samples(sa), _samples(sb)
+    za, zb = sample_embedding(sa, ZOOMOUT_SAMPLES), sample_embedding(sb, ZOOMOUT_SAMPLES)
+    # Positions and normals of the samples, which vote on each candidate's orientation.
+    ga = (va[za.vertices], na[za.vertices])
+    gb = (vb[zb.vertices], nb[zb.vertices])
     votes = np.arange(min(300, za.n_points), dtype=np.int64)
     sign = signs[orientation]
-    scored = [_score(rot, za, zb, va, na, vb, nb, votes)
-              for rot in _candidates(sa, sb, align_eigs)]
+    scored = [_score(rot, za, zb, ga, gb, votes) for rot in _candidates(sa, sb, align_eigs)]
     admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
     chosen = (min(admissible, key=lambda c: c.fit) if admissible
               else max(scored, key=lambda c: sign * c.orientation))
@@ -202,14 +205,15 @@ class _Candidate(NamedTuple):
     map: np.ndarray
 
 
-def _score(rot: np.ndarray, za: Embedding, zb: Embedding, va: np.ndarray, na: np.ndarray,
-           vb: np.ndarray, nb: np.ndarray, votes: np.ndarray) -> _Candidate:
-    """ZoomOut from ``rot``, the fit of its last map and the orientation of its votes."""
+def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
+           ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
+           votes: np.ndarray) -> _Candidate:
+    """ZoomOut from ``rot``, the fit of its last map and the orientation of its votes
+    (``ga``, ``gb``: the samples' positions and normals)."""
     big, mp = upsample_map(za, zb, rot)
     residual = za.values @ big - zb.values[mp]
     fit = float(za.mass @ np.einsum("ij,ij->i", residual, residual))
-    score = orientation_score(va[za.vertices], na[za.vertices], vb[zb.vertices],
-                              nb[zb.vertices], mp, votes, neighbours=VOTE_NEIGHBOURS)
+    score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     return _Candidate(score, fit, big)
 
 
@@ -238,9 +242,15 @@ def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
     return v, outward_normals(v, np.asarray(mesh.faces, dtype=np.int64))[1]
 
 
-def _samples(spectrum: Spectrum) -> Embedding:
-    """The first :data:`ZOOMOUT_SAMPLES` farthest-point vertices, areas renormalised."""
-    idx = np.asarray(spectrum.order[:ZOOMOUT_SAMPLES], dtype=np.int64)
+def sample_embedding(spectrum: Spectrum, n_samples: int | None = None) -> Embedding:
+    """The stored farthest-point sample of a spectrum as an :class:`Embedding`.
+
+    Rows: the first ``n_samples`` vertices of ``spectrum.order`` (all of it when ``None``),
+    with their eigenvector values and their vertex areas renormalised to sum 1; its
+    ``vertices`` are those vertex ids. ZoomOut iterates on it
+    (:func:`rmvm.matching.upsample_map`).
+    """
+    idx = np.asarray(spectrum.order[:n_samples], dtype=np.int64)
     w = spectrum.mass[idx]
     return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
 
@@ -251,10 +261,10 @@ def _samples(spectrum: Spectrum) -> Embedding:
 def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit face and vertex normals, pointing outwards.
 
-    Face normals follow the winding ``(v1 - v0) x (v2 - v0)``; both are negated when the
-    signed volume about the area-weighted centroid is negative (inward winding), so that
-    meshes of either winding give outward normals. Vertex normals are the area-weighted
-    means of the incident faces' normals.
+    Face normals follow the winding ``(v1 - v0) x (v2 - v0)``, vertex normals are the
+    area-weighted means of the incident faces' (:func:`rmvm.geometry.vertex_normals`);
+    both are negated when the signed volume about the area-weighted centroid is negative
+    (inward winding), so that meshes of either winding give outward normals.
 
     Parameters
     ----------
@@ -271,15 +281,9 @@ def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
     twice_area = np.linalg.norm(cross, axis=1)
     centre = (twice_area[:, None] * (v0 + v1 + v2) / 3).sum(0) / max(twice_area.sum(), 1e-300)
     volume = float(np.einsum("ij,ij->", v0 - centre, np.cross(v1 - centre, v2 - centre)))
-    if volume < 0:
-        cross = -cross
-    vn = np.zeros_like(vertices)
-    for i in range(3):
-        np.add.at(vn, faces[:, i], cross)
-    fn = cross / np.maximum(twice_area, 1e-300)[:, None]
-    vn /= np.maximum(np.linalg.norm(vn, axis=1), 1e-300)[:, None]
-    return fn, vn
-
+    outward = -1.0 if volume < 0 else 1.0
+    fn = outward * cross / np.maximum(twice_area, 1e-300)[:, None]
+    return fn, outward * vertex_normals(vertices, faces)
 
 
 # ----------------------------------------------------------------------------- diagnostics
@@ -314,6 +318,10 @@ def orientation_score(source_vertices: np.ndarray, source_normals: np.ndarray,
         In ``[-1, 1]``: ``+1`` when every vote preserves orientation, ``-1`` for a mirror
         map.
     """
+    # Imported here: scipy.spatial (and scipy.special, which it loads) would otherwise be
+    # paid by every `rmvm ... --help` that reaches rmvm.evaluation.correspondence.
+    from scipy.spatial import cKDTree
+
     k = min(int(neighbours), source_vertices.shape[0])
     _, nb = cKDTree(source_vertices).query(source_vertices[samples], k)
     n = source_normals[samples]

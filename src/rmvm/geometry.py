@@ -34,6 +34,24 @@ def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.bincount(faces.ravel(), weights=third, minlength=len(vertices))
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals, following the face winding.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_vertices, 3), float64
+        The normalised sum of the incident faces' ``(v1 - v0) x (v2 - v0)`` (a zero normal
+        stays zero).
+    """
+    v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
+    fn = np.cross(v1 - v0, v2 - v0)  # length = twice the area
+    vn = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(vn, faces[:, k], fn)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
+
+
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """Undirected edges of a triangle mesh, each once, as sorted index pairs.
 

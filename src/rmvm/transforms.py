@@ -130,17 +130,6 @@ Transform = Callable[[Mesh, int, np.random.Generator], Mesh]
 # ----------------------------------------------------------------------------- helpers
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Unit area-weighted vertex normals (a zero normal stays zero)."""
-    v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
-    fn = np.cross(v1 - v0, v2 - v0)  # length = twice the area
-    vn = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
-    norm = np.linalg.norm(vn, axis=1, keepdims=True)
-    return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
-
-
 def _largest_by_area(n: int, faces: np.ndarray, face_area: np.ndarray) -> np.ndarray:
     """Mask of the faces in the connected component of largest area."""
     if len(faces) == 0:
@@ -278,7 +267,7 @@ def noise(
     sigma = NOISE_LEVEL * strength * mesh.mean_edge_length()
     v = mesh.vertices
     if along_normals:
-        n = _vertex_normals(v, mesh.faces)
+        n = geometry.vertex_normals(v, mesh.faces)
         new = v + (sigma * rng.standard_normal(len(v)))[:, None] * n
     else:
         new = v + (sigma / np.sqrt(3.0)) * rng.standard_normal(v.shape)
@@ -642,7 +631,7 @@ def topology(mesh: Mesh, strength: int, rng: np.random.Generator) -> Mesh:
 
     pairs = cKDTree(v).query_pairs(r, output_type="ndarray")
     if len(pairs):
-        nrm = _vertex_normals(v, f)
+        nrm = geometry.vertex_normals(v, f)
         pairs = pairs[np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]) < 0.0]
     if len(pairs):
         graph = geometry.edge_graph(v, f)

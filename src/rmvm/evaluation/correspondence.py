@@ -54,8 +54,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
 from rmvm._errors import DatasetError
+from rmvm.correspondence import sample_embedding
 from rmvm.geometry import edge_graph
-from rmvm.matching import Embedding, Matcher, affinity, point_map, upsample_map
+from rmvm.matching import Matcher, affinity, point_map, upsample_map
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import load_mesh, read_mesh_arrays
 from rmvm.model import embedding_of
@@ -570,7 +571,7 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
         if upsample:
             # ZoomOut on the stored farthest-point samples (ZoomOut's own speed-up), then
             # the last map applied to the evaluated vertices at full resolution.
-            big, _ = upsample_map(_sample_view(full_q), _sample_view(full_t), rot)
+            big, _ = upsample_map(sample_embedding(full_q), sample_embedding(full_t), rot)
             k = big.shape[0]
             return ids, point_map(full_q.eigenvectors[ids, :k] @ big,
                                   full_t.eigenvectors[:, :k]), d2
@@ -579,13 +580,6 @@ def match_vertices(matcher: Matcher, query: Spectrum, target: Spectrum, *,
         rows = np.arange(qv.n_points, dtype=np.int64)
         cols = point_map(qv.values @ rot, tv.values)
     return qv.vertices[rows], tv.vertices[cols], d2
-
-
-def _sample_view(spectrum: Spectrum) -> Embedding:
-    """The stored farthest-point sample of a spectrum, vertex areas renormalised to sum 1."""
-    idx = np.asarray(spectrum.order, dtype=np.int64)
-    w = spectrum.mass[idx]
-    return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
 
 
 # ----------------------------------------------------------------------------- dataset runs
