@@ -13,6 +13,7 @@ import tempfile
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -22,8 +23,6 @@ _META_KEY = "__meta__"
 def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict,
                      *, compress: bool = False) -> Path:
     """Write ``arrays`` and the JSON-serialisable ``meta`` to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if _META_KEY in arrays:
         raise ValueError(f"array name {_META_KEY!r} is reserved")
     payload = {k: np.asarray(v) for k, v in arrays.items()}
@@ -31,12 +30,21 @@ def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, np.ndarray], met
         if arr.dtype == object:
             raise TypeError(f"array {name!r} has dtype object, which cannot be saved safely")
     payload[_META_KEY] = np.frombuffer(json.dumps(meta, sort_keys=True).encode(), np.uint8)
+    # Callable[..., None]: numpy's stubs type **kwds against the allow_pickle keyword.
+    save: Callable[..., None] = np.savez_compressed if compress else np.savez
+    return write_atomic(path, lambda fh: save(fh, **payload))
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> Path:
+    """Write a file atomically: ``write(fh)`` into a temporary file in the destination
+    folder (created if missing), flushed to disk, then renamed over ``path``; nothing is
+    left behind when ``write`` fails or is interrupted."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
-            # Callable[..., None]: numpy's stubs type **kwds against the allow_pickle keyword.
-            save: Callable[..., None] = np.savez_compressed if compress else np.savez
-            save(fh, **payload)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

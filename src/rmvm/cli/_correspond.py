@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rmvm._npzio import write_atomic
 from rmvm.cli._common import UsageError, int_at_least, out, out_json, output_args
+
+if TYPE_CHECKING:
+    from rmvm.mesh import Mesh
 
 #: Orientation choices of ``--orientation`` (:func:`rmvm.correspond`'s ``orientation``).
 ORIENTATIONS = ("preserve", "reverse", "ignore")
@@ -29,8 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", type=Path, default=None,
                    help="write the map here (one TARGET vertex index per SOURCE vertex); "
                         "default: not written (use with --json or --ply)")
-    p.add_argument("--n-eigs", type=int_at_least(3), default=60,
-                   help="eigenpairs of the spectra and of the final map (default: 60)")
+    p.add_argument("--n-eigs", type=int_at_least(20), default=60,
+                   help="eigenpairs of the spectra and of the final map (default: 60; at "
+                        "least 20, the eigenvectors of the alignment)")
     p.add_argument("--orientation", choices=ORIENTATIONS, default="preserve",
                    help="preserve (default): no mirror maps; reverse: map onto the mirror "
                         "image (left onto right); ignore: the best intrinsic fit")
@@ -44,9 +48,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _validate(args: argparse.Namespace) -> None:
     if args.output is None and args.ply is None and not args.json:
         raise UsageError("nothing to write: give -o MAP.txt, --ply DIR or --json")
-    if args.n_eigs < 20:
-        raise UsageError(f"--n-eigs must be at least 20 (the alignment uses 20 "
-                         f"eigenvectors), got {args.n_eigs}")
 
 
 def cmd_correspond(args: argparse.Namespace) -> int:
@@ -81,20 +82,12 @@ def cmd_correspond(args: argparse.Namespace) -> int:
 
 
 def write_map(path: Path, mapping: np.ndarray) -> None:
-    """One integer per line, written atomically (a temporary file, then renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            np.savetxt(fh, np.asarray(mapping, dtype=np.int64), fmt="%d")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """One integer per line, written atomically (:func:`rmvm._npzio.write_atomic`)."""
+    write_atomic(path, lambda fh: np.savetxt(fh, np.asarray(mapping, dtype=np.int64),
+                                             fmt="%d"))
 
 
-def write_ply_pair(folder: Path, source: object, target: object,
+def write_ply_pair(folder: Path, source: Mesh, target: Mesh,
                    mapping: np.ndarray) -> list[Path]:
     """``folder/target.ply`` coloured by position, ``folder/source.ply`` by the map.
 
@@ -103,9 +96,6 @@ def write_ply_pair(folder: Path, source: object, target: object,
     """
     import trimesh
 
-    from rmvm.mesh import Mesh
-
-    assert isinstance(source, Mesh) and isinstance(target, Mesh)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     tv = np.asarray(target.vertices)
