@@ -120,10 +120,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--train-per-class", type=int, default=0)
     ap.add_argument("--cache", default=None)
+    ap.add_argument("--keep-holes", action="store_true",
+                    help="spectra of the meshes as they are (the default fills holes first)")
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
     paths, y = list(ds.paths), np.asarray(ds.labels)
-    settings = SpectrumSettings()
+    settings = SpectrumSettings(fill_holes=not args.keep_holes)
     cache = SpectrumCache(args.cache) if args.cache else SpectrumCache()
     t0 = time.perf_counter()
     clean = log_eigs(paths, settings, cache, args.workers)

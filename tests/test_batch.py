@@ -76,12 +76,16 @@ def test_key_depends_on_content_and_settings(files):
 #: Keys computed by the code before SpectrumSettings (``spectrum_key(mesh,
 #: spectrum_settings(...), sample_size)``) for ``bumpy_ellipsoid(1)``, with the package,
 #: operator and pipeline versions pinned as in ``test_keys_are_those_of_the_old_code``.
+#: That code did not fill holes: its keys are those of ``fill_holes=False`` (the default,
+#: ``True``, is recorded in the settings and gets keys of its own).
 OLD_KEYS = [
-    (SpectrumSettings(),
+    (SpectrumSettings(fill_holes=False),
      "7d8f6f79edd25304ecb31cacda386587083144d251935c7fd2644b3ac58ea358"),
-    (SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, sample_size=500),
+    (SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, sample_size=500,
+                      fill_holes=False),
      "d709bdb03710bd08d0770b451a06254d3007f12849390e9226715bbf156b9f7c"),
-    (SpectrumSettings("belkin-geodesic", 6, {"rho": 2, "distance": "graph"}, False),
+    (SpectrumSettings("belkin-geodesic", 6, {"rho": 2, "distance": "graph"}, False,
+                      fill_holes=False),
      "0a9640c02c7b4f3fad1229706a75db8b64ae211565896a660d24a6863a9d438b"),
 ]
 
@@ -104,6 +108,7 @@ def test_keys_are_those_of_the_old_code(monkeypatch):
     monkeypatch.setattr(rmvm.cache, "implementation_version", lambda name: f"op-{name}")
     for settings, key in OLD_KEYS:
         assert spectrum_key(mesh, settings) == key
+        assert spectrum_key(mesh, settings.replace(fill_holes=True)) != key
 
 
 def test_corrupt_entry_is_recomputed(files, tmp_path):

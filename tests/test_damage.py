@@ -38,12 +38,17 @@ def test_scaling_moves_nothing_on_normalised_spectra(mesh):
     assert np.abs(coarse).max() < 0.02
 
 
-def test_cuts_raise_the_first_eigenvalues(mesh):
-    # cutting 20-40 % of a closed surface off leaves a smaller one: at unit area, the
-    # low eigenvalues move by far more than the pose spread (several per cent)
-    profile = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=4, kinds=("partiality",)))
-    assert np.isfinite(profile).all()
-    assert np.abs(profile).max(axis=1).min() > 0.02
+def test_cuts_move_the_eigenvalues_and_filling_the_cut_moves_them_less(mesh):
+    # cutting 5-40 % of a closed surface off leaves a smaller, open one: at unit area and
+    # with its rim open, the eigenvalues move by far more than a pose spread (several per
+    # cent); closing the rim (the default) takes the boundary's share of that away
+    damage = DamageSettings(n_copies=4, kinds=("partiality",))
+    opened = damage_profile(mesh, SETTINGS.replace(fill_holes=False), damage)
+    assert np.isfinite(opened).all()
+    assert np.abs(opened).max(axis=1).min() > 0.1
+    filled = damage_profile(mesh, SETTINGS, damage)
+    assert np.isfinite(filled).all()
+    assert (np.abs(filled).mean(axis=1) < 0.5 * np.abs(opened).mean(axis=1)).all()
 
 
 def test_profiles_are_deterministic_and_seeded(mesh):

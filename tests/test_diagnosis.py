@@ -71,7 +71,8 @@ def test_open_cube_has_one_boundary_loop():
     assert (r.n_vertices, r.n_faces) == (8, 10)
     assert (r.n_boundary_edges, r.n_boundary_loops) == (4, 1)
     assert r.manifold and r.n_components == 1
-    assert r.problems() == ["1 boundary loop (4 boundary edges)"]
+    assert r.problems() == ["1 boundary loop (4 boundary edges; holes or cuts, closed before "
+                            "the eigensolve unless --keep-holes)"]
     assert r.spectrum_ok is None and not r.spectrum_checked
     assert not r.loadable and "has 8 vertices, the spectrum needs at least 22" in r.load_error
 

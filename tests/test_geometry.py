@@ -1,7 +1,10 @@
 import numpy as np
+import trimesh
 
 from rmvm.geometry import (
+    boundary_loops,
     edge_graph,
+    fill_holes,
     mean_edge_length,
     unique_edges,
     vertex_areas,
@@ -40,3 +43,52 @@ def test_areas_and_edges():
     np.testing.assert_allclose(vertex_areas(v, f).sum(), 1.0)
     assert len(unique_edges(f)) == 6
     np.testing.assert_allclose(mean_edge_length(v, f), (2 + np.sqrt(2)) / 3)
+
+
+def _sphere_with_holes(centres: np.ndarray, radius: float = 0.35):
+    """An icosphere (642 vertices) without the faces whose centroid lies within ``radius``
+    of one of the unit ``centres``: one hole per centre."""
+    s = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    fc = v[f].mean(axis=1)
+    cut = np.zeros(len(f), dtype=bool)
+    for c in centres:
+        cut |= np.linalg.norm(fc - c, axis=1) < radius
+    return v, f[~cut]
+
+
+def _directed_edges(f: np.ndarray) -> set[tuple[int, int]]:
+    return {(int(a), int(b)) for a, b in np.concatenate([f[:, [0, 1]], f[:, [1, 2]],
+                                                          f[:, [2, 0]]])}
+
+
+def test_boundary_loops_follow_the_faces_and_fill_holes_closes_them_consistently():
+    centres = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0]])
+    v, f = _sphere_with_holes(centres)
+    loops = boundary_loops(f)
+    assert len(loops) == 3
+    directed = _directed_edges(f)
+    for loop in loops:
+        ring = np.linalg.norm(v[loop].mean(axis=0))  # each loop is around one centre
+        assert 0.8 < ring < 1.0
+        for a, b in zip(loop, np.roll(loop, -1), strict=True):
+            assert (int(a), int(b)) in directed and (int(b), int(a)) not in directed
+    v2, f2, n = fill_holes(v, f)
+    assert n == 3 and len(v2) == len(v) + 3 and len(f2) == len(f) + sum(map(len, loops))
+    np.testing.assert_array_equal(v2[:len(v)], v)
+    np.testing.assert_array_equal(f2[:len(f)], f)
+    assert boundary_loops(f2) == []
+    # closed and consistently oriented: every directed edge once, with its opposite
+    d2 = np.concatenate([f2[:, [0, 1]], f2[:, [1, 2]], f2[:, [2, 0]]])
+    assert len({tuple(e) for e in d2.tolist()}) == len(d2)
+    assert _directed_edges(f2) == {(b, a) for a, b in _directed_edges(f2)}
+    # a sphere again: Euler characteristic 2
+    assert len(np.unique(f2)) - len(unique_edges(f2)) + len(f2) == 2
+
+
+def test_fill_holes_leaves_a_closed_mesh_alone():
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    v2, f2, n = fill_holes(v, f)
+    assert n == 0 and v2 is v and f2 is f
+    assert boundary_loops(f) == []

@@ -124,11 +124,17 @@ def test_settings_defaults_and_recorded_dict():
     s = SpectrumSettings()
     assert (s.laplacian, s.n_eigs, s.laplacian_params, s.normalize, s.sample_size) == (
         "cotangent", 20, (), True, 1000)
-    # exactly the dictionary recorded before SpectrumSettings (spectra, models, cache keys)
+    assert s.fill_holes is True
     assert s.as_dict() == {"laplacian": "cotangent", "laplacian_params": {}, "n_eigs": 20,
-                           "normalize": True}
-    assert list(s.as_dict()) == ["laplacian", "laplacian_params", "n_eigs", "normalize"]
-    b = SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, normalize=False)
+                           "normalize": True, "fill_holes": True}
+    # without hole filling: exactly the dictionary recorded before it (spectra, models,
+    # cache keys), and a dictionary without the key reads back as not filled
+    k = SpectrumSettings(fill_holes=False)
+    assert list(k.as_dict()) == ["laplacian", "laplacian_params", "n_eigs", "normalize"]
+    assert SpectrumSettings.from_dict(k.as_dict()) == k
+    assert SpectrumSettings.from_dict(s.as_dict()) == s
+    b = SpectrumSettings("belkin", 8, {"t": 1e-3, "rho": 3.0}, normalize=False,
+                         fill_holes=False)
     assert b.laplacian_params == (("rho", 3.0), ("t", 1e-3))
     assert b.as_dict() == {"laplacian": "belkin", "laplacian_params": {"rho": 3.0, "t": 1e-3},
                            "n_eigs": 8, "normalize": False}
@@ -214,3 +220,38 @@ def test_cache_key_includes_max_vertices(bumpy):
 
     keys = {spectrum_key(bumpy, SpectrumSettings(max_vertices=n)) for n in (None, 500, 1000)}
     assert len(keys) == 3
+
+
+def test_filled_holes_give_back_the_sphere_eigenvalues():
+    """A unit-area sphere with three holes of about 3 % of its area each: with the holes
+    filled (the default), its first 15 eigenvalues, l(l+1) * 4 pi (l = 1, 2, 3), are within
+    4 %, against errors of more than 10 % with the holes open; the eigenvectors are those of
+    the input's vertices and mass-orthonormal."""
+    s = trimesh.creation.icosphere(subdivisions=4)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    fc = v[f].mean(axis=1)
+    cut = np.zeros(len(f), dtype=bool)
+    for c in ([1.0, 0, 0], [0, -1.0, 0], [0, 0.6, 0.8]):
+        cut |= np.linalg.norm(fc - np.asarray(c), axis=1) < 0.35
+    mesh = mesh_from_arrays(v, f[~cut], source="holes")
+    expected = 4 * np.pi * np.repeat([2.0, 6.0, 12.0], [3, 5, 7])
+    filled = compute_spectrum(mesh, n_eigs=15)
+    opened = compute_spectrum(mesh, n_eigs=15, fill_holes=False)
+    assert filled.settings["fill_holes"] is True and "fill_holes" not in opened.settings
+    assert filled.info["filled_holes"] == 3 and 0.05 < filled.info["filled_area"] < 0.15
+    assert opened.info["filled_holes"] == 0
+    assert np.max(np.abs(filled.eigenvalues / expected - 1)) < 0.04
+    assert np.max(np.abs(opened.eigenvalues / expected - 1)) > 0.10
+    assert filled.eigenvectors.shape == (mesh.n_vertices, 15)
+    assert filled.mass.shape == (mesh.n_vertices,) and filled.mass.sum() < 1
+    gram = filled.eigenvectors.T @ (filled.mass[:, None] * filled.eigenvectors)
+    np.testing.assert_allclose(gram, np.eye(15), atol=1e-10)
+    assert filled.order.max() < mesh.n_vertices
+
+
+def test_a_closed_mesh_has_the_same_spectrum_with_or_without_hole_filling(bumpy):
+    a = compute_spectrum(bumpy, n_eigs=8)
+    b = compute_spectrum(bumpy, n_eigs=8, fill_holes=False)
+    np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
+    np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
+    assert a.info["filled_holes"] == 0 and a.info["filled_area"] == 0.0

@@ -89,6 +89,11 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         the eigensolve; at least 100); ``None`` (default): full resolution. Checked by
         :meth:`fit` like ``laplacian``, and recorded in the model, so that :meth:`predict`
         of meshes decimates them alike.
+    fill_holes : bool
+        Close the boundary loops of every mesh before its eigensolve
+        (:class:`~rmvm.spectrum.SpectrumSettings` ``fill_holes``; default ``True``: a scan's
+        holes then barely move its eigenvalues). Checked by :meth:`fit` like ``laplacian``
+        and recorded in the model.
     matching : {"refined", "sampled", "exact"}
         Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
@@ -181,6 +186,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         n_eigs: int = SpectrumSettings.n_eigs,
         laplacian_params: dict | None = None,
         max_vertices: int | None = None,
+        fill_holes: bool = SpectrumSettings.fill_holes,
         matching: str = "refined",
         n_samples: int = 300,
         match_iter: int = 5,
@@ -207,6 +213,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.n_eigs = n_eigs
         self.laplacian_params = laplacian_params
         self.max_vertices = max_vertices
+        self.fill_holes = fill_holes
         self.matching = matching
         self.n_samples = n_samples
         self.match_iter = match_iter
@@ -485,8 +492,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     def spectrum_settings(self) -> SpectrumSettings:
         """The settings of the spectra this classifier is fitted on.
 
-        ``laplacian``, ``laplacian_params``, ``n_eigs`` and ``max_vertices`` of these
-        parameters, the :class:`~rmvm.spectrum.SpectrumSettings` defaults for the rest:
+        ``laplacian``, ``laplacian_params``, ``n_eigs``, ``max_vertices`` and ``fill_holes``
+        of these parameters, the :class:`~rmvm.spectrum.SpectrumSettings` defaults for the rest:
         compute the training spectra with it (``compute_spectra(paths,
         clf.spectrum_settings())``).
         Training spectra may have more eigenpairs (they are truncated), nothing else may
@@ -499,7 +506,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """
         return SpectrumSettings(laplacian=self.laplacian, n_eigs=self.n_eigs,
                                 laplacian_params=self.laplacian_params or {},
-                                max_vertices=self.max_vertices)
+                                max_vertices=self.max_vertices,
+                                fill_holes=self.fill_holes)
 
     def damage_settings(self) -> DamageSettings:
         """How the damage profiles of ``eigen_model="damage"`` are made: compute them with

@@ -238,7 +238,8 @@ class MeshReport:
                               "non-manifold vertices"))
         if self.n_boundary_edges:
             out.append(f"{plural(self.n_boundary_loops, 'boundary loop')} "
-                       f"({plural(self.n_boundary_edges, 'boundary edge')})")
+                       f"({plural(self.n_boundary_edges, 'boundary edge')}; holes or cuts, "
+                       "closed before the eigensolve unless --keep-holes)")
         if self.genus:
             out.append(f"genus {self.genus}: {plural(self.genus, 'handle')} (parts glued "
                        "together, unless the object has holes through it)")

@@ -107,3 +107,89 @@ def vertex_components(n_vertices: int, faces: np.ndarray) -> tuple[int, np.ndarr
     graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)),
                           shape=(n_vertices, n_vertices))
     return connected_components(graph, directed=False)
+
+
+def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
+    """The boundary of a triangle mesh as closed loops of vertices.
+
+    A boundary half-edge is a directed face edge ``a -> b`` (in the face's vertex order)
+    whose opposite ``b -> a`` belongs to no face. Loops follow those half-edges, so each
+    runs in the direction of the faces beside it. A vertex where two loops touch is
+    visited once by each.
+
+    Returns
+    -------
+    list of numpy.ndarray, each shape (m,), int64, m >= 3
+        Vertex indices in order, the last one joined to the first. Boundary half-edges
+        that close no loop (faces of opposite orientations side by side) are left out.
+    """
+    half = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    if not len(half):
+        return []
+    n = int(half.max()) + 1
+    code = half[:, 0] * n + half[:, 1]
+    twin = half[:, 1] * n + half[:, 0]
+    border = half[~np.isin(twin, code)]
+    if not len(border):
+        return []
+    out_edges: dict[int, list[int]] = {}
+    for i, a in enumerate(border[:, 0].tolist()):
+        out_edges.setdefault(a, []).append(i)
+    used = np.zeros(len(border), dtype=bool)
+    loops = []
+    for start in range(len(border)):
+        if used[start]:
+            continue
+        loop, i = [], start
+        while True:
+            used[i] = True
+            a, b = int(border[i, 0]), int(border[i, 1])
+            loop.append(a)
+            if b == int(border[start, 0]):
+                break
+            nxt = [j for j in out_edges.get(b, ()) if not used[j]]
+            if not nxt:
+                loop = []
+                break
+            i = nxt[0]
+        if len(loop) >= 3:
+            loops.append(np.asarray(loop, dtype=np.int64))
+    return loops
+
+
+def fill_holes(vertices: np.ndarray, faces: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, int]:
+    """Close every boundary loop with a fan of triangles around its centroid.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray, shape (n, 3)
+    faces : numpy.ndarray, shape (m, 3)
+
+    Returns
+    -------
+    vertices : numpy.ndarray, shape (n + k, 3)
+        The input vertices, unchanged and in order, then one new vertex per filled loop of
+        more than three vertices (the mean of its vertices).
+    faces : numpy.ndarray, shape (m + t, 3), int64
+        The input faces, unchanged and in order, then the patches. A patch's triangles run
+        against the loop (:func:`boundary_loops`), so they are oriented like the faces
+        beside them.
+    n_loops : int
+        Loops filled; 0 (and the input arrays) for a closed mesh.
+    """
+    loops = boundary_loops(faces)
+    if not loops:
+        return vertices, faces, 0
+    new_vertices = [np.asarray(vertices, dtype=np.float64)]
+    new_faces = [np.asarray(faces, dtype=np.int64)]
+    nxt = len(vertices)
+    for loop in loops:
+        if len(loop) == 3:
+            new_faces.append(loop[::-1][None])
+            continue
+        new_vertices.append(vertices[loop].mean(axis=0)[None])
+        # the loop's half-edge a -> b gets the patch triangle (b, a, centre)
+        new_faces.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), nxt)], axis=1))
+        nxt += 1
+    return np.concatenate(new_vertices), np.concatenate(new_faces), len(loops)

@@ -38,7 +38,8 @@ FORMAT_NAME = "rmvm-model"
 #: The one format this version reads and writes; a file of any other version is refused
 #: (0.x keeps no readers of older layouts: refit the model). 5: per-class ``vertices``
 #: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
-FORMAT_VERSION = 6
+#: 7: parameter ``fill_holes`` (a version-6 file's spectra were computed without it).
+FORMAT_VERSION = 7
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:

@@ -43,6 +43,7 @@ from rmvm.spectrum import SpectrumSettings
 DEFAULTS: Mapping[str, object] = MappingProxyType({
     "laplacian": SpectrumSettings.laplacian, "n_eigs": SpectrumSettings.n_eigs,
     "laplacian_params": None, "max_vertices": None,
+    "fill_holes": SpectrumSettings.fill_holes,
     "matching": "refined", "n_samples": 300, "match_iter": 5, "n_refine": 1000,
     "refine_iter": 10, "terms": "both", "correspondence": True, "fit_iter": 20,
     "min_sigma": 1e-2, "priors": "uniform", "eigen_model": "damage", "shrinkage": None,

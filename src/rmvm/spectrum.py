@@ -58,6 +58,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
+from rmvm import geometry
 from rmvm._errors import SpectrumError
 from rmvm._json import jsonable
 from rmvm._npzio import read_npz, write_npz_atomic
@@ -304,6 +305,13 @@ class SpectrumSettings:
         decimated mesh. At least 100; default ``None``: every mesh at full resolution
         (benchmarks/bigmesh.md measures the effect on mAP). Recorded by :meth:`as_dict`
         (and so in cache keys and models) only when set.
+    fill_holes : bool
+        Close every boundary loop (holes, cuts, open ends) with a fan of triangles around
+        its centroid (:func:`rmvm.geometry.fill_holes`) before the operator is built
+        (default); see :func:`compute_spectrum` for what the spectrum then holds. A scan's
+        holes otherwise move the eigenvalues by several times the spread of a class
+        (docs/method.md §2.8). Recorded by :meth:`as_dict` only when true, so that a
+        dictionary without it (an earlier version's) means ``False``.
 
     Raises
     ------
@@ -318,13 +326,15 @@ class SpectrumSettings:
     normalize: bool = True
     sample_size: int = 1000
     max_vertices: int | None = None
+    fill_holes: bool = True
 
     # The defaults are the fields' above (class-scope names, read when ``def`` runs).
     def __init__(self, laplacian: str = laplacian, n_eigs: int = n_eigs,
                  laplacian_params: Mapping[str, object] | Iterable[tuple[str, object]]
                  = laplacian_params,
                  normalize: bool = normalize, sample_size: int = sample_size,
-                 max_vertices: int | None = max_vertices) -> None:
+                 max_vertices: int | None = max_vertices,
+                 fill_holes: bool = fill_holes) -> None:
         # Hand-written (the generated one would type laplacian_params as the stored pairs
         # only): a mapping is accepted too, and __post_init__ normalises every field.
         object.__setattr__(self, "laplacian", laplacian)
@@ -333,6 +343,7 @@ class SpectrumSettings:
         object.__setattr__(self, "normalize", normalize)
         object.__setattr__(self, "sample_size", sample_size)
         object.__setattr__(self, "max_vertices", max_vertices)
+        object.__setattr__(self, "fill_holes", fill_holes)
         self.__post_init__()
 
     def __post_init__(self) -> None:
@@ -353,6 +364,7 @@ class SpectrumSettings:
         object.__setattr__(self, "laplacian_params", pairs)
         object.__setattr__(self, "n_eigs", _count("n_eigs", self.n_eigs))
         object.__setattr__(self, "normalize", bool(self.normalize))
+        object.__setattr__(self, "fill_holes", bool(self.fill_holes))
         object.__setattr__(self, "sample_size", _count("sample_size", self.sample_size))
         if self.max_vertices is not None:
             limit = _count("max_vertices", self.max_vertices)
@@ -368,9 +380,10 @@ class SpectrumSettings:
         -------
         dict
             ``{"laplacian": str, "laplacian_params": dict (sorted by name), "n_eigs": int,
-            "normalize": bool}``, and ``"max_vertices": int`` when it is set (left out when
+            "normalize": bool}``, ``"max_vertices": int`` when it is set (left out when
             ``None``, so that the records and cache keys of full-resolution spectra are
-            those of earlier versions); ``sample_size`` is not part of it.
+            those of earlier versions) and ``"fill_holes": True`` when it is true (left out
+            when false, likewise); ``sample_size`` is not part of it.
         """
         return {
             "laplacian": self.laplacian,
@@ -378,6 +391,7 @@ class SpectrumSettings:
             "n_eigs": self.n_eigs,
             "normalize": self.normalize,
             **({} if self.max_vertices is None else {"max_vertices": self.max_vertices}),
+            **({"fill_holes": True} if self.fill_holes else {}),
         }
 
     @classmethod
@@ -390,13 +404,15 @@ class SpectrumSettings:
         ------
         KeyError
             When a recorded key (``laplacian``, ``laplacian_params``, ``n_eigs``,
-            ``normalize``) is missing (``max_vertices`` may be: ``None``).
+            ``normalize``) is missing (``max_vertices`` may be: ``None``; ``fill_holes``
+            may be: ``False``).
         ValueError
             As the constructor.
         """
         fields = {k: settings[k] for k in ("laplacian", "laplacian_params", "n_eigs",
                                            "normalize")}
         fields["max_vertices"] = settings.get("max_vertices")  # absent: no limit
+        fields["fill_holes"] = bool(settings.get("fill_holes", False))  # absent: not filled
         return cls(**{**fields, **overrides})
 
     def replace(self, **changes: Any) -> SpectrumSettings:
@@ -461,7 +477,16 @@ def compute_spectrum(
     -------
     Spectrum
         Its ``settings`` is ``settings.as_dict()``; with ``max_vertices``, its eigenvectors
-        (and ``n_vertices``, ``faces_digest``) are those of the decimated mesh.
+        (and ``n_vertices``, ``faces_digest``) are those of the decimated mesh. With
+        ``fill_holes`` and a mesh that has a boundary, the eigenvalues are those of the
+        mesh with its boundary loops closed (normalised to unit area *with* the patches),
+        and the eigenvectors, ``mass`` and ``order`` are restricted to the input's
+        vertices (the patches' centre vertices are dropped): ``mass`` then sums to a little
+        less than 1, and the eigenvectors are mass-orthonormalised again against it
+        (symmetrically, so each moves as little as possible), so the conventions of
+        :class:`Spectrum` hold for the input mesh. ``info["filled_holes"]`` counts the
+        loops closed and ``info["filled_area"]`` is the patches' share of the area (both
+        0 for a closed mesh).
 
     Raises
     ------
@@ -485,8 +510,14 @@ def compute_spectrum(
             f"{where}: has {n} vertices, a spectrum of {n_eigs} eigenpairs needs at least "
             f"{n_eigs + 2}"
         )
-    vertices = normalized_vertices(mesh) if settings.normalize else np.asarray(mesh.vertices)
-    op = compute_laplacian(settings.laplacian, vertices, mesh.faces,
+    faces = np.asarray(mesh.faces)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    n_loops = 0
+    if settings.fill_holes:
+        vertices, faces, n_loops = geometry.fill_holes(vertices, faces)
+    if settings.normalize:
+        vertices = _normalized(vertices, faces, where)
+    op = compute_laplacian(settings.laplacian, vertices, faces,
                            **dict(settings.laplacian_params))
     # One BLAS thread for the whole solve (the eigensolver, the validation products, the
     # mass-orthonormalisation): the last bits of a product depend on how BLAS splits it
@@ -510,16 +541,24 @@ def compute_spectrum(
             f"{where}: zero (to rounding), negative or non-finite eigenvalues {evals[:3]}...; "
             "the mesh may be disconnected or degenerate (run `rmvm check`)"
         )
-    evecs = apply_sign_rule(evecs, op.mass)
+    mass = np.asarray(op.mass, dtype=np.float64)
+    filled_area = 0.0
+    if len(vertices) > n:  # drop the patches' centres (appended after the input's vertices)
+        areas = geometry.face_areas(vertices, faces)
+        filled_area = float(areas[mesh.n_faces:].sum() / areas.sum())
+        evecs, mass, vertices = evecs[:n], mass[:n], vertices[:n]
+        with threadpool_limits(limits=1, user_api="blas"):
+            evecs = _mass_orthonormalize(evecs, mass, symmetric=True)
+    evecs = apply_sign_rule(evecs, mass)
     return Spectrum(
         eigenvalues=evals,
         eigenvectors=np.ascontiguousarray(evecs),
-        mass=np.asarray(op.mass, dtype=np.float64),
+        mass=mass,
         order=farthest_point_order(vertices, min(settings.sample_size, n)),
         settings=settings.as_dict(),
         faces_digest=mesh.faces_digest(),
         source=mesh.source,
-        info={**info, "lambda0": lam0},
+        info={**info, "lambda0": lam0, "filled_holes": n_loops, "filled_area": filled_area},
     )
 
 
@@ -530,12 +569,17 @@ def normalized_vertices(mesh: Mesh) -> np.ndarray:
     -------
     numpy.ndarray, shape (n_vertices, 3), float64
     """
-    areas = mesh.vertex_areas()
+    return _normalized(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces),
+                       mesh.source or "<array>")
+
+
+def _normalized(vertices: np.ndarray, faces: np.ndarray, where: str) -> np.ndarray:
+    areas = geometry.vertex_areas(vertices, faces)
     total = float(areas.sum())
     if not total > 0:
-        raise SpectrumError(f"{mesh.source or '<array>'}: mesh has zero area")
-    centre = (areas[:, None] * mesh.vertices).sum(axis=0) / total
-    return (np.asarray(mesh.vertices) - centre) / np.sqrt(total)
+        raise SpectrumError(f"{where}: mesh has zero area")
+    centre = (areas[:, None] * vertices).sum(axis=0) / total
+    return (vertices - centre) / np.sqrt(total)
 
 
 def apply_sign_rule(eigenvectors: np.ndarray, mass: np.ndarray) -> np.ndarray:
@@ -745,8 +789,17 @@ def _residual(S: sp.spmatrix, mass: np.ndarray, evals: np.ndarray, evecs: np.nda
     return float(np.max(np.linalg.norm(r, axis=0) / denom))
 
 
-def _mass_orthonormalize(evecs: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    """Make ``evecs.T @ diag(mass) @ evecs = I`` (already true up to rounding for Lanczos)."""
+def _mass_orthonormalize(evecs: np.ndarray, mass: np.ndarray, *,
+                         symmetric: bool = False) -> np.ndarray:
+    """Make ``evecs.T @ diag(mass) @ evecs = I`` (already true up to rounding for Lanczos).
+
+    By the Cholesky factor of the Gram matrix (each column changes only by the earlier
+    ones), or with ``symmetric`` by its inverse square root (Löwdin: the orthonormal basis
+    nearest the columns, no column preferred).
+    """
     gram = evecs.T @ (mass[:, None] * evecs)
+    if symmetric:
+        w, u = np.linalg.eigh(gram)
+        return evecs @ ((u / np.sqrt(w)) @ u.T)
     chol = np.linalg.cholesky(gram)
     return np.linalg.solve(chol, evecs.T).T
