@@ -22,6 +22,8 @@ EXPECTED = {
     "correspondence.py": ["100.0% to their own partner, d2 = 0.0000",
                           "all 576 vertices of the second mesh mapped"],
     "dask_cluster.py": ["6 spectra on 2 Dask workers", "same posteriors as a serial run: True"],
+    "explain.py": ["lower against its own class: True", "held-out mesh: predicted class-0",
+                   "wrote explain.ply: "],
 }
 
 

@@ -175,7 +175,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in
     "pooling correspondence",
     "model",
     "classifier",
-    "presets persistence",
+    "presets persistence explanation",
     "diagnosis datasets synthetic",
     "evaluation",
     "cli",

@@ -31,15 +31,17 @@ if TYPE_CHECKING:
     from rmvm.damage import damage_profiles
     from rmvm.datasets import Dataset, load_dataset
     from rmvm.evaluation import evaluate
+    from rmvm.explanation import Explanation, explain
     from rmvm.mesh import Mesh, mesh_from_arrays
     from rmvm.mesh_io import as_mesh, load_mesh
     from rmvm.persistence import load_model, save_model
     from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum
 
 __all__ = [
-    "Correspondence", "Dataset", "DatasetError", "Mesh", "MeshError", "ModelFileError",
+    "Correspondence", "Dataset", "DatasetError", "Explanation", "Mesh", "MeshError",
+    "ModelFileError",
     "RMVMClassifier", "RMVMError", "Spectrum", "SpectrumCache", "SpectrumError", "SpectrumSettings",
-    "as_mesh", "compute_spectra", "correspond", "damage_profiles",
+    "as_mesh", "compute_spectra", "correspond", "damage_profiles", "explain",
     "compute_spectrum", "evaluate", "load_dataset", "load_mesh", "load_model",
     "mesh_from_arrays", "save_model", "__version__",
 ]
@@ -50,6 +52,7 @@ _LAZY = {
     "SpectrumCache": "rmvm.cache",
     "RMVMClassifier": "rmvm.classifier", "Dataset": "rmvm.datasets",
     "Correspondence": "rmvm.correspondence", "correspond": "rmvm.correspondence",
+    "Explanation": "rmvm.explanation", "explain": "rmvm.explanation",
     "load_dataset": "rmvm.datasets", "evaluate": "rmvm.evaluation", "Mesh": "rmvm.mesh",
     "mesh_from_arrays": "rmvm.mesh", "load_mesh": "rmvm.mesh_io", "as_mesh": "rmvm.mesh_io",
     "load_model": "rmvm.persistence", "save_model": "rmvm.persistence",

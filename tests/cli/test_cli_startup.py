@@ -40,7 +40,7 @@ def test_import_and_parser_import_nothing_heavy(code: str) -> None:
 
 #: Every subcommand ("" for ``rmvm --help`` itself).
 SUBCOMMANDS = ("", "spectrum", "check", "fit", "predict", "retrieve", "evaluate", "demo",
-               "info")
+               "correspond", "explain", "info")
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)

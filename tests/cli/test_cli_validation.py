@@ -24,6 +24,7 @@ from rmvm.cli import (
     _check,
     _correspond,
     _evaluate,
+    _explain,
     _models,
     _spectrum,
     main,
@@ -39,7 +40,8 @@ MODEL = "no-such-model.rmvm"
 
 _COMMANDS = ((_spectrum, "cmd_spectrum"), (_check, "cmd_check"), (_models, "cmd_fit"),
              (_models, "cmd_predict"), (_models, "cmd_retrieve"), (_evaluate, "cmd_evaluate"),
-             (_evaluate, "cmd_demo"), (_correspond, "cmd_correspond"))
+             (_evaluate, "cmd_demo"), (_correspond, "cmd_correspond"),
+             (_explain, "cmd_explain"))
 
 
 @pytest.fixture
@@ -188,6 +190,14 @@ BAD = [
     (["correspond", M, M, "-o", "x.txt", "--n-eigs", "10"], "--n-eigs"),
     (["correspond", M, M, "-o", "x.txt", "--n-eigs", "2"], "--n-eigs"),
     (["correspond", M, M, "--json", "--orientation", "sideways"], "--orientation"),
+    # explain
+    (["explain", M, MODEL, "--top", "0"], "--top"),
+    (["explain", M, MODEL, "--top", "-2"], "--top"),
+    (["explain", M, MODEL, "--top", "three"], "--top"),
+    (["explain", M, MODEL, "--vmax", "0"], "--vmax"),
+    (["explain", M, MODEL, "--vmax", "nan"], "--vmax"),
+    (["explain", M, MODEL, "--vmax", "-1"], "--vmax"),
+    (["explain", M], "model"),
 ]
 
 
@@ -232,6 +242,9 @@ GOOD = [
      {"folds": None, "repeats": None, "seed": None}),
     (["demo", "--classes", "2", "--poses", "2", "--folds", "2"], {"folds": 2, "seed": 0}),
     (["demo"], {"folds": None, "repeats": 1}),  # --folds: from --poses
+    (["explain", M, MODEL], {"top": 5, "vmax": None, "label": None, "no_png": False}),
+    (["explain", M, MODEL, "--top", "1", "--vmax", "0.5", "--label", "a", "-o", "d"],
+     {"top": 1, "vmax": 0.5, "label": "a"}),
 ]
 
 

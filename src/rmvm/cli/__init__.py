@@ -2,7 +2,7 @@
 
 One module per group of subcommands (``_spectrum``, ``_models``: fit/predict/retrieve,
 ``_evaluate``: evaluate/demo, ``_check``: mesh diagnosis, ``_correspond``: dense maps,
-``_info``), each with a
+``_explain``: where a mesh departs from its class, ``_info``), each with a
 ``register(subparsers)``; shared
 argument groups and output helpers live in ``_common``. ``main(argv)`` can be called
 in-process (tests do).
@@ -38,7 +38,7 @@ from collections.abc import Callable, Sequence
 from rmvm._errors import RMVMError
 from rmvm._progress import progress_bars
 from rmvm._version import __version__
-from rmvm.cli import _check, _correspond, _evaluate, _info, _models, _spectrum
+from rmvm.cli import _check, _correspond, _evaluate, _explain, _info, _models, _spectrum
 from rmvm.cli._common import (
     EXIT_ERROR,
     EXIT_OK,
@@ -127,6 +127,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     parser.add_argument("-q", "--quiet", action="count", default=0, help="less log output")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (_spectrum, _check, _models, _evaluate, _correspond, _info):
+    for module in (_spectrum, _check, _models, _evaluate, _correspond, _explain, _info):
         module.register(sub)
     return parser
