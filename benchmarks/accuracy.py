@@ -142,10 +142,11 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]] + COMBINED
     res, sec = run(args, cache, args.data / "faust_5k" / "labels.csv", methods=methods,
                    transforms=(",".join(specs),))
-    # the previous default (pooled eigenvalue model, ranked by density), eigenvalue term
+    # the previous default (pooled eigenvalue model, ranked by density, holes kept open),
+    # eigenvalue term
     prev, prev_sec = run(args, cache, args.data / "faust_5k" / "labels.csv",
                          methods="rmvm-eigenvalues", transforms=(",".join(specs),),
-                         eigen_model="pooled", scores="density")
+                         eigen_model="pooled", scores="density", fill_holes=False)
     rows = list(res["results"])
     names = methods.split(",")
     by = {(r["test_set"], r["method"]): r for r in rows}
@@ -155,9 +156,13 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     emit("## faust_5k under SHREC'10 transformations (model-as-query mAP / accuracy)\n\n"
          "Models trained on clean meshes, tested on transformed copies (10-fold, "
          f"{res['protocol']['n_repeats']} repeat, seed 0). The RMVM methods use the "
-         "default preset (eigenvalue model `damage`, ranked by posterior); `previous`: the "
-         "previous default's eigenvalue term (`--methods rmvm-eigenvalues --eigen-model "
-         "pooled --scores density`). The paper preset is not in this table (its Belkin "
+         "default preset (holes filled before the eigensolve, eigenvalue model `damage`, "
+         "ranked by posterior); the descriptor baselines use the same spectra (holes "
+         "filled); `previous`: the previous default's eigenvalue term (`--methods "
+         "rmvm-eigenvalues --eigen-model pooled --scores density --keep-holes`). The full "
+         "`rmvm` (both terms) is not in this table (about 3 minutes per test set on 2 "
+         "cores); the default's figures with no option on the issue's four sets are in "
+         "`experiments/RESULTS.md`, \"Hole filling\". The paper preset is not in this table (its Belkin "
          "spectra of every transformed set would double the run; "
          f"`benchmarks/results/presets.md` has it on clean meshes). Wall time {sec:.0f} s "
          f"and {prev_sec:.0f} s.\n\n"
