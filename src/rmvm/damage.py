@@ -55,7 +55,10 @@ __all__ = ["DAMAGE_KINDS", "PROFILE_PREFIX", "DamageSettings", "damage_profile",
 logger = logging.getLogger(__name__)
 
 #: The damage the default profile draws from (names of :data:`rmvm.transforms.TRANSFORMS`).
-DAMAGE_KINDS: tuple[str, ...] = ("partiality", "holes", "noise", "topology")
+#: Not ``holes``: spectra are computed with holes filled (``SpectrumSettings.fill_holes``),
+#: so a holes copy moves the spectrum little and its draw is better spent on the damage
+#: that still does (experiments/RESULTS.md, "Hole filling").
+DAMAGE_KINDS: tuple[str, ...] = ("partiality", "noise", "topology")
 #: Cache entries of profiles are named ``PROFILE_PREFIX + <64 hex digits>.npz`` (spectra:
 #: the 64 digits alone).
 PROFILE_PREFIX = "damage-"
