@@ -116,6 +116,9 @@ def main() -> None:
     ap.add_argument("--tests", default="partiality:4,holes:4,noise:5,topology:3")
     ap.add_argument("--variants", default="pooled-density,pooled,pdev:6")
     ap.add_argument("--copies", type=int, default=8, help="damage copies per mesh")
+    ap.add_argument("--kinds", default=None,
+                    help="damage the profiles draw from, comma-separated (default: the "
+                    "library's, rmvm.damage.DAMAGE_KINDS)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--train-per-class", type=int, default=0)
@@ -133,7 +136,8 @@ def main() -> None:
     for spec in filter(None, args.tests.split(",")):
         tests[spec] = log_eigs(paths, settings, cache, args.workers, spec, args.seed)
     t1 = time.perf_counter()
-    profiles = damage_profiles(paths, settings, DamageSettings(n_copies=args.copies),
+    kinds = {"kinds": tuple(args.kinds.split(","))} if args.kinds else {}
+    profiles = damage_profiles(paths, settings, DamageSettings(n_copies=args.copies, **kinds),
                                cache=cache, n_jobs=args.workers)
     prof = np.stack([np.full((args.copies, settings.n_eigs), np.nan) if p is None else p
                      for p in profiles])
