@@ -543,9 +543,10 @@ def compute_spectrum(
         )
     mass = np.asarray(op.mass, dtype=np.float64)
     filled_area = 0.0
-    if len(vertices) > n:  # drop the patches' centres (appended after the input's vertices)
+    if n_loops:
         areas = geometry.face_areas(vertices, faces)
         filled_area = float(areas[mesh.n_faces:].sum() / areas.sum())
+    if len(vertices) > n:  # drop the patches' centres (appended after the input's vertices)
         evecs, mass, vertices = evecs[:n], mass[:n], vertices[:n]
         with threadpool_limits(limits=1, user_api="blas"):
             evecs = _mass_orthonormalize(evecs, mass, symmetric=True)
