@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from rmvm.geometry import vertex_normals
 from rmvm.matching import (
@@ -182,12 +183,18 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     gb = (vb[zb.vertices], nb[zb.vertices])
     votes = np.arange(min(300, za.n_points), dtype=np.int64)
     sign = signs[orientation]
-    scored = [_score(rot, za, zb, ga, gb, votes) for rot in _candidates(sa, sb, align_eigs)]
-    admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
-    chosen = (min(admissible, key=lambda c: c.fit) if admissible
-              else max(scored, key=lambda c: sign * c.orientation))
-    big = chosen.map
-    mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
+    # One BLAS thread: the search is hundreds of small SVDs and products, which threads
+    # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
+    # 14 s), and results must not depend on the machine's thread count.
+    with threadpool_limits(limits=1, user_api="blas"):
+        scored = [_score(rot, za, zb, ga, gb, votes)
+                  for rot in _candidates(sa, sb, align_eigs)]
+        admissible = [c for c in scored
+                      if sign * c.orientation >= min_orientation or not sign]
+        chosen = (min(admissible, key=lambda c: c.fit) if admissible
+                  else max(scored, key=lambda c: sign * c.orientation))
+        big = chosen.map
+        mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
     final = orientation_score(va, na, vb, nb, mapping,
                               np.asarray(sa.order[:300], dtype=np.int64))
     seconds = time.perf_counter() - t0

@@ -359,3 +359,22 @@ def test_report_has_correspondence_curves_on_a_collection_with_ground_truth(data
     assert curves["refined+dense"]["params"]["dense_points"] == 300
     assert (report / "correspondence_curves.png").stat().st_size > 1000
     assert "## Correspondence quality" in (report / "summary.md").read_text()
+
+
+def test_the_report_figure_shows_the_dense_orientation_preserving_map(synthetic_manifest):
+    """Figure 1 of ``--report`` transfers through :func:`rmvm.correspond` (issue 15), not
+    through the classification matching's mirror-blind map."""
+    from rmvm import RMVMClassifier, correspond
+    from rmvm.batch import compute_spectra
+    from rmvm.datasets import load_dataset
+    from rmvm.evaluation.run_report import report_examples
+    from rmvm.mesh_io import load_mesh
+
+    ds = load_dataset(synthetic_manifest)
+    clf = RMVMClassifier(eigen_model="pooled", matching="sampled")
+    spectra = compute_spectra(ds.paths, clf.spectrum_settings()).spectra
+    _, corr = report_examples(spectra, ds.labels, ds.paths, clf)
+    first = [i for i, lab in enumerate(ds.labels) if lab == sorted(set(ds.labels))[0]]
+    a, b = (load_mesh(ds.paths[i]) for i in first[:2])
+    assert corr is not None and "rmvm.correspond" in corr.title
+    np.testing.assert_array_equal(corr.matches_b, correspond(b, a).map)

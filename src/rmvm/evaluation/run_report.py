@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
+from rmvm._errors import RMVMError
 from rmvm._progress import progress_bar
 from rmvm.classifier import RMVMClassifier
+from rmvm.correspondence import correspond
 from rmvm.datasets import Dataset
 from rmvm.evaluation.correspondence import (
     CORRESPONDENCE_PAIRS,
@@ -151,10 +153,11 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     """The report's two illustrations, from the first class of the collection.
 
     Density: that class's model fitted on all its meshes (the paper's Fig. 2).
-    Correspondence: its first two meshes; the second is aligned to the first by the
-    classifier's matching strategy, and every vertex of it takes the value of its nearest
-    neighbour in the aligned spectral embedding (the pointwise map that the recovered
-    rotation induces; the paper's Fig. 1).
+    Correspondence (the paper's Fig. 1): its first two meshes; every vertex of the second
+    takes the value of its match on the first under :func:`rmvm.correspondence.correspond`
+    (dense, orientation-preserving: not the mirror image). Meshes too small for its 60
+    eigenpairs fall back to the map the classifier's matching induces (each vertex's
+    nearest neighbour in the aligned spectral embedding).
 
     Returns
     -------
@@ -177,17 +180,24 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
         return density, None
     a, b = (spectra[i].truncated(clf.n_eigs) for i in members[:2])
     mesh_a, mesh_b = (load_mesh(paths[i]) for i in members[:2])
-    matcher = clf.matcher()
-    rot = matcher.match(matcher.view(embedding_of(b)), matcher.view(embedding_of(a))).rotation
-    nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
     k = min(1, clf.n_eigs - 1)
     name_a, name_b = (Path(paths[i]).name for i in members[:2])
+    try:  # the dense, orientation-preserving map (issue 15) ...
+        nearest = correspond(mesh_b, mesh_a).map
+        how = "rmvm.correspond (orientation-preserving dense map)"
+    except (RMVMError, ValueError) as exc:  # ... unless the meshes are too small for it
+        logger.info("report: correspond(%s, %s) failed (%s); the figure shows the "
+                    "classification matching's map", name_b, name_a, exc)
+        matcher = clf.matcher()
+        rot = matcher.match(matcher.view(embedding_of(b)),
+                            matcher.view(embedding_of(a))).rotation
+        nearest = point_map(b.eigenvectors @ rot, a.eigenvectors)
+        how = f"the {matcher.name} matching"
     corr = CorrespondenceExample(
         vertices_a=mesh_a.vertices, faces_a=mesh_a.faces, values_a=a.eigenvectors[:, k],
         vertices_b=mesh_b.vertices, faces_b=mesh_b.faces,
         values_b=a.eigenvectors[nearest, k], matches_b=nearest,
-        title=f"eigenvector {k + 1} of {name_a} and its transfer to {name_b} through the "
-              f"{matcher.name} matching",
+        title=f"eigenvector {k + 1} of {name_a} and its transfer to {name_b} through {how}",
         label_a=f"A ({name_a}): eigenvector {k + 1}",
         label_b=f"B ({name_b}): transferred through the correspondence")
     return density, corr
