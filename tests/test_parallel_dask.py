@@ -74,6 +74,9 @@ def test_out_of_fold_scores_bit_for_bit(data_dir, tmp_path):
     template = RMVMClassifier(n_eigs=10, n_samples=100)
     serial = evaluate(spectra, labels, classifier=template, n_folds=3)
     with DaskBackend(local_workers=2) as backend:
+        # the workers start without Dask's MALLOC_TRIM_THRESHOLD_ (a 1.7x slower matching)
+        assert set(backend.client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_").values()) \
+            == {None}
         dask = evaluate(spectra, labels, classifier=template.set_params(backend=backend),
                         n_folds=3)
     np.testing.assert_array_equal(serial.oof_scores, dask.oof_scores)

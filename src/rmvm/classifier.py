@@ -295,10 +295,11 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.classes_ = classes
         extra = self._extra_eigenvalues(extra_X, extra_y, _settings_key_of(own.as_dict()))
         params = self._matcher_params()
-        tasks = [([s for s, lab in zip(spectra, labels, strict=True) if lab == label],
-                  str(label), params, self.correspondence, self.fit_iter, self.min_sigma,
-                  self.terms) for label in self.classes_]
         with self._backend() as backend:
+            shared = backend.share(spectra)  # on Dask: each spectrum shipped once
+            tasks = [([s for s, lab in zip(shared, labels, strict=True) if lab == label],
+                      str(label), params, self.correspondence, self.fit_iter,
+                      self.min_sigma, self.terms) for label in self.classes_]
             self.models_: list[ClassModel] = backend.map(_fit_task, tasks, desc="fit",
                                                          unit="class")
         for model in self.models_:  # here, not in the workers: seen on every backend
@@ -587,7 +588,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """``out[i, j] = models[j].score(spectra[i])``, in blocks of meshes."""
         params = self._matcher_params()
         with self._backend() as backend:
-            blocks = chunks(len(spectra), 4 * backend.workers if backend.workers > 1 else 1)
+            workers = backend.workers
+            blocks = chunks(len(spectra), 4 * workers if workers > 1 else 1)
+            if len(blocks) > 1:  # on Dask: each spectrum and model shipped once
+                spectra, models = backend.share(spectra), backend.share(models)
             parts = backend.map(
                 _score_task,
                 [([spectra[i] for i in block], models, params, self.terms,

@@ -13,6 +13,13 @@ task order. Three implementations:
   ``--dask-local N`` for a :class:`distributed.LocalCluster`, or an existing ``Client``);
   needs ``pip install 'rmvm[distributed]'``.
 
+**Shared objects.** Objects that many tasks receive (the spectra of a collection, the class
+models) are passed through :meth:`Backend.share` first: the serial and process backends
+return them as they are, the Dask backend ships each object to the workers once
+(``Client.scatter``) and returns futures, which the tasks receive in their place (Dask
+resolves them on the worker). A task then carries only references, not its own copy of
+the data through the scheduler.
+
 **Identical results.** A task computes exactly what the serial loop computes, with one BLAS
 thread (matching is run under ``threadpool_limits(1)`` everywhere), so every backend gives
 bit-identical spectra, models and scores (tested). Tasks must be picklable top-level
@@ -32,10 +39,12 @@ scheduler (``distributed.scheduler.allowed-failures``, default 3).
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import signal
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from typing import Any
@@ -106,6 +115,28 @@ class Backend:
                 bar.update()
         return results
 
+    def share(self, objects: Sequence[Any]) -> list[Any]:
+        """Handles on objects that tasks of :meth:`map` will receive, shipped once.
+
+        A task may receive a handle (anywhere in its arguments, also inside a list, tuple
+        or dict) in place of the object; it then sees the object. Here (and for local
+        processes) the handles are the objects themselves; :class:`DaskBackend` sends each
+        object to the workers once and returns futures. Sharing the same object again
+        returns the same handle, as long as the object lives. Shared objects must not be
+        changed afterwards (rmvm's spectra and models are frozen).
+
+        Parameters
+        ----------
+        objects : sequence
+            Any picklable objects.
+
+        Returns
+        -------
+        list
+            One handle per object, in order.
+        """
+        return list(objects)
+
     def close(self) -> None:
         """Release pools or cluster connections this backend started (idempotent)."""
 
@@ -143,7 +174,7 @@ class _ExecutorBackend(Backend):
 
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple], *, desc: str = "tasks",
             progress: bool | None = None, unit: str = "task") -> list[Any]:
-        if len(tasks) <= 1:
+        if len(tasks) <= 1 and self._may_run_here(tasks):
             return Backend.map(self, fn, tasks, desc=desc, progress=progress, unit=unit)
         executor = self._executor()
         results: list[Any] = [None] * len(tasks)
@@ -163,6 +194,11 @@ class _ExecutorBackend(Backend):
                 self._interrupted(futures)
             raise
         return results
+
+    def _may_run_here(self, tasks: Sequence[tuple]) -> bool:
+        """Whether a map of at most one task may run in this process instead (no start-up
+        or transfer for a single task)."""
+        return True
 
     def _submit(self, executor: Executor, fn: Callable[..., Any], args: tuple) -> Future:
         return executor.submit(fn, *args)
@@ -249,6 +285,12 @@ class ProcessBackend(_ExecutorBackend):
 class DaskBackend(_ExecutorBackend):
     """Tasks on a ``dask.distributed`` cluster.
 
+    Objects given to :meth:`share` are scattered to the workers once
+    (``Client.scatter(..., broadcast=True)``: a copy on every worker at the time) and
+    released when the caller drops them (or at :meth:`close`); tasks that hold their
+    futures carry references only, so the scheduler does not relay (and pickle again) the
+    same spectra and models for every task.
+
     Parameters
     ----------
     client : distributed.Client, optional
@@ -279,14 +321,22 @@ class DaskBackend(_ExecutorBackend):
         distributed = import_optional("distributed", "distributed")
         self._cluster = None
         self._owns_client = client is None
+        # id(object) -> (weak reference to it, its future): what share() has scattered
+        self._shared: dict[int, tuple[weakref.ref, Any]] = {}
         if client is None:
             if local_workers is not None:
                 if int(local_workers) < 1:
                     raise ValueError(f"local_workers must be at least 1, got {local_workers}")
-                self._cluster = distributed.LocalCluster(
-                    n_workers=int(local_workers), threads_per_worker=1, processes=True,
-                    dashboard_address=":0", silence_logs=logging.ERROR,
-                )
+                dask = import_optional("dask", "distributed")
+                # Dask starts workers with MALLOC_TRIM_THRESHOLD_ set (a fixed 128 kB mmap
+                # threshold for glibc malloc): every array allocation of the matching then
+                # maps fresh pages, and the tasks take ~1.7x the CPU time (issue 16;
+                # _WORKER_ENVIRON). Our own workers start without it.
+                with dask.config.set({_WORKER_ENVIRON: None}):
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=int(local_workers), threads_per_worker=1, processes=True,
+                        dashboard_address=":0", silence_logs=logging.ERROR,
+                    )
                 client = distributed.Client(self._cluster)
             else:
                 client = distributed.Client(scheduler)
@@ -295,16 +345,75 @@ class DaskBackend(_ExecutorBackend):
         link = getattr(client, "dashboard_link", None)
         logger.warning("dask: %s%s", self.describe(),
                        f", dashboard {link}" if link else "")
+        if self._cluster is None:
+            self._check_workers()
+
+    def _check_workers(self) -> None:
+        """Warn when the cluster's workers run with ``MALLOC_TRIM_THRESHOLD_`` set."""
+        try:
+            found = self.client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_")
+        except Exception as exc:  # a diagnosis only: never fail the run for it
+            logger.debug("dask: could not read the workers' environment: %s", exc)
+            return
+        values = sorted({v for v in found.values() if v is not None})
+        if values:
+            logger.warning(
+                "dask: %d of %d workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's default "
+                "for workers started by a nanny), which makes rmvm's tasks up to ~1.7x "
+                "slower; start them with %s (docs/guide/parallel.md)",
+                sum(v is not None for v in found.values()), len(found), ",".join(values),
+                _WORKER_SETTING)
 
     @property
     def workers(self) -> int:
+        """Worker threads of the cluster (at least 1)."""
         info = self.client.scheduler_info()
-        return max(1, len(info.get("workers", {})))
+        threads = sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
+        return max(1, threads)
 
     def _executor(self) -> Executor:
         return self._pool
 
+    def _may_run_here(self, tasks: Sequence[tuple]) -> bool:
+        # a task that holds futures of shared objects needs the cluster to resolve them
+        return not any(_holds_future(args) for args in tasks)
+
+    def share(self, objects: Sequence[Any]) -> list[Any]:
+        """Futures of ``objects`` on the cluster: each object is scattered once (to every
+        worker), and again only after it was garbage-collected here. Objects that cannot
+        be referenced weakly (numbers, strings, tuples) are returned as they are (they
+        travel with each task).
+        """
+        out = list(objects)
+        todo: dict[int, Any] = {}
+        for i, obj in enumerate(out):
+            entry = self._shared.get(id(obj))
+            if entry is not None and entry[0]() is obj:
+                out[i] = entry[1]
+            elif _weakly_referable(obj):
+                todo.setdefault(id(obj), obj)
+        if todo:
+            start = time.perf_counter()
+            futures = self.client.scatter(list(todo.values()), broadcast=True, hash=False)
+            for obj, fut in zip(todo.values(), futures, strict=True):
+                key = id(obj)
+                self._shared[key] = (weakref.ref(obj, functools.partial(self._forget, key)),
+                                     fut)
+            logger.debug("dask: %d objects scattered in %.2f s", len(todo),
+                         time.perf_counter() - start)
+            for i, obj in enumerate(out):
+                if id(obj) in todo:
+                    out[i] = self._shared[id(obj)][1]
+        return out
+
+    def _forget(self, key: int, ref: weakref.ref) -> None:
+        """A shared object was garbage-collected: drop its future (releasing the data)."""
+        entry = self._shared.get(key)
+        if entry is not None and entry[0] is ref:
+            self._shared.pop(key, None)
+
     def close(self) -> None:
+        self._shared.clear()
         if self._owns_client and self.client is not None:
             self.client.close()
             if self._cluster is not None:
@@ -316,6 +425,37 @@ class DaskBackend(_ExecutorBackend):
         if self.client is None:
             return "closed dask client"
         return f"dask scheduler {self.client.scheduler.address}"
+
+
+#: The Dask setting (and the environment variable that sets it) of the environment variable
+#: ``MALLOC_TRIM_THRESHOLD_`` that a nanny gives the workers it starts (65536 by default).
+#: Set, it also fixes glibc's mmap threshold at 128 kB, so that every larger array is a
+#: fresh mapping: the matching's many mid-sized temporaries then cost page faults, about
+#: 1.7x the CPU time of a fit task (issue 16). ``None`` leaves the variable unset.
+_WORKER_ENVIRON = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+#: The same for ``dask worker`` processes, in the environment of the command (Dask reads
+#: ``DASK_*`` variables as settings; the value is a dict so that the variable's name keeps
+#: its case, which a ``DASK_..._MALLOC_TRIM_THRESHOLD_`` variable would not).
+_WORKER_SETTING = ("DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON="
+                   "\"{'MALLOC_TRIM_THRESHOLD_': None}\"")
+
+
+def _weakly_referable(obj: object) -> bool:
+    try:
+        weakref.ref(obj)
+    except TypeError:
+        return False
+    return True
+
+
+def _holds_future(value: object) -> bool:
+    """Whether ``value`` is, or holds in lists, tuples or dicts, a Dask future."""
+    if isinstance(value, (list, tuple)):
+        return any(_holds_future(v) for v in value)
+    if isinstance(value, dict):
+        return any(_holds_future(v) for v in value.values())
+    return type(value).__name__ == "Future" and hasattr(value, "key") \
+        and type(value).__module__.startswith("distributed")
 
 
 class _Borrowed(Backend):
@@ -332,6 +472,9 @@ class _Borrowed(Backend):
     def map(self, fn: Callable[..., Any], tasks: Sequence[tuple], *, desc: str = "tasks",
             progress: bool | None = None, unit: str = "task") -> list[Any]:
         return self.inner.map(fn, tasks, desc=desc, progress=progress, unit=unit)
+
+    def share(self, objects: Sequence[Any]) -> list[Any]:
+        return self.inner.share(objects)
 
     def describe(self) -> str:
         return self.inner.describe()
