@@ -330,7 +330,7 @@ class DaskBackend(_ExecutorBackend):
                 dask = import_optional("dask", "distributed")
                 # Dask starts workers with MALLOC_TRIM_THRESHOLD_ set (a fixed 128 kB mmap
                 # threshold for glibc malloc): every array allocation of the matching then
-                # maps fresh pages, and the tasks take ~1.7x the CPU time (issue 16;
+                # maps fresh pages, and the tasks take up to 1.8x the CPU time (issue 16;
                 # _WORKER_ENVIRON). Our own workers start without it.
                 with dask.config.set({_WORKER_ENVIRON: None}):
                     self._cluster = distributed.LocalCluster(
@@ -345,8 +345,7 @@ class DaskBackend(_ExecutorBackend):
         link = getattr(client, "dashboard_link", None)
         logger.warning("dask: %s%s", self.describe(),
                        f", dashboard {link}" if link else "")
-        if self._cluster is None:
-            self._check_workers()
+        self._check_workers()
 
     def _check_workers(self) -> None:
         """Warn when the cluster's workers run with ``MALLOC_TRIM_THRESHOLD_`` set."""
@@ -358,9 +357,10 @@ class DaskBackend(_ExecutorBackend):
         values = sorted({v for v in found.values() if v is not None})
         if values:
             logger.warning(
-                "dask: %d of %d workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's default "
-                "for workers started by a nanny), which makes rmvm's tasks up to ~1.7x "
-                "slower; start them with %s (docs/guide/parallel.md)",
+                "dask: %d of %d workers run with MALLOC_TRIM_THRESHOLD_=%s (Dask's nanny "
+                "sets it by default, also in the environment of the process that starts a "
+                "local cluster), which makes rmvm's tasks up to 1.8x slower; start them "
+                "with %s (docs/guide/parallel.md)",
                 sum(v is not None for v in found.values()), len(found), ",".join(values),
                 _WORKER_SETTING)
 
@@ -430,8 +430,11 @@ class DaskBackend(_ExecutorBackend):
 #: The Dask setting (and the environment variable that sets it) of the environment variable
 #: ``MALLOC_TRIM_THRESHOLD_`` that a nanny gives the workers it starts (65536 by default).
 #: Set, it also fixes glibc's mmap threshold at 128 kB, so that every larger array is a
-#: fresh mapping: the matching's many mid-sized temporaries then cost page faults, about
-#: 1.7x the CPU time of a fit task (issue 16). ``None`` leaves the variable unset.
+#: fresh mapping: the matching's many mid-sized temporaries then cost page faults, 1.4x to
+#: 1.8x the CPU time of a fit task (issue 16, experiments/dask_workers.py). ``None`` leaves
+#: the variable unset. A nanny started with the default also puts the variable into its own
+#: process's environment, which later workers inherit: :meth:`DaskBackend._check_workers`
+#: says so.
 _WORKER_ENVIRON = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
 #: The same for ``dask worker`` processes, in the environment of the command (Dask reads
 #: ``DASK_*`` variables as settings; the value is a dict so that the variable's name keeps
