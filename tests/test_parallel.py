@@ -145,6 +145,21 @@ def test_backend_is_shared_not_copied():
     assert backend._pool is None
 
 
+def _total(items: list, extra: dict) -> int:
+    return sum(items) + extra["k"]
+
+
+def test_share_gives_the_objects_themselves_here():
+    objects = [[1, 2], np.arange(3), "a"]
+    for backend in (SerialBackend(), ProcessBackend(2)):
+        with backend:
+            shared = backend.share(objects)
+            assert all(a is b for a, b in zip(shared, objects, strict=True))
+            assert borrowed(backend).share(objects)[1] is objects[1]  # delegated
+            # handles inside lists and dicts of the arguments, as the classifier passes them
+            assert backend.map(_total, [([3, 4], {"k": 1}), ([5], {"k": 0})]) == [8, 5]
+
+
 @pytest.mark.parametrize("matching", ["sampled", "exact"])
 def test_parallel_fit_and_scores_equal_serial(synthetic_spectra, matching):
     spectra, labels = synthetic_spectra
