@@ -16,7 +16,7 @@ previous commit, as "before" rows.
 
     python benchmarks/backends.py [--manifest M] [--cache DIR] [--repeats 1]
                                   [--backends "--jobs 2;--dask-local 2"] [--before DIR]
-                                  [--out benchmarks/backends.md]
+                                  [--no-warm-up] [--out benchmarks/backends.md]
 
 The cache folder is kept (``--cache``, default ``$RMVM_CACHE_DIR`` or a temporary folder):
 filling it for faust_5k takes about 15 minutes on 2 cores, a warm run about 1-2 minutes.
@@ -82,6 +82,8 @@ def main() -> None:
                     help="';'-separated option sets, the first is the baseline")
     ap.add_argument("--before", type=Path, default=None,
                     help="another checkout whose src/ is timed as 'before'")
+    ap.add_argument("--no-warm-up", action="store_true",
+                    help="skip the untimed first run (the cache is known to be warm)")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("backends.md"))
     args = ap.parse_args()
 
@@ -101,10 +103,12 @@ def main() -> None:
         tmp = tempfile.TemporaryDirectory(prefix="rmvm-backends-")
         cache = Path(tmp.name)
     t_start = time.perf_counter()
-    warm_s, warm = run_once(args.manifest, cache, backends[0].split(), envs["now"])
-    print(f"warm-up ({backends[0]}): {warm_s:.1f} s, {warm['n_cached']} of "
-          f"{warm['n_meshes']} spectra from the cache", flush=True)
-    expected = results_of(warm)
+    warm: dict | None = None
+    if not args.no_warm_up:
+        warm_s, warm = run_once(args.manifest, cache, backends[0].split(), envs["now"])
+        print(f"warm-up ({backends[0]}): {warm_s:.1f} s, {warm['n_cached']} of "
+              f"{warm['n_meshes']} spectra from the cache", flush=True)
+    expected = results_of(warm) if warm is not None else None
     times: dict[tuple[str, str], list[float]] = {}
     cached: dict[tuple[str, str], list[int]] = {}
     same = True
@@ -115,7 +119,10 @@ def main() -> None:
                 print(f"{version} {backend}: {wall:.1f} s", flush=True)
                 times.setdefault((version, backend), []).append(wall)
                 cached.setdefault((version, backend), []).append(out["n_cached"])
+                expected = results_of(out) if expected is None else expected
                 same = same and results_of(out) == expected
+                warm = out if warm is None else warm
+    assert warm is not None
     load_end = load_average()
     if tmp is not None:
         tmp.cleanup()
@@ -129,10 +136,12 @@ def main() -> None:
                      f"start and {load_end[0]:.1f} at the end on {cores} cores (other jobs "
                      "were running). The seconds include waiting for them; the ratios to the "
                      "baseline timed in the same run are the steadier figures.\n\n")
+    first = (f"one untimed `{backends[0]}` run first: {warm['n_cached']} of "
+             f"{warm['n_meshes']} spectra were already cached" if not args.no_warm_up else
+             "`--no-warm-up`: the cache was filled before, no untimed run")
     lines.append(f"`rmvm evaluate {manifest} --cache DIR BACKEND --json --no-progress` (10 "
-                 "folds, default preset), each a fresh subprocess, with a warm cache (one "
-                 f"untimed `{backends[0]}` run first: {warm['n_cached']} of "
-                 f"{warm['n_meshes']} spectra were already cached). Median wall time of "
+                 "folds, default preset), each a fresh subprocess, with a warm cache "
+                 f"({first}). Median wall time of "
                  f"{args.repeats} run(s) per backend, interleaved; ratio = median / median "
                  f"of `{backends[0]}` of the same rmvm in the same run. Target (issue 16): "
                  "`--dask-local 2` at most 1.15x `--jobs 2`. The wall time includes start-up "
@@ -151,14 +160,11 @@ def main() -> None:
                          f"{min(hits)} of {warm['n_meshes']} |\n")
     lines.append("\nResults identical in every run (mAP, accuracy, confusion, per-class AP, "
                  "retrieval; exact): " + ("yes" if same else "**NO**") + ".\n\n")
-    lines.append("Where Dask's time went before (issue 16, measured on a subset with per-task "
-                 "CPU counters): Dask's nanny starts workers with `MALLOC_TRIM_THRESHOLD_="
-                 "65536`, which also fixes glibc's mmap threshold at 128 kB, so every "
-                 "array the matching allocates is a fresh mapping: about 300,000 page faults "
-                 "and 0.9 s of system time per class fit, ~1.7x the CPU time of the same "
-                 "task in a local process. `DaskBackend(local_workers=N)` starts its workers "
-                 "without it (and warns about workers of an external cluster that have "
-                 "it); fitting and scoring tasks get the spectra and models as futures, "
+    lines.append("What changed for Dask (issue 16): `DaskBackend(local_workers=N)` starts its "
+                 "workers without the `MALLOC_TRIM_THRESHOLD_` that Dask's nanny sets by "
+                 "default (it made every array the matching allocates fresh memory from the "
+                 "system: `experiments/RESULTS.md`, \"Dask workers: where the time went\"), "
+                 "and the fitting and scoring tasks get the spectra and models as futures, "
                  "each scattered once per run (`Backend.share`), instead of a copy through "
                  "the scheduler in every task.\n\n")
     lines.append(f"Total benchmark time: {time.perf_counter() - t_start:.0f} s.\n")
