@@ -376,7 +376,8 @@ class DaskBackend(_ExecutorBackend):
 
     def _may_run_here(self, tasks: Sequence[tuple]) -> bool:
         # a task that holds futures of shared objects needs the cluster to resolve them
-        return not any(_holds_future(args) for args in tasks)
+        future = import_optional("distributed", "distributed").Future
+        return not any(_holds(args, future) for args in tasks)
 
     def share(self, objects: Sequence[Any]) -> list[Any]:
         """Futures of ``objects`` on the cluster: each object is scattered once (to every
@@ -451,14 +452,13 @@ def _weakly_referable(obj: object) -> bool:
     return True
 
 
-def _holds_future(value: object) -> bool:
-    """Whether ``value`` is, or holds in lists, tuples or dicts, a Dask future."""
+def _holds(value: object, kind: type) -> bool:
+    """Whether ``value`` is, or holds in lists, tuples or dicts, an instance of ``kind``."""
     if isinstance(value, (list, tuple)):
-        return any(_holds_future(v) for v in value)
+        return any(_holds(v, kind) for v in value)
     if isinstance(value, dict):
-        return any(_holds_future(v) for v in value.values())
-    return type(value).__name__ == "Future" and hasattr(value, "key") \
-        and type(value).__module__.startswith("distributed")
+        return any(_holds(v, kind) for v in value.values())
+    return isinstance(value, kind)
 
 
 class _Borrowed(Backend):
