@@ -52,8 +52,19 @@ LOW_PROBABILITY = 0.9
 #: nearest class's clean model (chi-square p-value) is flagged as far from every class.
 FAR_P_VALUE = 1e-3
 
-#: Parameters that say where the work runs, not what the model is (not saved with it).
-EXECUTION_PARAMS = ("n_jobs", "backend")
+#: Parameters that say where and how the scores are computed, not what the model is (not
+#: saved with it).
+EXECUTION_PARAMS = ("cascade", "n_jobs", "backend")
+
+#: The ``cascade`` parameter's default: the largest posterior mass the classes it leaves
+#: unmatched may hold (each posterior :meth:`RMVMClassifier.predict_proba` returns is then
+#: within this of the exhaustive one; the top-1 class is the exhaustive one regardless).
+DEFAULT_CASCADE = 1e-3
+
+#: Relative margin added to the cascade's upper bounds, so that rounding (the eigenvalue
+#: term evaluated for a block of meshes there, for one mesh in the full score) cannot make
+#: a bound fall below the score it bounds.
+_BOUND_MARGIN = 1e-9
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
 # multithreaded BLAS only adds synchronisation there and is slower on a loaded machine, so
@@ -156,6 +167,19 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Kernel width of the damaged part, in units of the clean kernel's (at least 1).
     damage_weight : float
         Prior weight of the damaged part of the mixture, in [0, 1].
+    cascade : float, optional
+        Score with the cascade (:meth:`cascade_scores`): the eigenvalue term of every class
+        first (no matching), then the eigenvector term of the classes in decreasing order
+        of an upper bound on their score, until neither the top class can change nor can
+        the classes left unmatched hold more than ``cascade`` of the posterior mass; in
+        ``(0, 1]`` (default :data:`DEFAULT_CASCADE`; 1: only the top class is guaranteed).
+        :meth:`decision_function` then gives those classes their upper bound instead of
+        their score. ``None``: every mesh is matched against every class (exhaustive).
+        The top class (:meth:`predict`) is the exhaustive one either way, and every
+        posterior (:meth:`predict_proba`) is within ``cascade`` of the exhaustive one.
+        Used with ``terms="both"`` only (``"eigenvalues"`` needs no matching,
+        ``"eigenvectors"`` has no cheap term to rank by); :meth:`rank` always scores in
+        full. An execution parameter: not saved in model files.
     n_jobs : int
         Local worker processes for fitting (one task per class) and scoring (blocks of
         meshes against every class) when ``backend`` is not given; ``1`` runs in this
@@ -200,6 +224,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         damage_vertices: int = 1000,
         damage_bandwidth: float = 6.0,
         damage_weight: float = 0.5,
+        cascade: float | None = DEFAULT_CASCADE,
         n_jobs: int = 1,
         backend: Backend | None = None,
     ) -> None:
@@ -226,6 +251,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         self.damage_vertices = damage_vertices
         self.damage_bandwidth = damage_bandwidth
         self.damage_weight = damage_weight
+        self.cascade = cascade
         self.n_jobs = n_jobs
         self.backend = backend
 
@@ -336,8 +362,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """Check the model parameters without fitting anything (the first step of :meth:`fit`).
 
         Callers that do expensive work before fitting (computing spectra) call it first, so
-        that a bad value fails before that work. The execution parameters (``n_jobs``,
-        ``backend``) are not checked here.
+        that a bad value fails before that work. Of the execution parameters, ``cascade``
+        is checked here (and again when scoring), ``n_jobs`` and ``backend`` are not.
 
         Raises
         ------
@@ -349,7 +375,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             ``(0, 1]``; ``vector_weight``
             negative or not finite; ``damage_copies < 1``, ``damage_vertices`` neither 0
             nor at least 100, ``damage_bandwidth < 1``, ``damage_weight`` outside
-            ``[0, 1]``.
+            ``[0, 1]``; ``cascade`` neither ``None`` nor a number in ``(0, 1]``.
         """
         self.spectrum_settings()  # invalid laplacian / laplacian_params / n_eigs fail here
         if self.terms not in TERMS:
@@ -383,18 +409,87 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                              f"got {self.damage_bandwidth!r}")
         if not _in_unit_interval(self.damage_weight):
             raise ValueError(f"damage_weight must be in [0, 1], got {self.damage_weight!r}")
+        self._cascade_tol()
+
+    def _cascade_tol(self) -> float | None:
+        """``cascade`` as a float, or ``None`` for exhaustive scoring.
+
+        Raises
+        ------
+        ValueError
+            For anything but ``None`` or a number in ``(0, 1]`` (booleans included).
+        """
+        if self.cascade is None:
+            return None
+        if isinstance(self.cascade, bool) or not (_in_unit_interval(self.cascade)
+                                                  and float(self.cascade) > 0):
+            raise ValueError(f"cascade must be None (exhaustive scoring) or a number in "
+                             f"(0, 1], got {self.cascade!r}")
+        return float(self.cascade)
 
     # -- inference -----------------------------------------------------------------------
     def decision_function(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Per-class log-densities ``log p(M | S_c)`` (without priors).
 
+        With ``cascade`` set (the default), the classes the cascade left unmatched get an
+        upper bound on their log-density instead (:meth:`cascade_scores`, which also says
+        which entries are bounds): the largest entry of each row plus log prior is still
+        the exhaustive one's, and the posteriors computed from these values are within
+        ``cascade`` of the exhaustive ones.
+
         Returns
         -------
         numpy.ndarray, shape (n_meshes, n_classes)
         """
+        return self.cascade_scores(X).scores
+
+    def cascade_scores(self, X: Sequence[Spectrum | MeshLike]) -> CascadeScores:
+        """The scores of :meth:`decision_function`, with what the cascade did per mesh.
+
+        Per mesh: the eigenvalue term of every class (no matching); an upper bound ``B_c``
+        of each class's joint score ``log p(M | S_c) + log prior_c``: the eigenvalue term
+        plus ``vector_weight`` times the largest value the Gamma log-density can take
+        (:meth:`rmvm.stats.GammaFit.max_logpdf`), plus a margin of
+        ``_BOUND_MARGIN * (1 + |B_c|)`` against rounding; then the full score (matching
+        included) of the classes in decreasing ``B_c``, stopping when the next bound is
+        below the best joint score found (no unmatched class can be the top one) **and**
+        the posterior mass of the unmatched classes, computed with their bounds in place
+        of their scores, is at most ``cascade``. That mass bounds their exhaustive
+        posterior mass (``x / (a + x)`` grows with ``x``), and every posterior computed
+        from the returned scores is within it of the exhaustive posterior. Exhaustive when
+        ``cascade`` is ``None`` or ``terms`` is not ``"both"``.
+
+        Parameters
+        ----------
+        X : sequence of Spectrum or Mesh, length n_meshes
+
+        Returns
+        -------
+        CascadeScores
+        """
         check_is_fitted(self, "models_")
+        tol = self._cascade_tol()
         spectra = self._spectra(X, check=True)
-        return self._score(spectra, self.models_)
+        n, c = len(spectra), len(self.models_)
+        if tol is None or self.terms != "both":
+            return CascadeScores(self._score(spectra, self.models_),
+                                 np.ones((n, c), dtype=bool), np.zeros(n))
+        params = self._matcher_params()
+        with self._backend() as backend:
+            blocks = chunks(n, 4 * backend.workers if backend.workers > 1 else 1)
+            parts = backend.map(
+                _cascade_task,
+                [([spectra[i] for i in block], self.models_, params, self.correspondence,
+                  float(self.vector_weight), self.log_prior_, tol) for block in blocks],
+                desc="score", unit="block",
+            )
+        if not parts:
+            return CascadeScores(np.empty((0, c)), np.zeros((0, c), dtype=bool), np.zeros(0))
+        result = CascadeScores(*(np.concatenate([part[k] for part in parts])
+                                 for k in range(3)))
+        logger.info("cascade: %.2f of %d classes matched per mesh (%d meshes)",
+                    float(result.n_matched.mean()), c, n)
+        return result
 
     def predict_log_proba(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
         """Log posteriors ``log p(S_c | M)``, shape (n_meshes, n_classes)."""
@@ -614,6 +709,34 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         return out
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class CascadeScores:
+    """Scores of a cascade (:meth:`RMVMClassifier.cascade_scores`).
+
+    Attributes
+    ----------
+    scores : numpy.ndarray, shape (n_meshes, n_classes)
+        ``log p(M | S_c)`` where ``matched``; elsewhere an upper bound of it (the
+        eigenvalue term plus the weighted largest Gamma log-density, plus a rounding
+        margin). What :meth:`RMVMClassifier.decision_function` returns.
+    matched : numpy.ndarray of bool, shape (n_meshes, n_classes)
+        Scored in full (matching included); all true for exhaustive scoring.
+    pruned_mass : numpy.ndarray, shape (n_meshes,)
+        Posterior mass of the unmatched classes computed from ``scores`` (their bounds):
+        at most ``cascade``, and at least their exhaustive posterior mass; 0 where every
+        class was matched.
+    """
+
+    scores: np.ndarray
+    matched: np.ndarray
+    pruned_mass: np.ndarray
+
+    @property
+    def n_matched(self) -> np.ndarray:
+        """Classes scored in full per mesh, shape (n_meshes,), int64."""
+        return self.matched.sum(axis=1).astype(np.int64)
+
+
 def _as_item(item: object, i: int) -> Spectrum | Mesh:
     """A spectrum as it is; anything else as a mesh (:func:`rmvm.mesh_io.as_mesh`)."""
     if isinstance(item, Spectrum):
@@ -736,3 +859,57 @@ def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_param
                                         correspondence=correspondence,
                                         vector_weight=vector_weight)
     return out
+
+
+def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
+                  correspondence: bool, vector_weight: float, log_prior: np.ndarray,
+                  tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Task: the cascade (:meth:`RMVMClassifier.cascade_scores`) of a block of meshes.
+
+    Returns
+    -------
+    scores : numpy.ndarray, shape (n, n_models)
+    matched : numpy.ndarray of bool, shape (n, n_models)
+    pruned_mass : numpy.ndarray, shape (n,)
+    """
+    matcher = make_matcher(**matcher_params)
+    n, c = len(spectra), len(models)
+    scores = np.empty((n, c))
+    matched = np.zeros((n, c), dtype=bool)
+    mass = np.zeros(n)
+    if n == 0:
+        return scores, matched, mass
+    log_tol = math.log(tol)
+    with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
+        p = models[0].n_eigs
+        lam = np.stack([s.eigenvalues[:p] for s in spectra])  # as ClassModel.score cuts it
+        eig = np.stack([np.atleast_1d(m.eigen.logpdf(lam)) for m in models], axis=1)
+        vec = np.array([vector_weight * m.gamma.max_logpdf() for m in models])
+        bound = eig + vec
+        bound = bound + _BOUND_MARGIN * (1.0 + np.abs(bound))  # (n, c), log-densities
+        for i, spec in enumerate(spectra):
+            row = bound[i] + log_prior  # joint
+            view = matcher.view(embedding_of(spec))
+            if np.isnan(row).any() or np.isposinf(row).any():
+                order, stop = np.arange(c), False  # no usable bound: score every class
+            else:
+                order, stop = np.argsort(-row, kind="stable"), True
+            top = row[order]
+            # tail[k]: log sum exp of the bounds of order[k:] (tail[c] = -inf)
+            tail = np.append(np.logaddexp.accumulate(top[::-1])[::-1], -np.inf)
+            best, seen = -np.inf, -np.inf
+            for k, j in enumerate(order):
+                scores[i, j] = models[j].score(spec, matcher, terms="both", view=view,
+                                               correspondence=correspondence,
+                                               vector_weight=vector_weight)
+                matched[i, j] = True
+                joint = scores[i, j] + log_prior[j]
+                best, seen = max(best, joint), np.logaddexp(seen, joint)
+                if stop and k + 1 < c and top[k + 1] < best:
+                    left = tail[k + 1] - np.logaddexp(seen, tail[k + 1])
+                    if left <= log_tol:
+                        mass[i] = math.exp(left)
+                        break
+            rest = ~matched[i]
+            scores[i, rest] = bound[i, rest]
+    return scores, matched, mass

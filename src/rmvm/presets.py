@@ -48,7 +48,7 @@ DEFAULTS: Mapping[str, object] = MappingProxyType({
     "min_sigma": 1e-2, "priors": "uniform", "eigen_model": "damage", "shrinkage": None,
     "pooling": None, "gamma_model": "pooled", "vector_weight": 0.5, "damage_copies": 8,
     "damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5,
-    "n_jobs": 1, "backend": None,
+    "cascade": 1e-3, "n_jobs": 1, "backend": None,
 })
 
 #: Preset name -> the parameter values it sets over the classifier's defaults (names as in

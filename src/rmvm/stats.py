@@ -56,6 +56,23 @@ class GammaFit:
         k, th = self.shape, self.scale
         return (k - 1.0) * np.log(x) - x / th - k * np.log(th) - scipy.special.gammaln(k)
 
+    def max_logpdf(self) -> float:
+        """The largest value :meth:`logpdf` takes, over every ``x``.
+
+        With the clipping at :data:`MIN_DISTANCE`, :meth:`logpdf` is, on
+        ``[MIN_DISTANCE, inf)``, concave with its maximum at the mode ``(k - 1) theta``
+        when ``k > 1``, and decreasing when ``k <= 1``; so the maximum is at
+        ``max((k - 1) theta, MIN_DISTANCE)``. It bounds the eigenvector term of a score
+        before any matching (the cascade of
+        :meth:`rmvm.classifier.RMVMClassifier.cascade_scores`); it is exact up to the
+        rounding of one evaluation, which the cascade covers by a margin.
+
+        Returns
+        -------
+        float
+        """
+        return float(self.logpdf(max((self.shape - 1.0) * self.scale, MIN_DISTANCE)))
+
 
 def fit_gamma(x: np.ndarray, *, tol: float = 1e-10, max_steps: int = 50) -> GammaFit:
     """Maximum-likelihood Gamma fit: Minka's closed-form start, then Newton steps.

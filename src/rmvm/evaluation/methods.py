@@ -78,6 +78,13 @@ class RMVMMethod(Method):
     class model ranks test meshes by how much more likely they are under it than under
     the other classes).
 
+    Scoring is exhaustive (every test mesh matched against every class): the classifier is
+    made with ``cascade=None`` whatever ``params`` say, because the retrieval figures
+    (class-as-query and mesh-as-query) use every class's score, which the cascade
+    (:meth:`rmvm.classifier.RMVMClassifier.cascade_scores`) replaces by a bound for the
+    classes it does not match. An evaluation's figures therefore do not depend on
+    ``cascade``.
+
     Parameters
     ----------
     augment : mapping of str to sequence of Spectrum, optional
@@ -116,7 +123,8 @@ class RMVMMethod(Method):
         extra = augmented_fit_params(self.augment, spectra, labels)
         if self.damage is not None:
             extra["damage"] = [self.damage.get(str(s.source)) for s in spectra]
-        self.classifier_ = RMVMClassifier(**self.params).fit(spectra, labels, **extra)
+        self.classifier_ = RMVMClassifier(**{**self.params, "cascade": None}).fit(
+            spectra, labels, **extra)
         self.classes_ = self.classifier_.classes_
         return self
 
