@@ -100,6 +100,7 @@ def copies_task(index: int, name: str, path: str, n_copies: int, seed: int,
         spectrum = compute_spectrum(copy, SpectrumSettings())
         seconds[str(i)] = time.perf_counter() - t0
         spectrum.to_npz(target)
+        times_file.write_text(json.dumps(seconds))  # after each copy: a stopped run resumes
     times_file.write_text(json.dumps(seconds))
     return [float(seconds[str(i)]) for i in range(n_copies)]
 

@@ -52,7 +52,7 @@ def test_rank_puts_the_class_first(fitted):
 
 def test_terms_are_separate(synthetic_spectra):
     spectra, labels = synthetic_spectra
-    parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, terms=c)
+    parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, terms=c, cascade=None)
              .fit(spectra, labels).decision_function(spectra[:2])
              for c in ("both", "eigenvalues", "eigenvectors")}
     w = RMVMClassifier().vector_weight  # the Gamma term's weight in the full score

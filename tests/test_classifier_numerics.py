@@ -157,7 +157,7 @@ def test_huge_and_tiny_eigenvalues_give_the_same_posteriors(synthetic_spectra, f
 
 def test_a_mesh_far_from_every_class(synthetic_spectra):
     spectra, labels = synthetic_spectra
-    clf = _clf().fit(spectra, labels)
+    clf = _clf(cascade=None).fit(spectra, labels)  # every class's score, not bounds
     # Eigenvalues of a class-0 mesh x100 on the eigenvectors of a class-2 mesh.
     far = dataclasses.replace(spectra[8], eigenvalues=spectra[0].eigenvalues * 100.0,
                               source="far")

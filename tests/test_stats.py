@@ -131,3 +131,18 @@ def test_damage_mixture_subsamples_many_displacements():
     np.testing.assert_array_equal(
         fits[0].displacements, fit_damage_mixture(_damage_groups(), d,
                                                   max_displacements=20)[0].displacements)
+
+
+@pytest.mark.parametrize(("shape", "scale"), [(0.5, 1.0), (1.0, 2.0), (3.0, 0.2), (40.0, 0.05),
+                                              (1.0 + 1e-12, 1e-3)])
+def test_gamma_max_logpdf_bounds_logpdf_everywhere(shape, scale):
+    """The cascade's bound of the eigenvector term: no ``x`` (0 and below the clipping
+    included) gives more, and it is reached (at the mode, or at MIN_DISTANCE)."""
+    from rmvm.stats import MIN_DISTANCE, GammaFit
+
+    fit = GammaFit(shape, scale)
+    top = fit.max_logpdf()
+    x = np.concatenate([[0.0, MIN_DISTANCE / 2, MIN_DISTANCE], np.geomspace(1e-9, 1e3, 20001),
+                        [max((shape - 1) * scale, 0.0)]])
+    assert np.all(fit.logpdf(x) <= top + 1e-12 * (1 + abs(top)))
+    assert np.isclose(fit.logpdf(x).max(), top, rtol=1e-9, atol=1e-9)

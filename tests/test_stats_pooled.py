@@ -84,7 +84,8 @@ def test_classifier_pooled_model_weight_and_round_trip(synthetic_spectra, tmp_pa
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 3 != 0]
     test = [spectra[i] for i in range(len(labels)) if i % 3 == 0]
-    params = dict(n_eigs=8, n_samples=80, eigen_model="pooled", vector_weight=1.0)
+    params = dict(n_eigs=8, n_samples=80, eigen_model="pooled", vector_weight=1.0,
+                  cascade=None)  # every class scored in full: the terms add up
     clf = RMVMClassifier(**params).fit([spectra[i] for i in train], [labels[i] for i in train])
     assert all(isinstance(m.eigen, PooledLogNormalFit) for m in clf.models_)
     assert clf.models_[0].eigen.cov is clf.models_[1].eigen.cov
@@ -95,7 +96,7 @@ def test_classifier_pooled_model_weight_and_round_trip(synthetic_spectra, tmp_pa
     clf.set_params(terms="both", vector_weight=0.25)
     np.testing.assert_allclose(clf.decision_function(test), eig + 0.25 * vec, rtol=1e-12)
     path = save_model(clf, tmp_path / "m.rmvm")
-    back = load_model(path)
+    back = load_model(path).set_params(cascade=None)  # not saved: an execution parameter
     assert back.eigen_model == "pooled" and back.vector_weight == 0.25
     np.testing.assert_array_equal(back.decision_function(test), clf.decision_function(test))
     with pytest.raises(ValueError, match="eigen_model"):

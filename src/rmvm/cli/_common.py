@@ -130,6 +130,32 @@ def positive_float(text: str) -> float:
     return value
 
 
+def fraction(text: str) -> float:
+    """An argparse ``type``: a number in ``(0, 1]``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1], got {text}")
+    return value
+
+
+def cascade_args(p: argparse.ArgumentParser) -> None:
+    """``--cascade EPS`` / ``--no-cascade``: how ``predict`` scores (the model file does not
+    say: ``cascade`` is an execution parameter)."""
+    g = p.add_argument_group("scoring").add_mutually_exclusive_group()
+    action = g.add_argument(
+                   "--cascade", type=fraction, default=None, metavar="EPS", dest="cascade_tol",
+                   help="match each mesh only against the classes that can still be its "
+                   "class or hold more than EPS of its posterior (the top class is the "
+                   "exhaustive one, every posterior within EPS of it; the others' scores "
+                   "are upper bounds); in (0, 1], default %(default_cascade)g")
+    help_values(action, default_cascade=lambda: DEFAULTS["cascade"])
+    g.add_argument("--no-cascade", action="store_true",
+                   help="match each mesh against every class (exact scores for all)")
+
+
 def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
     g = p.add_argument_group("spectra")
     if operator:

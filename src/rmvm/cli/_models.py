@@ -15,6 +15,7 @@ from rmvm.cli._common import (
     augment_args,
     augment_copies,
     backend_of,
+    cascade_args,
     check_augment,
     classifier_from_args,
     exit_code_for,
@@ -64,6 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("predict", help="classify meshes with a saved model")
     p.add_argument("model", type=Path)
     p.add_argument("inputs", nargs="+", help="mesh files, or a dataset (then accuracy is shown)")
+    cascade_args(p)
     spectrum_args(p, operator=False)
     output_args(p)
     p.set_defaults(func=cmd_predict)
@@ -135,11 +137,20 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from rmvm.persistence import load_model
 
     clf = load_model(args.model).set_params(backend=backend_of(args))
+    if args.no_cascade:
+        clf.set_params(cascade=None)
+    elif args.cascade_tol is not None:
+        clf.set_params(cascade=args.cascade_tol)
     paths, labels = resolve_inputs(args.inputs)
     batch = load_spectra(args, paths, SpectrumSettings.from_dict(clf.spectrum_settings_))
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
-    scores = clf.decision_function(spectra) if spectra else np.zeros((0, len(clf.classes_)))
+    n_classes = len(clf.classes_)
+    if spectra:
+        details = clf.cascade_scores(spectra)
+        scores, matched = details.scores, details.matched
+    else:
+        scores, matched = np.zeros((0, n_classes)), np.zeros((0, n_classes), dtype=bool)
     proba = posteriors(scores, clf.log_prior_)
     pred = clf.classes_[np.argmax(scores + clf.log_prior_, axis=1)] if spectra else []
     conf = clf.confidence(spectra, scores=scores) if spectra else None
@@ -149,7 +160,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
              "distance": float(conf["distance"][k]) if conf else 0.0,
              "p_value": float(conf["p_value"][k]) if conf else 1.0,
              "damaged": float(conf["damaged"][k]) if conf else 0.0,
-             "scores": dict(zip(map(str, clf.classes_), map(float, scores[k]), strict=True))}
+             "scores": dict(zip(map(str, clf.classes_), map(float, scores[k]), strict=True)),
+             "bounded": [str(c) for c in clf.classes_[~matched[k]]]}
             for k, i in enumerate(ok)]
     result: dict = {"predictions": rows, "failures": failure_rows(batch, paths)}
     if labels is not None and rows:
