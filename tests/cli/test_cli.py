@@ -34,6 +34,29 @@ def test_fit_predict_retrieve(capsys, model_file, synthetic_manifest):
     assert 0.0 <= row["damaged"] <= 1.0 and 0.0 <= row["p_value"] <= 1.0
 
 
+def test_predict_cascade_options(capsys, model_file, synthetic_manifest):
+    """``--no-cascade`` scores every class; the default cascade and ``--cascade 1`` give
+    the same predictions, with the unmatched classes listed under ``bounded``."""
+    runs = {}
+    for flags in ((), ("--cascade", "1"), ("--no-cascade",)):
+        code, out, _ = _run(capsys, "predict", str(model_file), str(synthetic_manifest),
+                            "--no-cache", "--json", *flags)
+        assert code == 0
+        runs[flags] = json.loads(out)["predictions"]
+    exhaustive = runs[("--no-cascade",)]
+    assert all(r["bounded"] == [] for r in exhaustive)
+    for flags in ((), ("--cascade", "1")):
+        for r, e in zip(runs[flags], exhaustive, strict=True):
+            assert r["predicted"] == e["predicted"]
+            assert r["predicted"] not in r["bounded"]
+            for label, score in r["scores"].items():
+                if label in r["bounded"]:
+                    assert score >= e["scores"][label]
+                else:
+                    assert score == e["scores"][label]
+    assert any(r["bounded"] for r in runs[("--cascade", "1")])
+
+
 def test_predict_flags_a_damaged_mesh(capsys, model_file, synthetic_manifest, tmp_path):
     import trimesh
 
