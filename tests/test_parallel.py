@@ -165,7 +165,10 @@ def test_parallel_fit_and_scores_equal_serial(synthetic_spectra, matching):
         assert (a.gamma.shape, a.gamma.scale) == (b.gamma.shape, b.gamma.scale)
     expected = serial.decision_function([spectra[i] for i in test])
     np.testing.assert_array_equal(scores, expected)
-    np.testing.assert_array_equal(ranked, expected[:, 1])
+    # rank scores its class in full: the exhaustive column (the cascade's holds bounds)
+    full = serial.set_params(cascade=None).decision_function([spectra[i] for i in test])
+    serial.set_params(cascade=RMVMClassifier().cascade)
+    np.testing.assert_array_equal(ranked, full[:, 1])
     # n_jobs makes its own pool, with the same result
     again = RMVMClassifier(**params, n_jobs=2).fit([spectra[i] for i in train],
                                                    [labels[i] for i in train])

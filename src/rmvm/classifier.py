@@ -61,9 +61,9 @@ EXECUTION_PARAMS = ("cascade", "n_jobs", "backend")
 #: within this of the exhaustive one; the top-1 class is the exhaustive one regardless).
 DEFAULT_CASCADE = 1e-3
 
-#: Relative margin added to the cascade's upper bounds, so that rounding (the eigenvalue
-#: term evaluated for a block of meshes there, for one mesh in the full score) cannot make
-#: a bound fall below the score it bounds.
+#: Relative margin added to the cascade's upper bounds, so that rounding (of the largest
+#: Gamma log-density against the one at the matched distance) cannot make a bound fall
+#: below the score it bounds.
 _BOUND_MARGIN = 1e-9
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
@@ -881,9 +881,12 @@ def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_par
         return scores, matched, mass
     log_tol = math.log(tol)
     with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
+        # The eigenvalue term mesh by mesh, as ClassModel.score computes it: a block-wise
+        # evaluation would round differently with the block's size, and the bounds (the
+        # scores of unmatched classes) would then depend on n_jobs and the backend.
         p = models[0].n_eigs
-        lam = np.stack([s.eigenvalues[:p] for s in spectra])  # as ClassModel.score cuts it
-        eig = np.stack([np.atleast_1d(m.eigen.logpdf(lam)) for m in models], axis=1)
+        eig = np.array([[float(m.eigen.logpdf(s.eigenvalues[:p])) for m in models]
+                        for s in spectra]).reshape(n, c)
         vec = np.array([vector_weight * m.gamma.max_logpdf() for m in models])
         bound = eig + vec
         bound = bound + _BOUND_MARGIN * (1.0 + np.abs(bound))  # (n, c), log-densities
