@@ -377,3 +377,19 @@ def test_json_floats_are_rounded_to_twelve_digits():
 
     assert _rounded({"map": 99.99999999999997, "x": [np.float64(0.1 + 0.2)],
                      "n": 3, "s": "a"}) == {"map": 100.0, "x": [0.3], "n": 3, "s": "a"}
+
+
+def test_report_without_matplotlib_is_refused_before_any_work(capsys, tmp_path, monkeypatch):
+    """Without the ``report`` extra, ``--report`` is a usage error before any mesh is read
+    (it used to fail with a traceback after the whole evaluation)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    missing = tmp_path / "no-such-folder"  # never read: the check comes first
+    code, _, err = _run(capsys, ["evaluate", str(missing), "--report", str(tmp_path / "r")])
+    assert code == EXIT_USAGE
+    assert err.strip() == ("rmvm evaluate: error: --report needs matplotlib: pip install "
+                           "'rmvm[report]'")
+    assert not (tmp_path / "r").exists()

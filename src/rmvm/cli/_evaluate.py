@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import importlib.util
 import tempfile
 import time
 from pathlib import Path
@@ -148,6 +149,9 @@ def validate_evaluate(args: argparse.Namespace) -> None:
         check_augment(args)
     if args.correspondence_pairs is not None and args.report is None:
         raise UsageError("--correspondence-pairs needs --report")
+    if args.report is not None and importlib.util.find_spec("matplotlib") is None:
+        # before any work: the report's figures come after the whole evaluation
+        raise UsageError("--report needs matplotlib: pip install 'rmvm[report]'")
     if args.correspondence_pairs is None:
         args.correspondence_pairs = _correspondence_pairs()
     _method_names(args)
@@ -188,6 +192,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from rmvm.damage import damage_profiles
     from rmvm.persistence import load_model, save_model
     from rmvm.synthetic import write_collection
 
@@ -206,7 +211,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         batch = run.batches[0]
         # The saved-model round trip: fit on everything, save, load, predict.
         spectra = run.spectra
-        clf = classifier_from_args(args).fit(spectra, run.labels)
+        clf = classifier_from_args(args)
+        extra = {}
+        if clf.eigen_model == "damage":  # cached by the evaluation: read back, not recomputed
+            extra["damage"] = damage_profiles(
+                run.paths, clf.spectrum_settings(), clf.damage_settings(),
+                cache=spectrum_cache(args), backend=backend_of(args))
+        clf = clf.fit(spectra, run.labels, **extra)
         reloaded = load_model(save_model(clf, root / "demo-model.rmvm"))
         agree = bool(np.array_equal(reloaded.predict(spectra), clf.predict(spectra)))
         if not args.json:

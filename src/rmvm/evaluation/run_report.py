@@ -169,8 +169,12 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     first = sorted(set(labels))[0]
     members = [i for i, lab in enumerate(labels) if lab == first]
     clf = _copy(classifier)
-    clf.set_params(terms="both")._fit([spectra[i] for i in members], [first] * len(members),
-                                      extra_X=None, extra_y=None, damage=None, min_classes=1)
+    # the density figure is the clean Gaussian, which is the damage mixture's clean part:
+    # fit it as such (no damage profiles are at hand here, and none are needed)
+    clean = {"eigen_model": "pooled"} if clf.eigen_model == "damage" else {}
+    clf.set_params(terms="both", **clean)._fit(
+        [spectra[i] for i in members], [first] * len(members), extra_X=None, extra_y=None,
+        damage=None, min_classes=1)
     model = clf.models_[0]
     density = DensityExample(
         label=first, gamma_shape=model.gamma.shape, gamma_scale=model.gamma.scale,
