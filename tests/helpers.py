@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+
 import numpy as np
 import trimesh
 
@@ -80,3 +84,14 @@ def two_component_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     v = np.vstack([small_v, big_v])
     f = np.vstack([small_f, big_f + len(small_v)])
     return v, f, big_v, big_f
+
+
+def evaluate_json(argv: list[str]) -> dict:
+    """``rmvm ARGV --json --no-progress`` in this process: its JSON output (exit code 0)."""
+    from rmvm.cli import main
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main([*argv, "--json", "--no-progress"])
+    assert code == 0
+    return json.loads(buf.getvalue())

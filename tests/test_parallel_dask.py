@@ -1,8 +1,5 @@
 """The Dask backend: a LocalCluster gives the serial results, even when a worker dies."""
 
-import contextlib
-import io
-import json
 import os
 import signal
 import threading
@@ -11,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import evaluate_json as _evaluate
 
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
-from rmvm.cli import main as rmvm_main
 from rmvm.damage import PROFILE_PREFIX
 from rmvm.evaluation.protocol import evaluate
 from rmvm.parallel import DaskBackend
@@ -38,14 +35,6 @@ def _subset_manifest(data_dir: Path, tmp_path: Path, classes: int, per_class: in
     body = [",".join([str(root / r[0]), *r[1:]]) for g in keep.values() for r in g]
     out.write_text("\n".join([header, *body]) + "\n")
     return out
-
-
-def _evaluate(argv: list[str]) -> dict:
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        code = rmvm_main([*argv, "--json", "--no-progress"])
-    assert code == 0
-    return json.loads(buf.getvalue())
 
 
 def test_evaluate_on_local_cluster_equals_serial(data_dir, tmp_path):

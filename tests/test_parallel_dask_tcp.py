@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import gc
-import io
 import json
 import logging
 import operator
@@ -25,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import evaluate_json as _evaluate
 
 from rmvm.batch import compute_spectra
 from rmvm.classifier import RMVMClassifier
-from rmvm.cli import main as rmvm_main
 from rmvm.parallel import DaskBackend, SerialBackend
 
 if not os.environ.get("CI"):  # CI installs the extra; it must not skip there
@@ -110,14 +109,6 @@ def scheduler_address(tmp_path_factory) -> Iterator[str]:
 def backend(scheduler_address) -> Iterator[DaskBackend]:
     with DaskBackend(scheduler=scheduler_address) as b:
         yield b
-
-
-def _evaluate(argv: list[str]) -> dict:
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        code = rmvm_main([*argv, "--json", "--no-progress"])
-    assert code == 0
-    return json.loads(buf.getvalue())
 
 
 def _keys_on_cluster(backend: DaskBackend) -> set[str]:

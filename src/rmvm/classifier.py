@@ -483,11 +483,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             return CascadeScores(self._score(spectra, self.models_),
                                  np.ones((n, c), dtype=bool), np.zeros(n))
         params = self._matcher_params()
+        models = self.models_
         with self._backend() as backend:
             blocks = chunks(n, 4 * backend.workers if backend.workers > 1 else 1)
+            if len(blocks) > 1:  # on Dask: each spectrum and model shipped once
+                spectra, models = backend.share(spectra), backend.share(models)
             parts = backend.map(
                 _cascade_task,
-                [([spectra[i] for i in block], self.models_, params, self.correspondence,
+                [([spectra[i] for i in block], models, params, self.correspondence,
                   float(self.vector_weight), self.log_prior_, tol) for block in blocks],
                 desc="score", unit="block",
             )

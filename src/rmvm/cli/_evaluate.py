@@ -212,12 +212,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         # The saved-model round trip: fit on everything, save, load, predict.
         spectra = run.spectra
         clf = classifier_from_args(args)
-        extra = {}
-        if clf.eigen_model == "damage":  # cached by the evaluation: read back, not recomputed
-            extra["damage"] = damage_profiles(
-                run.paths, clf.spectrum_settings(), clf.damage_settings(),
-                cache=spectrum_cache(args), backend=backend_of(args))
-        clf = clf.fit(spectra, run.labels, **extra)
+        # the evaluation cached them: read back, not recomputed
+        damage = damage_profiles(run.paths, clf.spectrum_settings(), clf.damage_settings(),
+                                 cache=spectrum_cache(args), backend=backend_of(args)) \
+            if clf.eigen_model == "damage" else None
+        clf = clf.fit(spectra, run.labels, damage=damage)
         reloaded = load_model(save_model(clf, root / "demo-model.rmvm"))
         agree = bool(np.array_equal(reloaded.predict(spectra), clf.predict(spectra)))
         if not args.json:
