@@ -4,6 +4,8 @@ the PLY round trip, the eigenvalue split of each eigenvalue model)."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import trimesh
@@ -109,7 +111,9 @@ def test_the_terms_are_the_score(matched) -> None:
     mesh = blob(0, 10, permute=True)
     e = explain(mesh, matched, "c1")
     j = list(matched.classes_).index("c1")
-    score = matched.decision_function([mesh])[0, j]
+    # the exhaustive score: with the default cascade, c1 (not the top class) would get
+    # only a bound; explain scores every class in full whatever the cascade
+    score = copy.copy(matched).set_params(cascade=None).decision_function([mesh])[0, j]
     assert e.scores[j] == pytest.approx(score, rel=1e-12)
     assert e.eigenvalue_term + e.vector_weight * e.eigenvector_term == pytest.approx(
         score, rel=1e-9, abs=1e-9)

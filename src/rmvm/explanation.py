@@ -9,9 +9,9 @@ The function is :func:`rmvm.explain` at the package root; the module is named
 returns an :class:`Explanation`:
 
 1. **Scores.** The classifier's own :meth:`~rmvm.classifier.RMVMClassifier.decision_function`
-   and posteriors for every class, and the two terms of the explained class's score
-   (docs/method.md §4.7): ``log p(M | c) = eigenvalue_term + vector_weight *
-   eigenvector_term``.
+   (exhaustive: every class matched, whatever its ``cascade``) and posteriors for every
+   class, and the two terms of the explained class's score (docs/method.md §4.7):
+   ``log p(M | c) = eigenvalue_term + vector_weight * eigenvector_term``.
 2. **Alignment.** The mesh's spectral embedding is aligned to the class centroid exactly as
    the score aligns it: by the classifier's matcher on the two views
    (:meth:`rmvm.matching.Matcher.match`, giving the rotation ``R`` and the ``d^2`` of the
@@ -69,6 +69,7 @@ Conventions
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from dataclasses import dataclass
@@ -415,7 +416,10 @@ def explain(mesh_or_spectrum: MeshLike | Spectrum, classifier: RMVMClassifier,
             vertex_map = _nearest_vertices(np.asarray(mesh.vertices),
                                            np.asarray(working.vertices))
     spec = first_eigenpairs(spec, classifier.n_eigs, spec.source or "spectrum")
-    scores = classifier.decision_function([spec])[0]  # refuses other settings
+    # every class's full score (no cascade bounds: the explained class may be any one);
+    # a shallow copy shares the fitted models. Refuses other spectrum settings.
+    exhaustive = copy.copy(classifier).set_params(cascade=None)
+    scores = exhaustive.decision_function([spec])[0]
     classes = np.asarray(classifier.classes_)
     post = np.exp(log_posteriors(scores[None, :], classifier.log_prior_)[0])
     predicted = str(classes[int(np.argmax(scores + classifier.log_prior_))])
