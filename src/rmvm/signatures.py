@@ -13,7 +13,8 @@ import numpy as np
 
 from rmvm.spectrum import Spectrum
 
-__all__ = ["heat_kernel_signature", "hks_times", "wave_kernel_signature", "wks_energies"]
+__all__ = ["heat_kernel_signature", "hks_times", "surface_area", "wave_kernel_signature",
+           "wks_energies"]
 
 
 def hks_times(lambda_min: float, lambda_max: float, n_times: int) -> np.ndarray:
@@ -96,8 +97,9 @@ def heat_kernel_signature(
         Positive.
     include_constant : bool
         Add the constant mode ``lambda_0 = 0``, ``phi_0 = 1 / sqrt(area)``, whose term is
-        ``1 / area`` at every vertex (1 on a unit-area mesh). It is part of the heat kernel
-        (the spectrum drops it only because it carries no shape information), keeps
+        ``1 / area`` at every vertex (1 on a unit-area mesh; :func:`surface_area`). It is
+        part of the heat kernel (the spectrum drops it only because it carries no shape
+        information), keeps
         ``h_t >= 1 / area > 0`` so its log is well defined, and is the large-time limit.
 
     Returns
@@ -108,8 +110,22 @@ def heat_kernel_signature(
     decay = np.exp(-np.outer(spectrum.eigenvalues, t))  # (p, T)
     h = (spectrum.eigenvectors**2) @ decay
     if include_constant:
-        h += 1.0 / float(spectrum.mass.sum())
+        h += 1.0 / surface_area(spectrum)
     return h
+
+
+def surface_area(spectrum: Spectrum) -> float:
+    """Area of the surface the spectrum describes: 1 for a normalised one (unit area),
+    otherwise the sum of its vertex areas.
+
+    With holes filled (:class:`rmvm.spectrum.SpectrumSettings` ``fill_holes``), that
+    surface is the closed one: a normalised spectrum's ``mass`` then sums to a little less
+    than 1 (the patches' centres are dropped), but the constant mode of the closed surface
+    is still ``1 / sqrt(1)``.
+    """
+    if spectrum.settings.get("normalize", False):
+        return 1.0
+    return float(spectrum.mass.sum())
 
 
 def wave_kernel_signature(

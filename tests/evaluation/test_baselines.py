@@ -190,3 +190,25 @@ def test_invalid_parameters_are_rejected():
         ShapeDNA(n_eigs=0)
     with pytest.raises(ValueError, match="labels"):
         ShapeDNA().fit([], ["a"])
+
+
+def test_hks_of_a_mesh_with_filled_holes_keeps_the_constant_mode_of_the_closed_surface():
+    """With holes filled, a normalised spectrum's mass sums to less than 1, but its heat
+    kernel's constant term is the closed unit-area surface's, 1: the large-time HKS of a
+    sphere with holes is that of the sphere (it was 1 / mass.sum(), which moved every
+    vertex's log signature and sent the HKS baseline to chance on damaged meshes)."""
+    import trimesh
+
+    from rmvm.mesh import mesh_from_arrays
+    from rmvm.signatures import heat_kernel_signature, surface_area
+    from rmvm.spectrum import compute_spectrum
+
+    s = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    keep = np.linalg.norm(v[f].mean(axis=1) - [1.0, 0, 0], axis=1) > 0.4
+    holed = compute_spectrum(mesh_from_arrays(v, f[keep]), n_eigs=10)
+    closed = compute_spectrum(mesh_from_arrays(v, f), n_eigs=10)
+    assert holed.mass.sum() < 0.99 and surface_area(holed) == 1.0
+    big_t = [10.0]  # every non-constant mode has decayed: h = 1 / area
+    np.testing.assert_allclose(heat_kernel_signature(holed, big_t), 1.0, rtol=1e-9)
+    np.testing.assert_allclose(heat_kernel_signature(closed, big_t), 1.0, rtol=1e-9)
