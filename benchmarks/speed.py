@@ -610,7 +610,9 @@ def stage_matching(args, sized, report: list[str]) -> None:
 
 
 def stage_evaluate(args, report: list[str]) -> None:
-    """Wall times of the whole evaluation, cold and warm cache, per backend."""
+    """Wall times of the whole evaluation, cold and warm cache, per backend; with
+    ``--before PYTHON``, the same commands under that interpreter's rmvm (an earlier release
+    installed in a second virtual environment), interleaved, with the ratio now / before."""
     import json
     import subprocess
 
@@ -619,40 +621,62 @@ def stage_evaluate(args, report: list[str]) -> None:
     runs = args.evaluate_runs or ["--jobs 1", "--jobs 2"] + (
         ["--dask-local 2"] if _have("distributed") else [])
     backends = [(run, run.split()) for run in runs]
+    versions = [("now", sys.executable)]
+    if args.before:
+        versions = [("before", args.before), *versions]
     report += ["## Whole evaluation", "",
                f"`rmvm evaluate {manifest} --cache DIR BACKEND --json` (10 folds, default "
                "preset unless the row says otherwise), run in a subprocess with a fresh "
-               "cache folder per backend: cold "
+               "cache folder per backend and version: cold "
                "(every spectrum computed) then warm (the same command again). `fit`/`score` "
-               "are the protocol's own timers (summed over folds).", "",
-               "| backend | cache | wall | fit | score | spectra from cache | mAP | accuracy |",
-               "|---|---|---|---|---|---|---|---|"]
-    seen: dict[str, set] = {}
+               "are the protocol's own timers (summed over folds)."
+               + (f" `before` is `{args.before} -m rmvm` ({_version_of(args.before)}), run "
+                  "just before `now` for each backend and cache state; the ratio is now / "
+                  "before." if args.before else ""), "",
+               "| backend | cache | version | wall | ratio | fit | score | spectra from cache "
+               "| mAP | accuracy |",
+               "|---|---|---|---|---|---|---|---|---|---|"]
+    seen: dict[tuple, set] = {}
     with tempfile.TemporaryDirectory(prefix="rmvm-speed-") as tmp:
         for label, flags in backends:
-            cache = Path(tmp) / label.replace(" ", "").replace("-", "")
             for state in ("cold", "warm"):
-                cmd = [sys.executable, "-m", "rmvm", "evaluate", str(manifest), "--cache",
-                       str(cache), *flags, "--json", "--no-progress"]
-                start = time.perf_counter()
-                done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-                wall = time.perf_counter() - start
-                if done.returncode != 0:
-                    raise SystemExit(f"{' '.join(cmd)} failed: {done.stderr.strip()[-500:]}")
-                res = json.loads(done.stdout)
-                row = res["results"][0]
-                model = " ".join(f for f in flags if not f.isdigit()
-                                 and f not in ("--jobs", "--dask-local"))
-                seen.setdefault(model, set()).add((round(row["map"], 10),
-                                                   round(row["accuracy"], 10)))
-                line = (f"| {label} | {state} | {wall:.1f} s | {row['fit_seconds']:.1f} s | "
-                        f"{row['score_seconds']:.1f} s | {res['n_cached']} of "
-                        f"{res['n_meshes']} | {row['map']:.2f} | {row['accuracy']:.1f} |")
-                print(line, flush=True)
-                report.append(line)
+                walls: dict[str, float] = {}
+                for version, python in versions:
+                    cache = Path(tmp) / (version + label.replace(" ", "").replace("-", ""))
+                    cmd = [python, "-m", "rmvm", "evaluate", str(manifest), "--cache",
+                           str(cache), *flags, "--json", "--no-progress"]
+                    start = time.perf_counter()
+                    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+                    wall = walls[version] = time.perf_counter() - start
+                    if done.returncode != 0:
+                        raise SystemExit(f"{' '.join(cmd)} failed: "
+                                         f"{done.stderr.strip()[-500:]}")
+                    res = json.loads(done.stdout)
+                    row = res["results"][0]
+                    model = " ".join(f for f in flags if not f.isdigit()
+                                     and f not in ("--jobs", "--dask-local"))
+                    seen.setdefault((version, model), set()).add(
+                        (round(row["map"], 10), round(row["accuracy"], 10)))
+                    ratio = (f"{wall / walls['before']:.2f}x"
+                             if version == "now" and "before" in walls else "")
+                    line = (f"| {label} | {state} | {version} | {wall:.1f} s | {ratio} | "
+                            f"{row['fit_seconds']:.1f} s | {row['score_seconds']:.1f} s | "
+                            f"{res['n_cached']} of {res['n_meshes']} | {row['map']:.2f} | "
+                            f"{row['accuracy']:.1f} |")
+                    print(line, flush=True)
+                    report.append(line)
     same = all(len(v) == 1 for v in seen.values())
-    report += ["", "Results identical across backends and cache states (for each model "
-               "setting): " + ("yes" if same else f"NO ({seen})") + ".", ""]
+    report += ["", "Results identical across backends and cache states (for each version "
+               "and model setting): " + ("yes" if same else f"NO ({seen})") + ".", ""]
+
+
+def _version_of(python: str) -> str:
+    """``rmvm --version`` of another interpreter's install (for the record)."""
+    import subprocess
+
+    done = subprocess.run([python, "-m", "rmvm", "--version"], capture_output=True,
+                          text=True, check=False)
+    return (done.stdout or done.stderr).strip() or "unknown version"
 
 
 def _sections(text: str) -> tuple[str, dict[str, str]]:
@@ -672,6 +696,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evaluate-runs", default=None,
                     help="';'-separated option sets of the evaluate stage (default: "
                     "'--jobs 1;--jobs 2;--dask-local 2')")
+    ap.add_argument("--before", default=None, metavar="PYTHON",
+                    help="evaluate stage: also time this interpreter's rmvm (an earlier "
+                    "release in a second virtual environment), interleaved, with ratios")
     ap.add_argument("--model-matchers", default="refined,sampled",
                     help="matching strategies timed for class fit and score on real meshes")
     ap.add_argument("--belkin-eig-max", type=int, default=10_000,
