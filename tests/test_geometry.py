@@ -92,3 +92,37 @@ def test_fill_holes_leaves_a_closed_mesh_alone():
     v2, f2, n = fill_holes(v, f)
     assert n == 0 and v2 is v and f2 is f
     assert boundary_loops(f) == []
+
+
+def test_faces_of_opposite_windings_make_no_boundary():
+    # A closed sphere with one face's winding flipped (as vertex clustering leaves some):
+    # the half-edges of that face have no opposite, but every edge has two faces, so there
+    # is no hole. The old rule saw a 3-vertex loop there and "filled" it with a copy of the
+    # face, a duplicate face on non-manifold edges.
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64).copy()
+    f[7] = f[7, ::-1]
+    assert boundary_loops(f) == []
+    v2, f2, n = fill_holes(v, f)
+    assert n == 0 and v2 is v and f2 is f
+
+
+def test_a_slit_is_left_open():
+    # Remove one face of a sphere and move one of its corners onto the midpoint of the
+    # opposite edge: the hole it leaves encloses no area (as when a degenerate face was
+    # dropped). Its patch would be a zero-area triangle, whose cotangents are unbounded, so
+    # the loop stays open; a round hole beside it is still filled.
+    s = trimesh.creation.icosphere(subdivisions=3)
+    v, f = np.asarray(s.vertices).copy(), np.asarray(s.faces, dtype=np.int64)
+    a, b, c = f[0]
+    v[c] = 0.5 * (v[a] + v[b])
+    round_hole = np.linalg.norm(v[f].mean(axis=1) - [0, 0, 1.0], axis=1) < 0.25
+    keep = np.ones(len(f), dtype=bool)
+    keep[0] = False
+    keep &= ~round_hole
+    f = f[keep]
+    assert len(boundary_loops(f)) == 2
+    v2, f2, n = fill_holes(v, f)
+    assert n == 1 and len(v2) == len(v) + 1
+    loops = boundary_loops(f2)
+    assert len(loops) == 1 and sorted(loops[0].tolist()) == sorted([a, b, c])

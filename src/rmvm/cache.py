@@ -4,8 +4,9 @@ An entry's key is the SHA-256 of the mesh content (vertices and faces after vali
 the full spectrum settings (operator, its parameters, ``p``, normalisation), the sample
 length, the package version, the implementation version of the operator
 (:data:`rmvm.laplacian.IMPLEMENTATION_VERSION`) and the version of the spectrum pipeline
-(:data:`SPECTRUM_VERSION`: eigensolve, normalisation, sign rule, sample order), so a change
-of any of them is a miss, never a stale hit. Bump those versions when a code change alters
+(:data:`SPECTRUM_VERSION`: eigensolve, normalisation, sign rule, sample order) and, with
+``fill_holes``, of the hole filling (:data:`FILL_VERSION`), so a change of any of them is a
+miss, never a stale hit. Bump those versions when a code change alters
 the numbers an operator or the pipeline produces for the same input.
 Entries are written atomically (:mod:`rmvm._npzio`): an interrupted run leaves either a
 complete entry or none. A corrupt entry is logged, ignored and overwritten.
@@ -33,6 +34,10 @@ logger = logging.getLogger(__name__)
 #: (normalisation, eigensolver and its acceptance checks, mass-orthonormalisation, sign
 #: rule, farthest-point order). Part of every key: bump it when any of them changes output.
 SPECTRUM_VERSION = 2  # 2: symmetric-mode SuperLU shift-invert, validated results
+#: Version of the hole filling (:func:`rmvm.geometry.fill_holes`), in the keys of spectra
+#: computed with ``fill_holes`` only (so the keys of ``fill_holes=False`` never change).
+#: 2: an edge between faces of opposite windings is not boundary, and slits stay open.
+FILL_VERSION = 2
 
 
 def default_cache_dir() -> Path:
@@ -60,7 +65,8 @@ def spectrum_key(mesh: Mesh, settings: SpectrumSettings) -> str:
     record = {"mesh": mesh.digest(), "settings": settings.as_dict(),
               "sample_size": settings.sample_size, "version": __version__,
               "operator_version": implementation_version(settings.laplacian),
-              "spectrum_version": SPECTRUM_VERSION}
+              "spectrum_version": SPECTRUM_VERSION,
+              **({"fill_version": FILL_VERSION} if settings.fill_holes else {})}
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 

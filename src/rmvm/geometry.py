@@ -113,9 +113,10 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     """The boundary of a triangle mesh as closed loops of vertices.
 
     A boundary half-edge is a directed face edge ``a -> b`` (in the face's vertex order)
-    whose opposite ``b -> a`` belongs to no face. Loops follow those half-edges, so each
-    runs in the direction of the faces beside it. A vertex where two loops touch is
-    visited once by each.
+    of an edge ``{a, b}`` that no other face has, in either direction. Loops follow those
+    half-edges, so each runs in the direction of the faces beside it. An edge between two
+    faces of opposite windings is not boundary (the surface is closed there, only its
+    orientation flips). A vertex where two loops touch is visited once by each.
 
     Returns
     -------
@@ -127,9 +128,9 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     if not len(half):
         return []
     n = int(half.max()) + 1
-    code = half[:, 0] * n + half[:, 1]
-    twin = half[:, 1] * n + half[:, 0]
-    border = half[~np.isin(twin, code)]
+    key = half.min(axis=1) * n + half.max(axis=1)
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    border = half[counts[inverse] == 1]
     if not len(border):
         return []
     out_edges: dict[int, list[int]] = {}
@@ -157,6 +158,11 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
+#: Least area of a patch of :func:`fill_holes`, as a share of the area of a circle of the
+#: loop's perimeter (a round hole: 1; a slit: 0).
+SLIT_RATIO = 1e-6
+
+
 def fill_holes(vertices: np.ndarray, faces: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, int]:
     """Close every boundary loop with a fan of triangles around its centroid.
@@ -171,12 +177,18 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray
     vertices : numpy.ndarray, shape (n + k, 3)
         The input vertices, unchanged and in order, then one new vertex per filled loop of
         more than three vertices (the mean of its vertices).
+
+    A loop that encloses no area (a slit, e.g. where a degenerate face was dropped: its
+    patch would be triangles of zero area, whose cotangents are unbounded) is left open:
+    one whose patch area is below :data:`SLIT_RATIO` times that of a circle of the same
+    perimeter.
     faces : numpy.ndarray, shape (m + t, 3), int64
         The input faces, unchanged and in order, then the patches. A patch's triangles run
         against the loop (:func:`boundary_loops`), so they are oriented like the faces
         beside them.
     n_loops : int
-        Loops filled; 0 (and the input arrays) for a closed mesh.
+        Loops filled; 0 (and the input arrays) for a closed mesh, or when every loop is
+        a slit.
     """
     loops = boundary_loops(faces)
     if not loops:
@@ -184,12 +196,22 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray
     new_vertices = [np.asarray(vertices, dtype=np.float64)]
     new_faces = [np.asarray(faces, dtype=np.int64)]
     nxt = len(vertices)
+    filled = 0
     for loop in loops:
+        ring, centre = vertices[loop], vertices[loop].mean(axis=0)
+        area = 0.5 * np.linalg.norm(np.cross(ring - centre, np.roll(ring, -1, axis=0) - centre),
+                                    axis=1).sum()
+        perimeter = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1).sum()
+        if not area > SLIT_RATIO * perimeter**2 / (4 * np.pi):
+            continue
+        filled += 1
         if len(loop) == 3:
             new_faces.append(loop[::-1][None])
             continue
-        new_vertices.append(vertices[loop].mean(axis=0)[None])
+        new_vertices.append(centre[None])
         # the loop's half-edge a -> b gets the patch triangle (b, a, centre)
         new_faces.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), nxt)], axis=1))
         nxt += 1
-    return np.concatenate(new_vertices), np.concatenate(new_faces), len(loops)
+    if not filled:
+        return vertices, faces, 0
+    return np.concatenate(new_vertices), np.concatenate(new_faces), filled
