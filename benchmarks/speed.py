@@ -43,6 +43,7 @@ import importlib
 import math
 import os
 import platform
+import shlex
 import sys
 import tempfile
 import time
@@ -725,8 +726,8 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     info = machine()
     report = ["# rmvm speed benchmark", "",
-              "Command: `python " + " ".join([f"benchmarks/{Path(sys.argv[0]).name}"]
-                                            + (argv or sys.argv[1:])) + "`  ",
+              "Command: `python " + shlex.join([f"benchmarks/{Path(sys.argv[0]).name}"]
+                                              + (argv or sys.argv[1:])) + "`  ",
               f"Commit: {commit()}  ", f"Date: {dt.datetime.now().isoformat(timespec='seconds')}  ",
               f"Machine: {info['cpu']}, {info['cores']} cores (shared with other jobs; "
               f"load average at start {info['load']}), Python {info['python']}, "

@@ -68,7 +68,7 @@ _BOUND_MARGIN = 1e-9
 
 # _SMALL_BLAS: matching multiplies many small matrices (a few hundred rows, p columns);
 # multithreaded BLAS only adds synchronisation there and is slower on a loaded machine, so
-# fitting and scoring run with one BLAS thread (benchmarks/SPEED.md, "Summary", BLAS
+# fitting and scoring run with one BLAS thread (benchmarks/speed-2026-12-13.md, "Summary", BLAS
 # threads in matching).
 
 
@@ -109,7 +109,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Matching strategy (:data:`rmvm.matching.MATCHERS`), given the parameters below that
         it declares. ``"refined"`` (default) learns each centroid on ``n_refine``
         farthest-point vertices (:meth:`rmvm.matching.RefinedMatcher.fit_centroid`);
-        ``"sampled"`` is faster over an evaluation, at the same mAP (benchmarks/SPEED.md,
+        ``"sampled"`` is faster over an evaluation, at the same mAP (benchmarks/speed-2026-12-13.md,
         "Whole evaluation"; experiments/RESULTS.md, "Default matching: refined instead of
         sampled"); ``"exact"`` is the paper's dense assignment, far too slow for 5k-vertex
         meshes (benchmarks/SPEED.md, "Matching").

@@ -13,7 +13,7 @@ a command-line option) overrides it. :func:`preset_params` applies one::
   per-class independent log-normal eigenvalues, and the plain sum of the Gamma and
   log-normal log-densities. Matching is the sampled strategy: the paper's dense assignment
   over every vertex (``matching="exact"``) is impractical at 5k vertices and separated
-  the measured pairs no better (``benchmarks/SPEED.md``, "Summary", matching).
+  the measured pairs no better (``benchmarks/speed-2026-12-13.md``, "Summary", matching).
 - ``default``: the classifier's defaults, which are the best measured choices
   (``benchmarks/results/presets.md``): the cotangent operator, ``p = 20``,
   the pooled, shrunk covariance of the log-eigenvalues
@@ -24,7 +24,7 @@ a command-line option) overrides it. :func:`preset_params` applies one::
   farthest-point vertices, chosen because its full-resolution assignment objective meets
   the bound of staying within 1 % of the exact strategy's (median over the measured pairs),
   which the sampled strategy's does not on tosca_5k, at the same evaluation mAP
-  (``benchmarks/SPEED.md``, "Summary" and "Refined strategy (the default since issue 4)";
+  (``benchmarks/speed-2026-12-13.md``, "Summary" and "Refined strategy (the default since issue 4)";
   ``experiments/RESULTS.md``, "Default matching: refined instead of sampled").
 """
 

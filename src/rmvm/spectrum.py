@@ -76,7 +76,7 @@ DENSE_LIMIT = 3000
 #: (COLAMD, partial pivoting).
 SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
 #: Shift-invert is tried first above this many vertices, dense ``eigh`` first below: about
-#: the size where shift-invert overtakes the dense solve (benchmarks/SPEED.md, "Summary",
+#: the size where shift-invert overtakes the dense solve (benchmarks/speed-2026-12-13.md, "Summary",
 #: eigensolver, and "Eigensolver comparison"). LOBPCG is never faster there, so it stays
 #: the last fallback; CHOLMOD (via cholespy; scikit-sparse does not build here) is not
 #: used, being slower than the symmetric SuperLU on belkin.
@@ -523,7 +523,7 @@ def compute_spectrum(
     # mass-orthonormalisation): the last bits of a product depend on how BLAS splits it
     # over threads, and a spectrum must not depend on the process that computed it (a
     # worker of --jobs or Dask runs with one thread). It is also faster: ARPACK's
-    # reorthogonalisation is many small BLAS-2 calls (benchmarks/SPEED.md, "Summary",
+    # reorthogonalisation is many small BLAS-2 calls (benchmarks/speed-2026-12-13.md, "Summary",
     # eigensolver), and the validation multiplies (n, p) by (p, n) matrices, 0.16 s each on
     # two threads of a busy 2-core machine against 1 ms on one (benchmarks/startup.md).
     with threadpool_limits(limits=1, user_api="blas"):

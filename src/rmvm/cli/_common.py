@@ -242,7 +242,7 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--matching", choices=sorted(MATCHERS), default=None,
                    help="matching strategy (preset default: "
-                   "%(preset_default)s; sampled is faster, see benchmarks/SPEED.md, "
+                   "%(preset_default)s; sampled is faster, see benchmarks/speed-2026-12-13.md, "
                    "'Whole evaluation')")
     g.add_argument("--n-samples", type=int, default=None,
                    help="points per mesh of the sampled strategy and of the refined "

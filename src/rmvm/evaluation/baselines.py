@@ -88,7 +88,7 @@ _LOG_FLOOR = 1e-12
 
 # The per-mesh products are small ((n_vertices, p) by (p, n_times)): multithreaded BLAS
 # only adds synchronisation there and is slower on a loaded machine, as in matching
-# (benchmarks/SPEED.md, "Summary", BLAS threads in matching), so the signatures are
+# (benchmarks/speed-2026-12-13.md, "Summary", BLAS threads in matching), so the signatures are
 # computed with one BLAS thread (as RMVMClassifier does).
 
 

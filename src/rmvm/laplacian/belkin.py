@@ -80,7 +80,7 @@ def _mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
 
     The same edges in the same (lexicographic) order, so the same float; ``np.unique`` of
     one int64 key per edge replaces the slower ``np.unique(..., axis=0)`` (part of the
-    operator speed-up in benchmarks/SPEED.md, "Summary").
+    operator speed-up in benchmarks/speed-2026-12-13.md, "Summary").
     """
     n = np.int64(len(vertices))
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)

@@ -40,7 +40,8 @@ def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
     out = np.empty(fq.shape[0], dtype=np.int64)
     # One buffer for every block: a fresh temporary per block is often a fresh mmap (above
     # glibc's threshold), whose page faults slow ``refined`` matching down in a process
-    # that had not allocated much before (benchmarks/SPEED.md, "Summary", whole evaluation).
+    # that had not allocated much before (benchmarks/speed-2026-12-13.md, "Summary", whole
+    # evaluation).
     buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]))
     for start in range(0, fq.shape[0], _NN_BLOCK):
         rows = fq[start:start + _NN_BLOCK]

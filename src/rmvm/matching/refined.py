@@ -132,8 +132,8 @@ class RefinedMatcher(Matcher):
            mesh (:func:`rmvm.matching.point_map`); the mean is re-orthonormalised in equal
            weights. This is done once: iterating over nearest-neighbour pairs, which are
            not a bijection, keeps the centroid moving where the sampled iteration
-           converges (benchmarks/SPEED.md, "Refined strategy (the default since issue 4)";
-           docs/method.md §3.5).
+           converges (benchmarks/speed-2026-12-13.md, "Refined strategy (the default
+           since issue 4)"; docs/method.md §3.5).
         3. The training distances (and rotations) are the strategy's own :meth:`match` of
            every mesh to that centroid, from its correspondence-free start, as a test mesh
            is scored.
