@@ -97,6 +97,21 @@ def test_reference_uses_the_first_shift(ref):
     assert ref.info["residual"] < 1e-10
 
 
+def test_shift_invert_is_capped_far_below_arpacks_default(bumpy, ref, monkeypatch):
+    # ARPACK's default of 10 n restarts let a degenerate 50k-vertex operator run for hours;
+    # the cap turns that into a fallback, and a healthy mesh converges well within it.
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("maxiter"))
+        return REAL_EIGSH(*args, **kwargs)
+
+    _patch(monkeypatch, eigsh=spy)
+    spec = compute_spectrum(bumpy, n_eigs=N_EIGS)
+    assert seen == [rs.SHIFT_INVERT_MAXITER] and rs.SHIFT_INVERT_MAXITER < bumpy.n_vertices
+    _same_spectrum(spec, ref, rtol=0, atol=0)
+
+
 def test_singular_factor_at_the_first_shift_uses_the_larger_shift(bumpy, ref, monkeypatch,
                                                                    caplog):
     calls = []

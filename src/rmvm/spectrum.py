@@ -75,6 +75,11 @@ DENSE_LIMIT = 3000
 #: (:func:`_shift_invert`). Measured in benchmarks/SPEED.md against eigsh's default
 #: (COLAMD, partial pivoting).
 SHIFT_INVERT_ORDERING = "MMD_AT_PLUS_A"
+#: Most Arnoldi restarts of one shift-invert solve (ARPACK's default is ``10 n``). Every
+#: mesh of ../shared/data converges within 10; a solve that has not converged by then is
+#: stuck on a degenerate operator (zero-area triangles gave hours at 50k vertices), and
+#: the next attempt of :func:`_solve` is tried instead.
+SHIFT_INVERT_MAXITER = 300
 #: Shift-invert is tried first above this many vertices, dense ``eigh`` first below: about
 #: the size where shift-invert overtakes the dense solve (benchmarks/speed-2026-12-13.md, "Summary",
 #: eigensolver, and "Eigensolver comparison"). LOBPCG is never faster there, so it stays
@@ -770,7 +775,8 @@ def _shift_invert(
     except RuntimeError as exc:  # e.g. "Factor is exactly singular": eigsh tries its own
         logger.debug("symmetric-mode factorisation failed (%s); eigsh factorises", exc)
     # One BLAS thread: compute_spectrum runs the whole solve under threadpool_limits(1).
-    return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv)
+    return spla.eigsh(S, k=k, M=M, sigma=sigma, which="LM", v0=v0, OPinv=opinv,
+                      maxiter=SHIFT_INVERT_MAXITER)
 
 
 def _lobpcg(S: sp.spmatrix, M: sp.spmatrix, k: int) -> tuple[np.ndarray, np.ndarray]:
