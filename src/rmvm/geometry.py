@@ -167,6 +167,11 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, int]:
     """Close every boundary loop with a fan of triangles around its centroid.
 
+    A loop that encloses no area (a slit, e.g. where a degenerate face was dropped: its
+    patch would be triangles of zero area, whose cotangents are unbounded) is left open:
+    one whose patch area is below :data:`SLIT_RATIO` times that of a circle of the same
+    perimeter.
+
     Parameters
     ----------
     vertices : numpy.ndarray, shape (n, 3)
@@ -177,11 +182,6 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray
     vertices : numpy.ndarray, shape (n + k, 3)
         The input vertices, unchanged and in order, then one new vertex per filled loop of
         more than three vertices (the mean of its vertices).
-
-    A loop that encloses no area (a slit, e.g. where a degenerate face was dropped: its
-    patch would be triangles of zero area, whose cotangents are unbounded) is left open:
-    one whose patch area is below :data:`SLIT_RATIO` times that of a circle of the same
-    perimeter.
     faces : numpy.ndarray, shape (m + t, 3), int64
         The input faces, unchanged and in order, then the patches. A patch's triangles run
         against the loop (:func:`boundary_loops`), so they are oriented like the faces
