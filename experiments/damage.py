@@ -21,6 +21,8 @@ Variants (``--variants``, comma-separated):
 ``pdev:H``             **the library's ``eigen_model="damage"``**: pooled, plus the class
                        mean moved by every pooled displacement, kernel ``H^2 Sigma``
                        (:func:`rmvm.stats.fit_damage_mixture`)
+``pdev2:H1/H2``        the same with the damaged part split evenly between kernels
+                       ``H1^2 Sigma`` and ``H2^2 Sigma``
 =====================  ==============================================================
 
     python experiments/damage.py --dataset ../shared/data/faust_5k/labels.csv \\
@@ -82,6 +84,20 @@ def scorer(name: str):
             return np.stack([f.logpdf(np.exp(x)) + x.sum(axis=1) for f in
                              fit_damage_mixture(groups, d, bandwidth=h)], 1)
         return pdev
+    if kind == "pdev2":  # the damaged part split between two kernel widths
+        h1, h2 = (float(v) for v in arg.split("/"))
+
+        def pdev2(fits, own, d, x):
+            groups = [np.exp(o) for o in own]
+            out = []
+            for f1, f2 in zip(fit_damage_mixture(groups, d, bandwidth=h1),
+                              fit_damage_mixture(groups, d, bandwidth=h2), strict=True):
+                clean, narrow = f1.parts(np.exp(x))
+                _, wide = f2.parts(np.exp(x))
+                out.append(np.logaddexp(clean, np.logaddexp(narrow, wide) + np.log(0.5))
+                           + x.sum(axis=1))
+            return np.stack(out, 1)
+        return pdev2
     if kind == "devg":
         h = float(arg)
 
