@@ -100,19 +100,27 @@ def category_rows(data: Path, per_object: int = 6,
     manifests: dict[str, list[dict[str, str]]] = {}
     for category, objects in CATEGORIES.items():
         for folder, label in objects:
-            if folder not in manifests:
-                path = data / folder / "labels.csv"
-                if not path.is_file():
-                    raise FileNotFoundError(f"{path}: source manifest not found")
-                with path.open(newline="") as fh:
-                    manifests[folder] = list(csv.DictReader(fh))
             cap = faust_per_subject if folder.startswith("faust") else per_object
-            members = [r for r in manifests[folder] if r["label"] == label][:cap]
-            if not members:
-                raise ValueError(f"{data / folder / 'labels.csv'}: no mesh labelled {label!r}")
+            members = _members(manifests, data, folder, label, cap)
             rows += [(str((data / folder / r["path"]).resolve()), category,
                       f"{folder}/{label}") for r in members]
     return rows
+
+
+def _members(manifests: dict[str, list[dict[str, str]]], data: Path, folder: str,
+             label: str, cap: int) -> list[dict[str, str]]:
+    """The first ``cap`` rows labelled ``label`` of ``folder``'s manifest, read once into
+    ``manifests``; FileNotFoundError / ValueError as :func:`category_rows` states."""
+    if folder not in manifests:
+        path = data / folder / "labels.csv"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: source manifest not found")
+        with path.open(newline="") as fh:
+            manifests[folder] = list(csv.DictReader(fh))
+    members = [r for r in manifests[folder] if r["label"] == label][:cap]
+    if not members:
+        raise ValueError(f"{data / folder / 'labels.csv'}: no mesh labelled {label!r}")
+    return members
 
 
 def write_spread_collection(data: Path, out: Path, seed: int = 0
@@ -133,6 +141,8 @@ def write_spread_collection(data: Path, out: Path, seed: int = 0
     ------
     FileNotFoundError
         Naming the first source manifest that is missing.
+    ValueError
+        When an object has no mesh in its source manifest.
     """
     import numpy as np
     import trimesh
@@ -143,14 +153,10 @@ def write_spread_collection(data: Path, out: Path, seed: int = 0
     out.parent.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     rows: list[tuple[str, str, str]] = []
+    manifests: dict[str, list[dict[str, str]]] = {}
     for folder, label, spread, cap in SPREAD_CLASSES:
-        path = data / folder / "labels.csv"
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: source manifest not found")
-        with path.open(newline="") as fh:
-            members = [r for r in csv.DictReader(fh) if r["label"] == label][:cap]
         name = f"{folder.split('_')[0]}-{label}"
-        for r in members:
+        for r in _members(manifests, data, folder, label, cap):
             mesh = load_mesh(data / folder / r["path"])
             axes = Rotation.random(random_state=rng).as_matrix()
             factors = np.exp(spread * rng.standard_normal(3))

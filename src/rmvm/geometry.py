@@ -198,10 +198,10 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray
     nxt = len(vertices)
     filled = 0
     for loop in loops:
-        ring, centre = vertices[loop], vertices[loop].mean(axis=0)
-        area = 0.5 * np.linalg.norm(np.cross(ring - centre, np.roll(ring, -1, axis=0) - centre),
-                                    axis=1).sum()
-        perimeter = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1).sum()
+        ring = vertices[loop]
+        centre, after = ring.mean(axis=0), np.roll(ring, -1, axis=0)
+        area = 0.5 * np.linalg.norm(np.cross(ring - centre, after - centre), axis=1).sum()
+        perimeter = np.linalg.norm(after - ring, axis=1).sum()
         if not area > SLIT_RATIO * perimeter**2 / (4 * np.pi):
             continue
         filled += 1
