@@ -1,0 +1,242 @@
+"""Calibration of the default preset's posteriors on every collection -> results/calibration.md.
+
+For each collection of ``../shared/data`` (or ``$RMVM_DATA``), the default ``rmvm`` in the
+10-fold protocol and in the few-shot protocol (3 training meshes per class), and on
+``--damaged`` collections also the damaged test sets of ``--transforms`` (trained on clean
+meshes): accuracy, the expected calibration error (ECE, 10 equal-width bins of the
+top-class posterior; :mod:`rmvm.evaluation.metrics`), the mean top-class posterior, the
+wrong predictions made with a posterior of at least 0.99, and the reliability diagram as
+text (each non-empty bin: mean confidence -> accuracy, with its count).
+
+With ``--before PYTHON`` (an earlier release, e.g. ``ed993a0``, installed in a second
+virtual environment), the same protocols run under that interpreter's ``rmvm evaluate``
+with its own default, and its out-of-fold class scores are put through the same
+calibration code, so the two columns compare like with like. Posteriors are the softmax of
+the out-of-fold class scores (log-densities plus log priors, uniform priors in both)::
+
+    python benchmarks/calibration.py --before OLDVENV/bin/python \
+        --out benchmarks/results/calibration.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _record import header
+
+from rmvm.cache import SpectrumCache
+from rmvm.classifier import RMVMClassifier, posteriors
+from rmvm.evaluation import run_evaluation
+from rmvm.evaluation.metrics import Reliability, reliability_diagram
+from rmvm.parallel import make_backend
+from rmvm.presets import preset_params
+
+HERE = Path(__file__).resolve().parent
+COLLECTIONS = ["faust_5k", "faust_registrations", "tosca_5k", "tosca_hires",
+               "sumner_deformation_transfer"]
+CLEAN = "clean"
+
+#: Run inside the earlier release's interpreter: its ``rmvm evaluate`` with the given
+#: options, capturing the out-of-fold scores of every test set (``argv``: output JSON path,
+#: then the command line after ``rmvm``).
+_BEFORE = r"""
+import contextlib, io, json, sys
+import numpy as np
+import rmvm.cli._evaluate as ev
+from rmvm.cli import main
+captured = {}
+original = ev.compare_test_sets
+def capture(spectra, labels, methods, test_sets, **kw):
+    out = original(spectra, labels, methods, test_sets, **kw)
+    for t, by_method in out.items():
+        res = next(iter(by_method.values()))
+        captured[t] = {"classes": [str(c) for c in res.classes],
+                       "labels": [str(v) for v in labels],
+                       "oof": np.where(np.isnan(res.oof_scores), None,
+                                       res.oof_scores).tolist()}
+    return out
+ev.compare_test_sets = capture
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = main(sys.argv[2:])
+json.dump({"rc": rc, "sets": captured}, open(sys.argv[1], "w"))
+"""
+
+
+def calibration(oof: np.ndarray, classes: list[str], labels: list[str]) -> Reliability:
+    """Reliability of the out-of-fold posteriors.
+
+    Parameters
+    ----------
+    oof : numpy.ndarray, shape (n_repeats, n_meshes, n_classes)
+        Out-of-fold class scores (log-posteriors up to a per-row constant); NaN rows
+        (meshes not tested in a repeat) are left out.
+    classes : list of str, length n_classes
+        The columns' classes.
+    labels : list of str, length n_meshes
+
+    Returns
+    -------
+    Reliability
+    """
+    truth = np.asarray(labels)
+    top, right = [], []
+    for scores in oof:
+        tested = np.isfinite(scores).all(axis=1)
+        p = posteriors(scores[tested], np.zeros(len(classes)))
+        top.append(p.max(axis=1))
+        right.append(np.asarray(classes)[p.argmax(axis=1)] == truth[tested])
+    return reliability_diagram(np.concatenate(top), np.concatenate(right))
+
+
+def summary(rel: Reliability, top_wrong: int) -> dict:
+    """Figures of one row: tested count, accuracy, ECE, mean confidence (percent)."""
+    n = int(rel.counts.sum())
+    conf = float(np.nansum(rel.confidence * rel.counts) / n)
+    acc = float(np.nansum(rel.accuracy * rel.counts) / n)
+    return {"n": n, "accuracy": 100 * acc, "ece": 100 * rel.ece, "confidence": 100 * conf,
+            "wrong_at_99": top_wrong}
+
+
+def wrong_at(oof: np.ndarray, classes: list[str], labels: list[str], level: float) -> int:
+    """Wrong out-of-fold predictions whose top-class posterior is at least ``level``."""
+    truth = np.asarray(labels)
+    count = 0
+    for scores in oof:
+        tested = np.isfinite(scores).all(axis=1)
+        p = posteriors(scores[tested], np.zeros(len(classes)))
+        wrong = np.asarray(classes)[p.argmax(axis=1)] != truth[tested]
+        count += int(np.sum(wrong & (p.max(axis=1) >= level)))
+    return count
+
+
+def diagram(rel: Reliability) -> str:
+    """The reliability diagram as text: ``confidence -> accuracy (count)`` per bin."""
+    cells = [f"{c:.2f}→{a:.2f} ({int(n)})" for c, a, n in
+             zip(rel.confidence, rel.accuracy, rel.counts, strict=True) if n > 0]
+    return ", ".join(reversed(cells))
+
+
+def protocols(name: str, damaged: set[str], transforms: list[str], few_repeats: int
+              ) -> list[tuple[str, dict]]:
+    """(label, options) of each run on one collection."""
+    runs = [("10-fold", {"transforms": transforms if name in damaged else []})]
+    runs.append(("3 per class", {"train_per_class": 3, "repeats": few_repeats}))
+    return runs
+
+
+def now_sets(manifest: Path, cache: str, backend, options: dict) -> dict[str, tuple]:
+    """This checkout's default ``rmvm``: (oof, classes, labels) per test set."""
+    params = {**preset_params("default"), "backend": backend}
+    run = run_evaluation(manifest, methods=["rmvm"], params=params,
+                         settings=RMVMClassifier(**params).spectrum_settings(),
+                         cache=SpectrumCache(cache), backend=backend,
+                         transforms=options.get("transforms", []),
+                         train_per_class=options.get("train_per_class"),
+                         repeats=options.get("repeats", 1))
+    out = {}
+    for t, by_method in run.results.items():
+        res = by_method["rmvm"]
+        rel = calibration(res.oof_scores, list(res.classes), list(run.labels))
+        if res.reliability is not None:  # the same code path as ``rmvm evaluate``'s ECE
+            assert abs(rel.ece - res.reliability.ece) < 1e-9, (t, rel.ece, res.reliability.ece)
+        out[t] = (res.oof_scores, list(res.classes), list(run.labels))
+    return out
+
+
+def before_sets(python: str, manifest: Path, cache: str, jobs: int, options: dict
+                ) -> dict[str, tuple]:
+    """The earlier release's default under ``python``: (oof, classes, labels) per test set."""
+    argv = ["evaluate", str(manifest), "--json", "--cache", cache, "--jobs", str(jobs)]
+    if options.get("transforms"):
+        argv += ["--transform", ",".join(options["transforms"])]
+    if options.get("train_per_class"):
+        argv += ["--train-per-class", str(options["train_per_class"]),
+                 "--repeats", str(options.get("repeats", 1))]
+    with tempfile.TemporaryDirectory(prefix="rmvm-calib-") as tmp:
+        path = Path(tmp) / "out.json"
+        subprocess.run([python, "-c", _BEFORE, str(path), *argv], check=True,
+                       stdout=subprocess.DEVNULL)
+        data = json.loads(path.read_text())
+    if data["rc"] not in (0, None):
+        raise RuntimeError(f"{python} rmvm {' '.join(argv)} exited {data['rc']}")
+    return {t: (np.array(v["oof"], dtype=np.float64), v["classes"], v["labels"])
+            for t, v in data["sets"].items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=Path(
+        os.environ.get("RMVM_DATA", HERE.parents[1] / "shared" / "data")))
+    ap.add_argument("--collections", default=",".join(COLLECTIONS))
+    ap.add_argument("--damaged", default="faust_5k,tosca_5k",
+                    help="collections that also get the damaged test sets")
+    ap.add_argument("--transforms", default="partiality:4,holes:4,noise:5,topology:3")
+    ap.add_argument("--few-shot-repeats", type=int, default=3)
+    ap.add_argument("--before", default=None, metavar="PYTHON",
+                    help="an earlier release's interpreter, run on faust_5k and tosca_5k")
+    ap.add_argument("--before-collections", default="faust_5k,tosca_5k")
+    ap.add_argument("--cache", default=None)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "calibration.md")
+    args = ap.parse_args()
+    cache = args.cache or tempfile.mkdtemp(prefix="rmvm-calib-cache-")
+    damaged = set(filter(None, args.damaged.split(",")))
+    transforms = [t for t in args.transforms.split(",") if t]
+    before_on = set(filter(None, args.before_collections.split(","))) if args.before else set()
+    lines: list[str] = []
+
+    def emit(text: str) -> None:
+        lines.append(text)
+        sys.stdout.write(text)
+        sys.stdout.flush()
+
+    start = time.perf_counter()
+    emit(header("rmvm calibration: ECE and reliability of the default's posteriors"))
+    emit("Model-as-query classification, seed 0, the default preset with no option; "
+         "posteriors are the softmax of the out-of-fold class scores (uniform priors). "
+         "ECE: 10 equal-width bins of the top-class posterior (Guo et al. 2017; "
+         "`rmvm.evaluation.metrics`). *wrong ≥ 0.99*: wrong predictions made with a "
+         "top-class posterior of at least 0.99. Reliability: each non-empty bin as mean "
+         "confidence → accuracy (count), most confident first. Damaged test sets are "
+         "trained on clean meshes. "
+         + (f"`before` is `{args.before}`'s rmvm with its own default, through the same "
+            "calibration code. " if args.before else "")
+         + f"{args.jobs} worker process(es); wall times are upper bounds.\n\n")
+    emit("| collection | protocol | test set | version | meshes | accuracy | ECE | mean "
+         "confidence | wrong ≥ 0.99 | reliability |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    backend = make_backend(args.jobs)
+    try:
+        for name in filter(None, args.collections.split(",")):
+            manifest = args.data / name / "labels.csv"
+            for label, options in protocols(name, damaged, transforms, args.few_shot_repeats):
+                versions = (["before"] if name in before_on else []) + ["now"]
+                for version in versions:
+                    t0 = time.perf_counter()
+                    sets = (before_sets(args.before, manifest, cache + "-before", args.jobs,
+                                        options) if version == "before"
+                            else now_sets(manifest, cache, backend, options))
+                    for t, (oof, classes, labels) in sets.items():
+                        rel = calibration(oof, classes, labels)
+                        s = summary(rel, wrong_at(oof, classes, labels, 0.99))
+                        emit(f"| {name} | {label} | {t or CLEAN} | {version} | {s['n']} | "
+                             f"{s['accuracy']:.1f} | {s['ece']:.1f} | {s['confidence']:.1f} | "
+                             f"{s['wrong_at_99']} | {diagram(rel)} |\n")
+                    emit(f"| {name} | {label} | *(wall time {time.perf_counter() - t0:.0f} s,"
+                         f" {version})* | | | | | | | |\n")
+    finally:
+        backend.close()
+    emit(f"\nWall time: {time.perf_counter() - start:.0f} s.\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("".join(lines), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
