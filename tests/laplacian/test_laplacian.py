@@ -18,7 +18,7 @@ from rmvm.laplacian import (
 )
 from rmvm.laplacian.belkin_geodesic import _geodesic_pairs
 
-NAMES = ["belkin", "belkin-geodesic", "cotangent"]
+NAMES = ["belkin", "belkin-geodesic", "cotangent", "intrinsic-delaunay"]
 KERNEL_NAMES = ["belkin", "belkin-geodesic"]
 #: l (l + 1) for l = 1, 2, 3 with multiplicities 3, 5, 7: the first 15 non-trivial
 #: eigenvalues of the unit sphere.

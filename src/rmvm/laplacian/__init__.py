@@ -15,7 +15,12 @@ Operators (:data:`OPERATORS`):
     ``distance="chord"``, the chord lengths of the surface-near pairs): parts that touch in
     space are not coupled (see :mod:`rmvm.laplacian.belkin_geodesic`).
 ``"cotangent"``
-    Cotangent / P1-FEM stiffness with lumped mass.
+    Cotangent / P1-FEM stiffness with lumped mass (on the intrinsic Delaunay triangulation
+    for a mesh with near-degenerate triangles: :data:`rmvm.laplacian.cotangent.COT_LIMIT`).
+``"intrinsic-delaunay"``
+    Cotangent stiffness and lumped mass of the intrinsic Delaunay triangulation (tufted
+    cover, mollified; Sharp & Crane 2020, the ``robust-laplacian`` package): the same
+    metric as ``"cotangent"``, non-negative weights on any mesh, non-manifold ones included.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from rmvm.laplacian._base import LaplacianResult
 from rmvm.laplacian.belkin import belkin_laplacian
 from rmvm.laplacian.belkin_geodesic import belkin_geodesic_laplacian
 from rmvm.laplacian.cotangent import cotangent_laplacian
+from rmvm.laplacian.intrinsic import intrinsic_delaunay_laplacian
 
 __all__ = [
     "IMPLEMENTATION_VERSION",
@@ -39,6 +45,7 @@ __all__ = [
     "compute_laplacian",
     "cotangent_laplacian",
     "implementation_version",
+    "intrinsic_delaunay_laplacian",
     "operator_parameters",
 ]
 
@@ -47,6 +54,7 @@ OPERATORS: dict[str, Callable[..., LaplacianResult]] = {
     "belkin": belkin_laplacian,
     "belkin-geodesic": belkin_geodesic_laplacian,
     "cotangent": cotangent_laplacian,
+    "intrinsic-delaunay": intrinsic_delaunay_laplacian,
 }
 
 #: Operator name -> version of its implementation. Bump an operator's number whenever a
@@ -56,7 +64,8 @@ OPERATORS: dict[str, Callable[..., LaplacianResult]] = {
 IMPLEMENTATION_VERSION: dict[str, int] = {
     "belkin": 2,  # 2: vectorised assembly (rounding-level changes)
     "belkin-geodesic": 3,  # 3: per-patch Dijkstra, vectorised assembly
-    "cotangent": 1,
+    "cotangent": 1,  # the fallback of 2026-12-18 changes no mesh it accepted before
+    "intrinsic-delaunay": 1,
 }
 
 
@@ -104,12 +113,13 @@ def compute_laplacian(
     Parameters
     ----------
     name : str
-        One of ``"belkin"``, ``"belkin-geodesic"``, ``"cotangent"``.
+        One of ``"belkin"``, ``"belkin-geodesic"``, ``"cotangent"``,
+        ``"intrinsic-delaunay"``.
     vertices : numpy.ndarray, shape (n_vertices, 3), float64
     faces : numpy.ndarray, shape (n_faces, 3), int64
     **params
         Operator parameters: ``t`` and ``rho`` for the Belkin operators, none for
-        ``"cotangent"``.
+        ``"cotangent"`` and ``"intrinsic-delaunay"``.
 
     Returns
     -------

@@ -12,6 +12,15 @@ is symmetric positive semi-definite with zero row sums for any non-degenerate tr
 obtuse ones included (an obtuse angle gives a negative cotangent and possibly a positive
 off-diagonal entry, but every per-triangle stiffness matrix is PSD, hence so is the sum).
 The mass is lumped: ``a_j`` = one third of the area of the faces around ``j``.
+
+A near-degenerate triangle (a sliver or a needle, whose height is a tiny fraction of its
+edges) has cotangents of order ``edge / height``: their large, cancelling entries make
+``S`` ill-conditioned (with a height of ``1e-10`` edge lengths no eigensolver returns a
+positive semi-definite result). When some ``|cot|`` exceeds :data:`COT_LIMIT`, the
+operator is built on the intrinsic Delaunay triangulation of the same metric instead
+(:mod:`rmvm.laplacian.intrinsic`: bounded, non-negative weights), with a warning;
+``params["fallback"]`` then records it. On the meshes of ``../shared/data`` the largest
+``|cot|`` is below ``3e3``, so none of them falls back.
 """
 
 from __future__ import annotations
@@ -23,10 +32,16 @@ import scipy.sparse as sp
 
 from rmvm.geometry import vertex_areas
 from rmvm.laplacian._base import LaplacianResult
+from rmvm.laplacian.intrinsic import intrinsic_delaunay_laplacian
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["cotangent_laplacian"]
+__all__ = ["COT_LIMIT", "cotangent_laplacian"]
+
+#: Largest ``|cot|`` of a corner before :func:`cotangent_laplacian` falls back to the
+#: intrinsic Delaunay operator (an angle of about ``6e-5`` degrees, or within that of
+#: 180; reference meshes stay below ``3e3``).
+COT_LIMIT: float = 1e6
 
 
 def _laplacian_from_weights(
@@ -131,7 +146,10 @@ def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> LaplacianRes
     -------
     LaplacianResult
         ``stiffness`` ``S`` (``n x n`` CSR, symmetric PSD, zero row sums), ``mass`` (lumped
-        vertex areas), ``name="cotangent"``, ``params={}``.
+        vertex areas), ``name="cotangent"``, ``params={}``; for a mesh with a corner of
+        ``|cot| > COT_LIMIT``, the intrinsic Delaunay operator's ``S`` and mass
+        (:func:`rmvm.laplacian.intrinsic.intrinsic_delaunay_laplacian`), with
+        ``params={"fallback": "intrinsic-delaunay", "max_cot": ...}``.
 
     Notes
     -----
@@ -161,6 +179,15 @@ def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> LaplacianRes
             "cotangent: %d degenerate (zero-area) faces contribute nothing", int(degenerate.sum())
         )
         cot[degenerate] = 0.0
+    max_cot = float(np.abs(cot).max()) if cot.size else 0.0
+    if max_cot > COT_LIMIT:
+        logger.warning(
+            "cotangent: a near-degenerate triangle (|cot| up to %.3g > %.3g) makes the "
+            "cotangent operator ill-conditioned; using the intrinsic Delaunay triangulation "
+            "of the same surface for this mesh", max_cot, COT_LIMIT)
+        robust = intrinsic_delaunay_laplacian(vertices, faces)
+        return LaplacianResult(stiffness=robust.stiffness, mass=robust.mass, name="cotangent",
+                               params={"fallback": "intrinsic-delaunay", "max_cot": max_cot})
     i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
     j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
     S = _laplacian_from_weights(i, j, 0.5 * cot.T.ravel(), n)
