@@ -101,6 +101,7 @@ BAD = [
     (["spectrum", M, "--laplacian", "nope"], "--laplacian"),
     # check
     (["check", M, "-p", "0"], "-p/--n-eigs"),
+    (["check", M, "--model", "m.rmvm", "--no-spectrum"], "--model"),
     # fit: model options
     (_fit("-p", "0"), "-p/--n-eigs"),
     (_fit("--shrinkage", "2"), "--shrinkage"),

@@ -6,6 +6,14 @@ and how many show each kind of problem. ``--json`` prints ``meshes`` (one
 :meth:`rmvm.diagnosis.MeshReport.to_dict` per mesh, with its ``label`` for a dataset),
 ``summary`` and ``failures`` (``path`` and ``reason`` of each unusable mesh).
 
+With ``--model MODEL``, each usable mesh is also compared with the model's classes (its
+spectrum computed with the model's settings): the nearest class and its posterior, the
+Mahalanobis distance of its eigenvalues to the nearest class mean and its p-value (far
+from every class?), and the share of its likelihood in the damaged part of the class model
+(missing parts, holes, noise or glued parts *against its class*: what the file alone
+cannot show), with the same low-confidence flags as ``rmvm predict``. In ``--json`` each
+mesh gets a ``model`` entry with these fields.
+
 Nothing is repaired on disk: the ``repairs`` of a report are what :func:`rmvm.mesh_io.load_mesh`
 does when the mesh is used (degenerate and duplicate faces, unreferenced vertices removed,
 all connected components but the largest dropped, each logged).
@@ -31,6 +39,7 @@ from rmvm._progress import progress_bar
 from rmvm.cli._common import (
     EXIT_OK,
     EXIT_PARTIAL,
+    UsageError,
     out,
     out_json,
     output_args,
@@ -71,8 +80,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    f"{SpectrumSettings.n_eigs})")
     p.add_argument("--no-spectrum", action="store_true",
                    help="do not try the eigensolve (only reading and loading)")
+    p.add_argument("--model", type=Path, default=None, metavar="MODEL",
+                   help="also compare each usable mesh with the classes of this model "
+                   "(rmvm fit): nearest class, distance to it, damage against it")
     output_args(p)
-    p.set_defaults(func=cmd_check)
+    p.set_defaults(func=cmd_check, validate=_validate)
+
+
+def _validate(args: argparse.Namespace) -> None:
+    if args.model is not None and args.no_spectrum:
+        raise UsageError("--model needs the spectrum: drop --no-spectrum")
 
 
 def problem_kinds(report: MeshReport) -> list[str]:
@@ -139,6 +156,22 @@ def _line(report: MeshReport, path: Path) -> str:
     return f"{path}  n={n}  {problems}  {status}\n"
 
 
+def _model_verdicts(model: Path, paths: list[Path], reports: list[MeshReport],
+                    progress: bool) -> dict[int, dict]:
+    """:func:`rmvm.cli._models.model_verdicts` of every usable mesh, by index."""
+    from rmvm.batch import compute_spectra
+    from rmvm.cli._models import model_verdicts
+    from rmvm.persistence import load_model
+
+    clf = load_model(model)
+    usable = [i for i, r in enumerate(reports) if r.usable]
+    batch = compute_spectra([paths[i] for i in usable],
+                            SpectrumSettings.from_dict(clf.spectrum_settings_),
+                            progress=progress)
+    verdicts = model_verdicts(clf, [batch.spectra[k] for k in batch.ok])
+    return {usable[k]: v for k, v in zip(batch.ok, verdicts, strict=True)}
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     paths, labels = resolve_inputs(args.inputs)
     reports = []
@@ -147,9 +180,21 @@ def cmd_check(args: argparse.Namespace) -> int:
         for path in paths:
             report = diagnose(path, n_eigs=args.n_eigs, spectrum=not args.no_spectrum)
             reports.append(report)
-            if not args.json:
+            if not args.json and args.model is None:
                 out(_line(report, path))
             bar.update()
+    verdicts = {} if args.model is None else \
+        _model_verdicts(args.model, paths, reports, show_progress(args))
+    if args.model is not None and not args.json:
+        from rmvm.cli._models import doubts
+
+        for i, (path, report) in enumerate(zip(paths, reports, strict=True)):
+            out(_line(report, path))
+            if i in verdicts:
+                v = verdicts[i]
+                out(f"  model: nearest class {v['predicted']} (p={v['probability']:.3f}), "
+                    f"eigenvalue distance {v['distance']:.1f} (p-value {v['p_value']:.2g}), "
+                    f"damaged part {100 * v['damaged']:.0f} %{doubts(v)}\n")
     failures = [{"path": str(p), "reason": _reason(r)}
                 for p, r in zip(paths, reports, strict=True) if not r.usable]
     for f in failures:
@@ -163,6 +208,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             row["path"] = str(paths[i])
             if labels is not None:
                 row["label"] = labels[i]
+            if args.model is not None:
+                row["model"] = verdicts.get(i)
             rows.append(row)
         out_json({"meshes": rows, "summary": summary, "failures": failures})
     else:

@@ -6,7 +6,7 @@ import argparse
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TypedDict
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
@@ -34,7 +34,10 @@ from rmvm.cli._common import (
 )
 from rmvm.damage import damage_profiles
 from rmvm.datasets import load_dataset
-from rmvm.spectrum import SpectrumSettings
+from rmvm.spectrum import Spectrum, SpectrumSettings
+
+if TYPE_CHECKING:
+    from rmvm.classifier import RMVMClassifier
 
 # The classifier, its methods and model files import scikit-learn: imported in the command
 # functions, so that other commands start fast.
@@ -133,7 +136,6 @@ def _two_classes(dataset: str, labels: Sequence[str], which: str = "") -> None:
 
 
 def cmd_predict(args: argparse.Namespace) -> int:
-    from rmvm.classifier import posteriors
     from rmvm.persistence import load_model
 
     clf = load_model(args.model).set_params(backend=backend_of(args))
@@ -151,18 +153,11 @@ def cmd_predict(args: argparse.Namespace) -> int:
         scores, matched = details.scores, details.matched
     else:
         scores, matched = np.zeros((0, n_classes)), np.zeros((0, n_classes), dtype=bool)
-    proba = posteriors(scores, clf.log_prior_)
-    pred = clf.classes_[np.argmax(scores + clf.log_prior_, axis=1)] if spectra else []
-    conf = clf.confidence(spectra, scores=scores) if spectra else None
-    rows = [{"path": str(paths[i]), "predicted": str(pred[k]),
-             "probability": float(proba[k].max()),
-             "low_confidence": bool(conf["low_confidence"][k]) if conf else False,
-             "distance": float(conf["distance"][k]) if conf else 0.0,
-             "p_value": float(conf["p_value"][k]) if conf else 1.0,
-             "damaged": float(conf["damaged"][k]) if conf else 0.0,
+    verdicts = model_verdicts(clf, spectra, scores)
+    rows = [{"path": str(paths[i]), **v,
              "scores": dict(zip(map(str, clf.classes_), map(float, scores[k]), strict=True)),
              "bounded": [str(c) for c in clf.classes_[~matched[k]]]}
-            for k, i in enumerate(ok)]
+            for k, (i, v) in enumerate(zip(ok, verdicts, strict=True))]
     result: dict = {"predictions": rows, "failures": failure_rows(batch, paths)}
     if labels is not None and rows:
         truth = [labels[i] for i in ok]
@@ -175,13 +170,42 @@ def cmd_predict(args: argparse.Namespace) -> int:
     else:
         for r in rows:
             out(f"{r['path']}  ->  {r['predicted']}  (p={r['probability']:.3f})"
-                f"{_doubts(r)}\n")
+                f"{doubts(r)}\n")
         if "accuracy" in result:
             out(f"accuracy: {result['accuracy']:.1f}% over {len(rows)} meshes\n")
     return exit_code_for(batch)
 
 
-def _doubts(row: dict) -> str:
+def model_verdicts(clf: RMVMClassifier, spectra: Sequence[Spectrum],
+                   scores: np.ndarray | None = None) -> list[dict]:
+    """What a fitted model says of each spectrum, and whether to trust it.
+
+    Parameters
+    ----------
+    clf : RMVMClassifier
+        Fitted.
+    spectra : sequence of Spectrum
+        Computed with the model's settings.
+    scores : numpy.ndarray, shape (n_spectra, n_classes), optional
+        Their :meth:`RMVMClassifier.decision_function`, if already computed.
+
+    Returns
+    -------
+    list of dict
+        Per spectrum: ``predicted`` (str), ``probability``, ``low_confidence``,
+        ``distance``, ``p_value``, ``damaged`` (:meth:`RMVMClassifier.confidence`).
+    """
+    if not spectra:
+        return []
+    conf = clf.confidence(spectra, scores=scores)
+    return [{"predicted": str(conf["predicted"][k]),
+             "probability": float(conf["probability"][k]),
+             "low_confidence": bool(conf["low_confidence"][k]),
+             "distance": float(conf["distance"][k]), "p_value": float(conf["p_value"][k]),
+             "damaged": float(conf["damaged"][k])} for k in range(len(spectra))]
+
+
+def doubts(row: dict) -> str:
     """``"  low confidence: ..."`` with the reasons of a flagged prediction, else ``""``."""
     from rmvm.classifier import FAR_P_VALUE, LOW_PROBABILITY
 
