@@ -320,7 +320,7 @@ def output_args(p: argparse.ArgumentParser) -> None:
 def apply_preset(args: argparse.Namespace) -> None:
     """Fill every option left unset (``None``) that names a classifier parameter from
     ``--preset`` (``default`` if absent) by :func:`rmvm.presets.preset_params`."""
-    if not any(v is None for v in vars(args).values()):
+    if not any(v is None and k in DEFAULTS for k, v in vars(args).items()):
         return  # nothing to fill (e.g. ``rmvm check``): the classifier need not be imported
     values = preset_params(getattr(args, "preset", None) or "default",
                            **_explicit_params(args))

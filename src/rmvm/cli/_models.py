@@ -176,7 +176,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return exit_code_for(batch)
 
 
-def model_verdicts(clf: RMVMClassifier, spectra: Sequence[Spectrum],
+def model_verdicts(clf: RMVMClassifier, spectra: Sequence[Spectrum | None],
                    scores: np.ndarray | None = None) -> list[dict]:
     """What a fitted model says of each spectrum, and whether to trust it.
 
@@ -185,7 +185,8 @@ def model_verdicts(clf: RMVMClassifier, spectra: Sequence[Spectrum],
     clf : RMVMClassifier
         Fitted.
     spectra : sequence of Spectrum
-        Computed with the model's settings.
+        Computed with the model's settings (none of them ``None``: a batch's ``ok``
+        entries).
     scores : numpy.ndarray, shape (n_spectra, n_classes), optional
         Their :meth:`RMVMClassifier.decision_function`, if already computed.
 
@@ -197,7 +198,9 @@ def model_verdicts(clf: RMVMClassifier, spectra: Sequence[Spectrum],
     """
     if not spectra:
         return []
-    conf = clf.confidence(spectra, scores=scores)
+    usable = [s for s in spectra if s is not None]
+    assert len(usable) == len(spectra), "only computed spectra have a verdict"
+    conf = clf.confidence(usable, scores=scores)
     return [{"predicted": str(conf["predicted"][k]),
              "probability": float(conf["probability"][k]),
              "low_confidence": bool(conf["low_confidence"][k]),
