@@ -24,6 +24,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
+from rmvm._text import plural
 from rmvm.damage import DamageSettings, damage_profile
 from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
@@ -322,7 +323,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         classes = np.unique(labels)
         if len(classes) < min_classes:
             raise ValueError(f"fitting needs at least {min_classes} classes, got "
-                             f"{len(classes)} ({classes[0]!r}): with one class the posterior "
+                             f"{len(classes)} ({str(classes[0])!r}): with one class the posterior "
                              "is 1 for every mesh")
         self.spectrum_settings_ = own.as_dict()  # every training spectrum's (checked above)
         self.classes_ = classes
@@ -337,8 +338,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                                                          unit="class")
         for model in self.models_:  # here, not in the workers: seen on every backend
             if not model.converged:
-                logger.warning("class %r: centroid did not converge in %d iterations",
-                               model.label, self.fit_iter)
+                logger.warning("class %r: centroid did not converge in %s",
+                               model.label, plural(self.fit_iter, "iteration"))
         if self.eigen_model in ("pooled", "mixture", "damage"):
             groups = [np.stack([s.eigenvalues for s, lab in zip(spectra, labels, strict=True)
                                 if lab == label]) for label in self.classes_]

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rmvm._text import plural
 from rmvm.matching import Embedding, Matcher, align_identity, polar, procrustes
 from rmvm.spectrum import Spectrum
 from rmvm.stats import EigenFit, GammaFit, fit_gamma, fit_lognormal
@@ -180,9 +181,10 @@ def fit_class_model(
         digest = ""
     if not converged:
         logger.log(logging.WARNING if warn else logging.INFO,
-                   "class %r: centroid did not converge in %d iterations", label, max_iter)
-    logger.info("class %r: %d meshes, centroid in %d iterations%s", label, len(spectra),
-                n_iter, " (vertex correspondence)" if shared else "")
+                   "class %r: centroid did not converge in %s", label,
+                   plural(max_iter, "iteration"))
+    logger.info("class %r: %d meshes, centroid in %s%s", label, len(spectra),
+                plural(n_iter, "iteration"), " (vertex correspondence)" if shared else "")
     gamma = fit_gamma(x) if terms != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
 

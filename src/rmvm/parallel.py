@@ -343,7 +343,7 @@ class DaskBackend(_ExecutorBackend):
         self.client = client
         self._pool = client.get_executor(pure=False)
         link = getattr(client, "dashboard_link", None)
-        logger.warning("dask: %s%s", self.describe(),
+        logger.info("dask: %s%s", self.describe(),
                        f", dashboard {link}" if link else "")
         self._check_workers()
 

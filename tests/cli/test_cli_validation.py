@@ -205,6 +205,18 @@ BAD = [
     (["explain", M, MODEL, "--vmax", "nan"], "--vmax"),
     (["explain", M, MODEL, "--vmax", "-1"], "--vmax"),
     (["explain", M], "model"),
+    # output paths that cannot be written, refused before the work
+    (["spectrum", M, "--out", "/dev/null/x.npz"], "--out"),
+    (["spectrum", M, "--out", "."], "--out"),  # a folder, not a file
+    (["fit", D, "-o", "/dev/null/m.rmvm"], "-o/--output"),
+    (_evaluate_args("--report", "/dev/null/report"), "--report"),
+    (["demo", "--keep", "/dev/null/keep"], "--keep"),
+    (["explain", M, MODEL, "-o", "/dev/null/x"], "-o/--output"),
+    (["correspond", M, M, "-o", "/dev/null/m.txt"], "-o/--output"),
+    (["correspond", M, M, "--ply", "/dev/null/p"], "--ply"),
+    # model options that the other options would ignore
+    (_fit("--eigen-model", "pooled", "--damage-copies", "4"), "--damage-copies"),
+    (_fit("--terms", "eigenvalues", "--vector-weight", "2"), "--vector-weight"),
 ]
 
 
@@ -394,3 +406,24 @@ def test_report_without_matplotlib_is_refused_before_any_work(capsys, tmp_path, 
     assert err.strip() == ("rmvm evaluate: error: --report needs matplotlib: pip install "
                            "'rmvm[report]'")
     assert not (tmp_path / "r").exists()
+
+
+def test_libraries_that_set_their_own_log_level_stay_quiet(capsys):
+    """``distributed`` sets INFO on its own loggers; at the default level nothing of it is
+    printed (it printed 33 INFO lines per ``--dask-local`` run), with ``-v`` it is."""
+    import logging
+
+    from rmvm.cli._common import configure_logging
+
+    chatty = logging.getLogger("distributed.test-chatty")
+    chatty.setLevel(logging.INFO)
+    try:
+        configure_logging(0)
+        chatty.info("scheduler at tcp://...")
+        assert capsys.readouterr().err == ""
+        configure_logging(1)
+        chatty.info("scheduler at tcp://...")
+        assert "scheduler at" in capsys.readouterr().err
+    finally:
+        chatty.setLevel(logging.NOTSET)
+        configure_logging(0)

@@ -277,8 +277,8 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    "term (1: the paper's plain sum; preset default: "
                    "%(preset_default)g)")
     g.add_argument("--shrinkage", type=float,
-                   help="pooled covariance shrinkage in [0, 1] (--eigen-model pooled or "
-                   "mixture; default: Ledoit-Wolf)")
+                   help="pooled covariance shrinkage in [0, 1] (--eigen-model damage, "
+                   "pooled or mixture; default: Ledoit-Wolf)")
     g.add_argument("--pooling", type=float, metavar="A",
                    help="weight in (0, 1] of the pooled covariance against each class's own "
                    "(--eigen-model damage or pooled; 1: one covariance for all classes; "
@@ -421,11 +421,52 @@ def _check_model_combinations(args: argparse.Namespace) -> None:
             raise UsageError(f"{_OPTION_OF_PARAM[name]} does not apply to --matching "
                              f"{matching}")
     if args.shrinkage is not None and params["eigen_model"] == "lognormal":
-        raise UsageError("--shrinkage applies to --eigen-model pooled or mixture, not "
-                         "lognormal")
+        raise UsageError("--shrinkage applies to --eigen-model damage, pooled or mixture, "
+                         "not lognormal")
+    if args.damage_copies is not None and params["eigen_model"] != "damage":
+        raise UsageError(f"--damage-copies applies to --eigen-model damage, not "
+                         f"{params['eigen_model']}")
+    if args.vector_weight is not None and params["terms"] != "both":
+        raise UsageError(f"--vector-weight weighs the eigenvector term against the "
+                         f"eigenvalue term: it does not apply to --terms {params['terms']}")
     if args.pooling is not None and params["eigen_model"] not in ("damage", "pooled"):
         raise UsageError(f"--pooling applies to --eigen-model damage or pooled, not "
                          f"{params['eigen_model']}")
+
+
+def check_output(option: str, path: Path | None, *, folder: bool) -> None:
+    """Refuse, before any work, an output path that cannot be written.
+
+    The folder that will hold the output (``path`` itself with ``folder=True``, else its
+    parent) is written to, or, when it does not exist yet, the nearest folder above it
+    that does (where it will be created): a file is test-written there and removed.
+    Nothing is created, so a run refused later leaves no empty folder behind, and a run
+    never ends with its results unwritable after the work.
+
+    Raises
+    ------
+    UsageError
+        Naming the option, the path and the reason.
+    """
+    import tempfile
+
+    if path is None:
+        return
+    if not folder and path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder; give a file name")
+    if folder and path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: is a file; give a folder")
+    existing = (path if folder else path.parent).absolute()
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UsageError(f"{option} {path}: {existing} is not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=existing, prefix=".rmvm-write-test-"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot write in {existing} "
+                         f"({exc.strerror or exc.__class__.__name__})") from None
 
 
 def check_augment(args: argparse.Namespace) -> None:
@@ -552,6 +593,10 @@ def configure_logging(level: int) -> None:
     lvl = logging.WARNING if level == 0 else logging.INFO if level == 1 else (
         logging.DEBUG if level >= 2 else logging.ERROR)
     logging.basicConfig(level=lvl, format="rmvm: %(levelname)s: %(message)s", force=True)
+    # The handler filters too: libraries that set their own loggers' levels (distributed
+    # sets INFO on its own) would otherwise print below the level asked for.
+    for handler in logging.getLogger().handlers:
+        handler.setLevel(lvl)
 
 
 #: Transformation of the ``--augment-copies`` when ``--augment`` is not given.

@@ -9,7 +9,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rmvm._npzio import write_atomic
-from rmvm.cli._common import UsageError, int_at_least, out, out_json, output_args
+from rmvm.cli._common import (
+    UsageError,
+    check_output,
+    int_at_least,
+    out,
+    out_json,
+    output_args,
+)
 
 if TYPE_CHECKING:
     from rmvm.mesh import Mesh
@@ -48,6 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _validate(args: argparse.Namespace) -> None:
     if args.output is None and args.ply is None and not args.json:
         raise UsageError("nothing to write: give -o MAP.txt, --ply DIR or --json")
+    check_output("-o/--output", args.output, folder=False)
+    check_output("--ply", args.ply, folder=True)
 
 
 def cmd_correspond(args: argparse.Namespace) -> int:

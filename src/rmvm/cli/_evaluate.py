@@ -20,6 +20,7 @@ from rmvm.cli._common import (
     augment_usage_error,
     backend_of,
     check_augment,
+    check_output,
     check_spectra,
     classifier_from_args,
     confusion_table,
@@ -152,6 +153,7 @@ def validate_evaluate(args: argparse.Namespace) -> None:
     if args.report is not None and importlib.util.find_spec("matplotlib") is None:
         # before any work: the report's figures come after the whole evaluation
         raise UsageError("--report needs matplotlib: pip install 'rmvm[report]'")
+    check_output("--report", args.report, folder=True)
     if args.correspondence_pairs is None:
         args.correspondence_pairs = _correspondence_pairs()
     _method_names(args)
@@ -162,8 +164,10 @@ def validate_evaluate(args: argparse.Namespace) -> None:
 
 
 def validate_demo(args: argparse.Namespace) -> None:
-    """Fill the protocol defaults of ``rmvm demo`` (``--folds``: from ``--poses`` later)."""
+    """Fill the protocol defaults of ``rmvm demo`` (``--folds``: from ``--poses`` later);
+    ``--keep`` must be a folder that can be written."""
     protocol_defaults(args, folds=None)
+    check_output("--keep", args.keep, folder=True)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

@@ -10,6 +10,7 @@ import numpy as np
 from rmvm._npzio import write_atomic
 from rmvm.cli._common import (
     CommandError,
+    check_output,
     out,
     out_json,
     output_args,
@@ -47,7 +48,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="do not draw the PNG (which needs matplotlib: pip install "
                         "'rmvm[report]')")
     output_args(p)
-    p.set_defaults(func=cmd_explain)
+    p.set_defaults(func=cmd_explain, validate=_validate)
+
+
+def _validate(args: argparse.Namespace) -> None:
+    check_output("-o/--output", args.output, folder=True)
 
 
 def cmd_explain(args: argparse.Namespace) -> int:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
+from rmvm._text import plural
 from rmvm.cli._common import (
     CommandError,
     augment_args,
@@ -17,6 +18,7 @@ from rmvm.cli._common import (
     backend_of,
     cascade_args,
     check_augment,
+    check_output,
     classifier_from_args,
     exit_code_for,
     failure_rows,
@@ -63,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     spectrum_args(p)
     model_args(p)
     output_args(p)
-    p.set_defaults(func=cmd_fit, validate=check_augment)
+    p.set_defaults(func=cmd_fit, validate=_validate_fit)
 
     p = sub.add_parser("predict", help="classify meshes with a saved model")
     p.add_argument("model", type=Path)
@@ -82,6 +84,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     spectrum_args(p, operator=False)
     output_args(p)
     p.set_defaults(func=cmd_retrieve)
+
+
+def _validate_fit(args: argparse.Namespace) -> None:
+    check_augment(args)
+    check_output("-o/--output", args.output, folder=False)
 
 
 def cmd_fit(args: argparse.Namespace) -> int:
@@ -120,7 +127,8 @@ def cmd_fit(args: argparse.Namespace) -> int:
     else:
         for c in classes:
             out(f"class {c['label']:>12}: {c['n_meshes']:3d} meshes, centroid in "
-                   f"{c['iterations']} iterations{'' if c['converged'] else ' (not converged)'}"
+                   f"{plural(c['iterations'], 'iteration')}"
+                   f"{'' if c['converged'] else ' (not converged)'}"
                    f", Gamma k={c['gamma_shape']:.3g} theta={c['gamma_scale']:.3g}\n")
         out(f"model of {len(clf.classes_)} classes written to {args.output} "
                f"({seconds:.1f} s)\n")

@@ -10,6 +10,7 @@ import numpy as np
 
 from rmvm._npzio import write_npz_atomic
 from rmvm.cli._common import (
+    check_output,
     exit_code_for,
     failure_rows,
     load_spectra,
@@ -38,7 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     spectrum_args(p)
     p.add_argument("--out", type=Path, help="write the eigenvalues to this .npz file")
     output_args(p)
-    p.set_defaults(func=cmd_spectrum)
+    p.set_defaults(func=cmd_spectrum, validate=_validate)
+
+
+def _validate(args: argparse.Namespace) -> None:
+    check_output("--out", args.out, folder=False)
 
 
 def cmd_spectrum(args: argparse.Namespace) -> int:
