@@ -120,3 +120,32 @@ def test_calibration_of_the_posteriors_and_warnings_name_the_fold(synthetic_spec
     assert {m.split(":")[0] for m in messages} == {f"rmvm, fold {f} of 4" for f in (1, 2, 3, 4)}
     logging.getLogger("rmvm.classifier").warning("after")  # the prefix is gone
     assert caplog.records[-1].getMessage() == "after"
+
+
+def test_on_fit_sees_every_fit_with_its_fold(synthetic_spectra):
+    """``on_fit`` is called once per fold, repeat and method, with that fold's split (the
+    folds of :func:`kfold_splits` at seed ``seed + r``) and the method fitted on it (its
+    scores are the fold's out-of-fold scores); the results do not depend on it."""
+    from rmvm.evaluation.protocol import compare_test_sets
+    from rmvm.evaluation.registry import make_method
+
+    spectra, labels = synthetic_spectra
+    methods = {"values": make_method("rmvm-eigenvalues", n_eigs=10)}
+    seen = []
+    with_hook = compare_test_sets(spectra, labels, methods, {"clean": spectra}, n_folds=4,
+                                  n_repeats=2, seed=5, on_fit=seen.append)
+    plain = compare_test_sets(spectra, labels, methods, {"clean": spectra}, n_folds=4,
+                              n_repeats=2, seed=5)
+    assert with_hook["clean"]["values"].map == plain["clean"]["values"].map
+    assert [(f.repeat, f.fold, f.n_folds, f.method) for f in seen] == [
+        (r, k, 4, "values") for r in range(2) for k in range(4)]
+    for r in range(2):
+        splits = kfold_splits(labels, 4, np.random.default_rng(5 + r))
+        for fit, (train, test) in zip(seen[4 * r: 4 * r + 4], splits, strict=True):
+            np.testing.assert_array_equal(fit.train, train)
+            np.testing.assert_array_equal(fit.test, test)
+            # the method handed over is the one that scored the fold
+            oof = with_hook["clean"]["values"].oof_scores[r][test]
+            np.testing.assert_array_equal(
+                fit.fitted.decision_function([spectra[i] for i in test]), oof)
+    assert len({id(f.fitted) for f in seen}) == len(seen)  # one fitted clone per fit

@@ -19,13 +19,18 @@ Each mesh is tested exactly once per repeat, so the protocol also yields *out-of
 scores ``(n_meshes, n_classes)`` per repeat, from models that never saw the mesh: the
 mesh-as-query retrieval of :mod:`rmvm.evaluation.retrieval` is computed from them for
 methods without a descriptor.
+
+A caller that needs a fold's fitted method after the protocol (the report explains one
+test mesh with the model that tested it) passes ``on_fit`` to :func:`compare_test_sets`: it
+is called with a :class:`FoldFit` after every fit, and what it keeps is its own business
+(the protocol keeps no fitted method).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TypedDict
@@ -66,6 +71,35 @@ class RepeatRecord(TypedDict):
     map: float
     accuracy: float
     n_queries: int
+
+
+@dataclass(frozen=True, eq=False)
+class FoldFit:
+    """One fit of the protocol: the method fitted on a fold's training meshes.
+
+    Attributes
+    ----------
+    repeat : int
+        0-based repeat.
+    fold : int
+        0-based fold of that repeat (0 in the few-shot protocol).
+    n_folds : int
+        Folds per repeat (0 in the few-shot protocol).
+    method : str
+        The method's display name.
+    train, test : numpy.ndarray, shape (n_train,) and (n_test,), int64
+        Indices of the fold's training and test meshes.
+    fitted : Method
+        The fitted method (a clone of the template).
+    """
+
+    repeat: int
+    fold: int
+    n_folds: int
+    method: str
+    train: np.ndarray
+    test: np.ndarray
+    fitted: Method
 
 
 @dataclass
@@ -298,6 +332,7 @@ def compare_test_sets(
     seed: int = 0,
     progress: bool = False,
     train_per_class: int | None = None,
+    on_fit: Callable[[FoldFit], None] | None = None,
 ) -> dict[str, dict[str, EvaluationResult]]:
     """The k-fold protocol with several versions of the test meshes, one fit per fold.
 
@@ -305,7 +340,8 @@ def compare_test_sets(
     (``test_sets[name][i]`` stands for mesh ``i``: e.g. its transformed copies at several
     strengths; ``None`` where that copy could not be made, which leaves it untested), so
     all versions are compared on the same models. ``train_per_class`` switches to the
-    few-shot protocol (see :func:`evaluate`).
+    few-shot protocol (see :func:`evaluate`). ``on_fit``, when given, is called with a
+    :class:`FoldFit` after each fit (before the fold is scored).
 
     Returns
     -------
@@ -350,6 +386,8 @@ def compare_test_sets(
                             fitted = template.clone().fit([spectra[i] for i in train],
                                                           y[train])
                         fit_s = time.perf_counter() - t0
+                        if on_fit is not None:
+                            on_fit(FoldFit(r, f, n_folds, m, train, test, fitted))
                         for t, tested in test_sets.items():
                             accs[t, m].fit_s += fit_s
                             accs[t, m].score(r, fitted, tested, y, test)

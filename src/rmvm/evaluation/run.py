@@ -8,6 +8,10 @@ retrieval (:mod:`rmvm.evaluation.retrieval`). :func:`run_cross_collection` train
 collection and tests on another. Both return an :class:`EvaluationRun`;
 :func:`rmvm.evaluation.run_report.write_run_report` turns one into the report.
 
+The k-fold run also keeps one fitted model (:class:`ExampleModel`): the RMVM classifier
+of the fold that tested the report's example mesh, so that the report can explain that
+mesh (:func:`rmvm.explain`) with the very model that scored it, without another fit.
+
 Errors the caller can act on are :class:`~rmvm.evaluation.errors.EvaluationError` (a
 ``ValueError``); a ``check`` callable (:data:`rmvm.evaluation.testsets.BatchCheck`)
 decides what a failed mesh does (default: a logged warning, fatal with ``strict``).
@@ -34,7 +38,12 @@ from rmvm.datasets import Dataset, load_dataset
 from rmvm.evaluation.augment import Augmentation, augment_copies
 from rmvm.evaluation.errors import AugmentationError, EvaluationError
 from rmvm.evaluation.methods import Method, RMVMMethod
-from rmvm.evaluation.protocol import EvaluationResult, compare_test_sets, evaluate_split
+from rmvm.evaluation.protocol import (
+    EvaluationResult,
+    FoldFit,
+    compare_test_sets,
+    evaluate_split,
+)
 from rmvm.evaluation.registry import make_methods
 from rmvm.evaluation.retrieval import cross_collection_retrieval, has_descriptors, mesh_as_query
 from rmvm.evaluation.testsets import (
@@ -48,12 +57,62 @@ from rmvm.parallel import Backend
 from rmvm.spectrum import Spectrum, SpectrumSettings
 from rmvm.transforms import transform_specs
 
-__all__ = ["CLEAN", "EvaluationRun", "run_cross_collection", "run_evaluation"]
+__all__ = ["CLEAN", "EvaluationRun", "ExampleModel", "example_members",
+           "run_cross_collection", "run_evaluation"]
 
 logger = logging.getLogger(__name__)
 
 #: Name of the untransformed test set.
 CLEAN = "clean"
+
+
+@dataclass(frozen=True, eq=False)
+class ExampleModel:
+    """The fitted RMVM classifier of the fold that tested the report's example mesh.
+
+    The example mesh is the first mesh of :func:`example_members` that the first repeat
+    tests (in k-fold, every mesh is tested once per repeat: the first mesh of the first
+    class, mesh A of the report's correspondence figure). The classifier is the first RMVM
+    method's with an eigenvector term (``terms`` ``"both"`` or ``"eigenvectors"``), as
+    fitted on that fold's training meshes: it never saw the mesh.
+
+    Attributes
+    ----------
+    index : int
+        The mesh, an index into :attr:`EvaluationRun.spectra` (``labels``, ``paths``).
+    method : str
+        The method's display name.
+    repeat, fold, n_folds : int
+        0-based repeat and fold, and the folds per repeat (0: few-shot).
+    classifier : RMVMClassifier
+        Fitted (``cascade=None``, as the evaluation scores).
+    """
+
+    index: int
+    method: str
+    repeat: int
+    fold: int
+    n_folds: int
+    classifier: RMVMClassifier
+
+
+def example_members(labels: Sequence[str]) -> np.ndarray:
+    """Indices of the meshes of the first class (labels sorted as strings), ascending: the
+    meshes the report's examples are drawn from.
+
+    Parameters
+    ----------
+    labels : sequence of str, length n_meshes
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_members,), int64
+        Empty for no labels.
+    """
+    y = np.asarray([str(v) for v in labels])
+    if y.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(y == sorted(set(y))[0]).astype(np.int64)
 
 
 @dataclass
@@ -88,6 +147,9 @@ class EvaluationRun:
         What the damage profiles of ``eigen_model="damage"`` cost (:mod:`rmvm.damage`):
         ``n_meshes``, ``n_copies`` (per mesh), ``seconds`` (cached profiles cost only the
         look-up); empty when no method used them.
+    example_model : ExampleModel or None
+        The fold model that tested the report's example mesh; ``None`` for a
+        cross-collection run and without an RMVM method that has an eigenvector term.
     """
 
     name: str
@@ -105,6 +167,7 @@ class EvaluationRun:
     seed: int | None = None
     train_per_class: int | None = None
     damage: dict = dataclasses.field(default_factory=dict)
+    example_model: ExampleModel | None = None
 
     @property
     def test_sets(self) -> list[str]:
@@ -226,10 +289,11 @@ def run_evaluation(
                                         compute=lambda paths, hook: load(paths, hook, True))
     test_sets: dict[str, Sequence[Spectrum | None]] = {CLEAN: spectra}
     test_sets.update((spec, tb.spectra) for spec, tb in transformed)
+    keeper = _ExampleKeeper(example_members(labels), methods)
     try:
         results = compare_test_sets(spectra, labels, methods, test_sets, n_folds=folds,
                                     n_repeats=repeats, seed=seed, progress=progress,
-                                    train_per_class=train_per_class)
+                                    train_per_class=train_per_class, on_fit=keeper)
     except ValueError as exc:
         raise EvaluationError(str(exc)) from None
     if train_per_class is not None:  # training meshes are never tested: no mesh-as-query
@@ -250,7 +314,8 @@ def run_evaluation(
         retrieval=retrieval, batches=[batch, *(tb for _, tb in transformed)],
         failures=failures, wall_seconds=time.perf_counter() - start, spectra=spectra,
         labels=labels, paths=ok_paths, dataset=ds.subset(ok), folds=folds, repeats=repeats,
-        seed=seed, train_per_class=train_per_class, damage=damage)
+        seed=seed, train_per_class=train_per_class, damage=damage,
+        example_model=keeper.kept)
 
 
 def run_cross_collection(
@@ -305,6 +370,34 @@ def run_cross_collection(
         failures=failure_rows(train_b, train_ds.paths) + failure_rows(test_b, test_ds.paths),
         wall_seconds=time.perf_counter() - start, spectra=train_x, labels=train_y,
         paths=[train_ds.paths[i] for i in train_b.ok])
+
+
+class _ExampleKeeper:
+    """The ``on_fit`` of :func:`compare_test_sets` that keeps :class:`ExampleModel`.
+
+    Of the first repeat's fits of the chosen method, it keeps the one whose fold tests the
+    lowest-index mesh of ``members``; one classifier is held at a time.
+    """
+
+    def __init__(self, members: np.ndarray, methods: Mapping[str, Method]) -> None:
+        self.members = members
+        self.method = next((name for name, m in methods.items() if _explains(m)), None)
+        self.kept: ExampleModel | None = None
+
+    def __call__(self, fit: FoldFit) -> None:
+        if fit.repeat != 0 or fit.method != self.method or \
+                not isinstance(fit.fitted, RMVMMethod):
+            return
+        tested = np.intersect1d(self.members, fit.test)
+        if tested.size and (self.kept is None or int(tested[0]) < self.kept.index):
+            self.kept = ExampleModel(int(tested[0]), fit.method, fit.repeat, fit.fold,
+                                     fit.n_folds, fit.fitted.classifier_)
+
+
+def _explains(method: Method) -> bool:
+    """An RMVM method with an eigenvector term (:func:`rmvm.explain` needs a centroid)."""
+    return (isinstance(method, RMVMMethod)
+            and method.params.get("terms", "both") != "eigenvalues")
 
 
 def _as_dataset(dataset: Dataset | str | Path) -> Dataset:
