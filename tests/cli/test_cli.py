@@ -181,11 +181,13 @@ def test_evaluate_methods_transforms_and_report(capsys, synthetic_manifest, tmp_
     rmvm_row = next(line for line in summary.splitlines() if line.startswith("| rmvm |"))
     ece = float(rmvm_row.strip("|").split("|")[3])
     assert ece == pytest.approx(rows["clean", "rmvm"]["ece"], abs=0.05)
-    for png in ("pr_curves.png", "densities.png", "correspondence.png", "per_class_ap.png"):
+    for png in ("pr_curves.png", "densities.png", "correspondence.png", "per_class_ap.png",
+                "explain.png"):
         assert (report / png).stat().st_size > 1000
     page = (report / "index.html").read_text(encoding="utf-8")  # tested in test_report_html
     assert 'id="per-test-set"' in page and 'id="rmvm-meshes"' in page
     assert "noise:2" in page and "matched position" in page
+    assert '<section id="explain">' in page and "by the rmvm model of that fold" in page
     code, _, err = _run(capsys, "evaluate", str(synthetic_manifest), "--methods", "nope")
     assert code == EXIT_USAGE and "unknown method 'nope'" in err
     code, _, err = _run(capsys, "evaluate", str(synthetic_manifest), "--transform", "melt:2")

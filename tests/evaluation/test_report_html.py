@@ -1,6 +1,7 @@
 """``index.html`` of a report: the page parses, embeds every figure, holds the numbers of
-``results.json``, and its mesh data round-trip; the viewer script runs (under node, if
-installed) on a stub DOM."""
+``results.json``, shows the explain view of a mesh, and its mesh data round-trip (the
+explain residual to what :func:`rmvm.explain` gives); the viewer script runs (under node,
+if installed) on a stub DOM."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import pytest
 from rmvm.evaluation.report import (
     CorrespondenceExample,
     DensityExample,
+    ExplainExample,
     MethodSummary,
     QueryRecord,
     write_report,
@@ -45,6 +47,7 @@ class Page(HTMLParser):
         self._table: str | None = None
         self._cell: list[str] | None = None
         self._script: dict[str, str] | None = None
+        self._sections: list[str] = []
         self.feed(text)
         self.close()
         if self.stack:
@@ -54,11 +57,13 @@ class Page(HTMLParser):
         a = {k: v or "" for k, v in attrs}
         self.urls += [a[k] for k in ("src", "href") if k in a]
         if tag in VOID:
-            if tag == "img":
-                self.images.append(a)
+            if tag == "img":  # with the section it is in
+                self.images.append({**a, "section": "/".join(self._sections)})
             return
         self.stack.append(tag)
-        if tag == "table":
+        if tag == "section":
+            self._sections.append(a.get("id", ""))
+        elif tag == "table":
             self._table = a.get("id", "")
             self.tables[self._table] = []
         elif tag == "tr" and self._table is not None:
@@ -73,7 +78,9 @@ class Page(HTMLParser):
             self.problems.append(f"</{tag}> closes {self.stack[-1:] or 'nothing'}")
             return
         self.stack.pop()
-        if tag in ("td", "th") and self._cell is not None and self._table is not None:
+        if tag == "section":
+            self._sections.pop()
+        elif tag in ("td", "th") and self._cell is not None and self._table is not None:
             self.tables[self._table][-1].append("".join(self._cell).strip())
             self._cell = None
         elif tag == "table":
@@ -136,7 +143,27 @@ def _correspondence(subdivisions: int = 4, title: str = "pair </script> of spher
                                  matches_b=np.arange(len(v))[::-1].copy())
 
 
-def _report(tmp_path: Path) -> tuple[Path, dict, Page, CorrespondenceExample]:
+@pytest.fixture(scope="module")
+def explained() -> tuple[ExplainExample, object]:
+    """A synthetic mesh explained against its class by a classifier fitted without it, and
+    that classifier."""
+    from rmvm import RMVMClassifier, explain
+    from rmvm.mesh import mesh_from_arrays
+    from rmvm.synthetic import make_collection
+
+    shapes = make_collection(n_classes=3, n_poses=4, seed=0, n_vertices=(400, 600))
+    meshes = [mesh_from_arrays(s.vertices, s.faces, source=f"{s.label}-{s.pose}.off")
+              for s in shapes]
+    labels = [s.label for s in shapes]
+    clf = RMVMClassifier(n_eigs=10, matching="sampled", n_samples=100,
+                         eigen_model="pooled").fit(meshes[1:], labels[1:])
+    example = ExplainExample(explain(meshes[0], clf, labels[0]), "shape-0.off",
+                             "Shape 0 <tested> & explained.")
+    return example, clf
+
+
+def _report(tmp_path: Path, explained: tuple[ExplainExample, object]
+            ) -> tuple[Path, dict, Page, CorrespondenceExample]:
     from rmvm.evaluation.correspondence import (
         DEFAULT_RADII,
         CorrespondenceResult,
@@ -156,6 +183,7 @@ def _report(tmp_path: Path) -> tuple[Path, dict, Page, CorrespondenceExample]:
     write_report(out, summaries, _records("rmvm", 0) + _records("hks", 1),
                  title="FAUST <evaluation> & co", settings={"dataset": "x.csv", "folds": 3},
                  density=_density(), correspondence=example, correspondence_curves=curves,
+                 explanation=explained[0],
                  extra_tables={"Timing": "| step | s |\n|---|---|\n| fit | 1.5 |\n"},
                  max_confusions=4)
     results = json.loads((out / "results.json").read_text())
@@ -170,8 +198,8 @@ def _mesh_data(page: Page) -> dict:
 # ---------------------------------------------------------------- the page
 
 
-def test_index_html_parses_and_is_self_contained(tmp_path):
-    out, _, page, _ = _report(tmp_path)
+def test_index_html_parses_and_is_self_contained(tmp_path, explained):
+    out, _, page, _ = _report(tmp_path, explained)
     text = (out / "index.html").read_text(encoding="utf-8")
     assert text.startswith("<!DOCTYPE html>")
     assert not page.problems, page.problems
@@ -180,26 +208,30 @@ def test_index_html_parses_and_is_self_contained(tmp_path):
     assert [a.get("type", "") for a, _ in page.scripts] == ["application/json", ""]
     targets = {u[1:] for u in page.urls if u.startswith("#")}
     for section in ("settings", "results", "per-test-set", "per-class", "confusion",
-                    "correspondence", "figures"):
+                    "correspondence", "explain", "viewer", "figures"):
         assert section in targets and f'<section id="{section}">' in text
     assert "<pre>| step | s |" in text
     assert "<dt>dataset</dt><dd>x.csv</dd><dt>folds</dt><dd>3</dd>" in text
 
 
-def test_every_figure_is_embedded_and_decodes_to_its_file(tmp_path):
-    out, results, page, _ = _report(tmp_path)
+def test_every_figure_is_embedded_and_decodes_to_its_file(tmp_path, explained):
+    out, results, page, _ = _report(tmp_path, explained)
     embedded = {img["data-file"]: img["src"] for img in page.images}
+    assert len(embedded) == len(page.images)  # each once
     assert set(embedded) == set(results["figures"])
     assert {"pr_curves.png", "per_class_ap.png", "densities.png", "correspondence.png",
-            "correspondence_curves.png", "confusion_rmvm.png"} <= set(embedded)
+            "correspondence_curves.png", "confusion_rmvm.png", "explain.png"} <= set(embedded)
+    # explain.png in the explain section, every other figure among the figures
+    assert {img["data-file"]: img["section"] for img in page.images} == {
+        name: "explain" if name == "explain.png" else "figures" for name in embedded}
     for name, src in embedded.items():
         data = base64.b64decode(src.removeprefix("data:image/png;base64,"), validate=True)
         assert data[:8] == PNG_SIGNATURE
         assert data == (out / name).read_bytes()
 
 
-def test_tables_hold_the_numbers_of_results_json(tmp_path):
-    _, results, page, _ = _report(tmp_path)
+def test_tables_hold_the_numbers_of_results_json(tmp_path, explained):
+    _, results, page, _ = _report(tmp_path, explained)
     methods = results["methods"]
 
     def pm(mean, std):
@@ -244,12 +276,13 @@ def test_tables_hold_the_numbers_of_results_json(tmp_path):
                             f"{results['correspondence_curves']['sampled']['auc_symmetric']:.3f}"]
 
 
-def test_embedded_meshes_round_trip(tmp_path):
-    _, _, page, example = _report(tmp_path)
+def test_embedded_meshes_round_trip(tmp_path, explained):
+    _, _, page, example = _report(tmp_path, explained)
     data = _mesh_data(page)
-    assert data == viewer_meshes(example)  # exactly the arrays written
+    assert data == viewer_meshes(example, explanation=explained[0])  # the arrays written
     assert "</script>" in data["legends"]["function"]["text"]  # escaped in the page
-    assert set(data["legends"]) == {"function", "matched position"}
+    assert list(data["legends"]) == ["function", "matched position", "explain"]
+    assert len(data["meshes"]) == 3  # A, B and the explained mesh (not A)
     for mesh in data["meshes"]:
         pos = np.asarray(mesh["positions"]).reshape(-1, 3)
         faces = np.asarray(mesh["faces"]).reshape(-1, 3)
@@ -326,11 +359,108 @@ def test_write_html_without_examples_and_with_a_bad_one(tmp_path, caplog):
     assert "x.png" in path.read_text(encoding="utf-8")
 
 
+# ---------------------------------------------------------------- the explain view
+
+
+def test_explain_section_shows_the_explanation(tmp_path, explained):
+    """The explain section: the context, the scores and the top eigenvalue contributions of
+    the :class:`~rmvm.explanation.Explanation` (read from it, not from the summary), and
+    the same numbers under ``explanation`` in ``results.json``."""
+    example, _ = explained
+    e = example.explanation
+    out, results, page, _ = _report(tmp_path, explained)
+    text = (out / "index.html").read_text(encoding="utf-8")
+    assert "Shape 0 &lt;tested&gt; &amp; explained." in text  # the context, escaped
+    assert results["explanation"] == json.loads(json.dumps(example.to_dict()))
+    assert results["explanation"]["mesh"] == "shape-0.off"
+    summary = dict(page.body("explain-summary"))
+    assert summary["class explained"] == e.label
+    assert summary["predicted class"].startswith(f"{e.predicted} (")
+    assert summary["posterior of the class explained"] == f"{e.probability:.3f}"
+    assert summary["d² (aligned eigenvectors to the centroid)"] == f"{e.d2:.4g}"
+    j = list(e.classes).index(e.label)
+    assert summary["score log p(M | c)"] == f"{e.scores[j]:.4g}"
+    t = e.eigen
+    top = np.argsort(-np.abs(t.contribution))[:10]  # p = 10: every index, by |contribution|
+    assert len(top) == 10
+    assert page.body("explain-eigenvalues") == [
+        [f"λ{k + 1}", f"{t.eigenvalues[k]:.4g}", f"{t.expected[k]:.4g}",
+         f"{100 * (t.eigenvalues[k] / t.expected[k] - 1):+.1f} %", f"{t.z[k]:+.2f}",
+         f"{t.contribution[k]:.3g}"] for k in top]
+    assert f"they sum to {t.contribution.sum():.4g}" in text
+
+
+def test_explain_residual_round_trips_to_what_explain_gives(tmp_path, explained):
+    """The explained mesh's ``values["explain"]`` are :func:`rmvm.explain`'s residual (a
+    second call), vertex for vertex (no decimation below 3000 faces); its colours run
+    from pale yellow to dark red with the residual, dark red from the 99th percentile."""
+    from rmvm import explain
+
+    example, clf = explained
+    e = example.explanation
+    _, _, page, _ = _report(tmp_path, explained)
+    data = _mesh_data(page)
+    coloured = [m for m in data["meshes"] if "explain" in m["colourings"]]
+    assert [m["name"] for m in coloured] == ["explained: shape-0.off"]
+    assert all("explain" not in m["values"] for m in data["meshes"] if m not in coloured)
+    (mesh,) = coloured
+    again = explain(e.mesh, clf, e.label)
+    n = len(again.residual)
+    assert mesh["source"] == list(range(n)) and len(mesh["faces"]) == 3 * len(e.mesh.faces)
+    np.testing.assert_array_equal(mesh["values"]["explain"], again.residual)
+    legend = data["legends"]["explain"]
+    assert legend["lo"] == 0.0 and legend["hi"] == pytest.approx(
+        np.percentile(again.residual, 99), rel=1e-12)
+    rgb = np.reshape(mesh["colourings"]["explain"], (-1, 3))
+    order = np.argsort(again.residual, kind="stable")
+    assert np.all(np.diff(rgb[order, 0]) <= 0) and np.all(np.diff(rgb[order, 1]) <= 0)
+    hot = again.residual >= legend["hi"]
+    assert hot.sum() >= n // 100
+    np.testing.assert_array_equal(rgb[hot], [[128, 0, 38]] * int(hot.sum()))
+    assert legend["stops"][0] == [255, 255, 204] and legend["stops"][-1] == [128, 0, 38]
+
+
+def test_viewer_colours_mesh_a_when_it_is_the_explained_mesh(explained):
+    """The explained mesh shown as A of the correspondence example gets the ``explain``
+    colouring there, B none; decimated, each vertex shows its ``source`` vertex's residual."""
+    example, _ = explained
+    e = example.explanation
+    v, f = _sphere(2)
+    pair = CorrespondenceExample(e.mesh.vertices, e.mesh.faces, e.mesh.vertices[:, 0], v, f,
+                                 v[:, 0], "t")
+    data = viewer_meshes(pair, explanation=example, max_faces=10_000)
+    a, b = data["meshes"]
+    assert list(a["colourings"]) == ["function", "explain"] and list(b["colourings"]) == [
+        "function"]
+    np.testing.assert_array_equal(a["values"]["explain"], e.residual)
+    assert "(mesh A)" in data["legends"]["explain"]["text"]
+    small = viewer_meshes(pair, explanation=example, max_faces=300)
+    a = small["meshes"][0]
+    source = np.asarray(a["source"])
+    assert len(a["faces"]) // 3 <= 330 and len(source) == len(a["positions"]) // 3
+    assert source.min() >= 0 and source.max() < len(e.residual)
+    np.testing.assert_array_equal(a["values"]["explain"], e.residual[source])
+
+
+def test_write_html_with_an_explanation_alone(tmp_path, explained):
+    """No correspondence example: the viewer shows the explained mesh alone."""
+    path = write_html(tmp_path, title="t", settings={}, summaries=[_summary("rmvm", 0)],
+                      figures=[], errors={}, correspondence_curves=[],
+                      explanation=explained[0])
+    page = Page(path.read_text(encoding="utf-8"))
+    assert not page.problems and not page.images
+    data = _mesh_data(page)
+    assert list(data["legends"]) == ["explain"] and len(data["meshes"]) == 1
+    assert "; the other meshes are grey" not in data["legends"]["explain"]["text"]
+    assert page.body("explain-summary")[0] == ["mesh", "shape-0.off"]
+
+
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
-def test_viewer_script_draws_every_face_under_node(tmp_path):
+def test_viewer_script_draws_every_face_under_node(tmp_path, explained):
     """The inline script on a stub DOM: one filled triangle per face per drawing, for the
-    first drawing and after a drag, a zoom, a change of colouring and a reset."""
-    _, _, page, _ = _report(tmp_path)
+    first drawing and after a drag, a zoom, a change of colouring (to ``explain``: only
+    the explained mesh in colour, the others grey) and a reset."""
+    _, _, page, _ = _report(tmp_path, explained)
     (json_text,) = [t for a, t in page.scripts if a.get("id") == "rmvm-meshes"]
     (script,) = [t for a, t in page.scripts if not a]
     (tmp_path / "meshes.json").write_text(json_text)
@@ -341,9 +471,14 @@ def test_viewer_script_draws_every_face_under_node(tmp_path):
     got = json.loads(done.stdout)
     n_faces = sum(len(m["faces"]) // 3 for m in json.loads(json_text)["meshes"])
     assert got["first"] == n_faces and got["total"] == 4 * n_faces
-    assert got["options"] == ["function", "matched position"] and got["canvases"] == 2
-    assert got["legend"].startswith("A coloured by its position")
+    assert got["options"] == ["function", "matched position", "explain"]
+    assert got["canvases"] == 3
+    assert got["legend"].startswith("residual of shape-0.off against class")
     assert got["colours"] > 100  # shaded and coloured, not one flat colour
+    # in the explain colouring: A and B grey (shaded), the explained mesh in colour
+    a, b, shown = got["explain"]
+    assert a["grey"] == a["styles"] > 10 and b["grey"] == b["styles"] > 10
+    assert shown["styles"] > 100 and shown["grey"] < shown["styles"] / 10
 
 
 _HARNESS = r"""
@@ -352,8 +487,11 @@ const json = fs.readFileSync(process.argv[2], "utf8");
 const script = fs.readFileSync(process.argv[3], "utf8");
 const calls = {fill: 0, styles: new Set()};
 function ctx2d() {
+  const own = new Set();
   return {
-    set fillStyle(v) { calls.styles.add(v); }, get fillStyle() { return ""; },
+    own,
+    set fillStyle(v) { calls.styles.add(v); if (v.startsWith("rgb(")) own.add(v); },
+    get fillStyle() { return ""; },
     strokeStyle: "", fillRect() {}, beginPath() {}, lineTo() {}, closePath() {}, stroke() {},
     moveTo(x, y) { if (!isFinite(x) || !isFinite(y)) throw new Error("not finite"); },
     fill() { calls.fill++; },
@@ -392,11 +530,16 @@ c.listeners.wheel({deltaY: -100, preventDefault() {}});
 flush();
 const sel = elements["rmvm-colouring"];
 sel.value = sel.children[sel.children.length - 1].value;
+canvases.forEach((cv) => cv.getContext().own.clear());
 sel.listeners.change();
 flush();
+const grey = (s) => { const m = s.match(/rgb\((\d+),(\d+),(\d+)\)/);
+                      return m && m[1] === m[2] && m[2] === m[3]; };
+const last = canvases.map((cv) => { const own = Array.from(cv.getContext().own);
+  return {styles: own.length, grey: own.filter(grey).length}; });
 elements["rmvm-reset"].listeners.click();
 flush();
 console.log(JSON.stringify({first, total: calls.fill, canvases: canvases.length,
   options: sel.children.map((o) => o.value), colours: calls.styles.size,
-  legend: elements["rmvm-legend-text"].textContent}));
+  legend: elements["rmvm-legend-text"].textContent, explain: last}));
 """

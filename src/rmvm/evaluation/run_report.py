@@ -1,9 +1,15 @@
 """The report of an :class:`~rmvm.evaluation.run.EvaluationRun` (``rmvm evaluate --report``).
 
 :func:`write_run_report` adds to the run's results the report's illustrations, drawn from
-its first class: the class model's densities (the paper's Fig. 2) and one correspondence
-(Fig. 1), and, on a collection with ground-truth correspondence files, the correspondence
-curves of the matching; :func:`rmvm.evaluation.report.write_report` writes the files.
+its first class: the class model's densities (the paper's Fig. 2), one correspondence
+(Fig. 1) and the explain view of one test mesh, and, on a collection with ground-truth
+correspondence files, the correspondence curves of the matching;
+:func:`rmvm.evaluation.report.write_report` writes the files.
+
+The explained mesh is the one whose fold model the run kept
+(:class:`~rmvm.evaluation.run.ExampleModel`: in k-fold, the first mesh of the first class,
+mesh A of the correspondence figure). It is explained against its own class by that
+model, which was fitted without it: one :func:`rmvm.explain` call, no other fit.
 """
 
 from __future__ import annotations
@@ -12,7 +18,7 @@ import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,14 +33,18 @@ from rmvm.evaluation.correspondence import (
     has_ground_truth,
     same_class_pairs,
 )
-from rmvm.evaluation.run import CLEAN, EvaluationRun
+from rmvm.evaluation.run import CLEAN, EvaluationRun, example_members
+from rmvm.explanation import explain
 from rmvm.matching import point_map
 from rmvm.mesh_io import load_mesh
 from rmvm.model import embedding_of
 from rmvm.spectrum import Spectrum
 
-__all__ = ["CORRESPONDENCE_PAIRS", "correspondence_curves", "report_examples",
-           "write_run_report"]
+if TYPE_CHECKING:
+    from rmvm.evaluation.report import ExplainExample
+
+__all__ = ["CORRESPONDENCE_PAIRS", "correspondence_curves", "explain_example",
+           "report_examples", "write_run_report"]
 
 logger = logging.getLogger(__name__)
 
@@ -93,6 +103,7 @@ def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier
             if t == CLEAN:
                 records.extend(QueryRecord.from_outcomes(shown, res.queries))
     density, corr = report_examples(run.spectra, run.labels, run.paths, classifier)
+    explained = explain_example(run)
     bar.update()
     settings = {"dataset": run.name, "laplacian": classifier.laplacian,
                 "n_eigs": classifier.n_eigs, "matching": classifier.matching,
@@ -101,7 +112,7 @@ def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier
                 "methods": run.methods, "transforms": [t for t in run.results if t != CLEAN]}
     path = write_report(directory, summaries, records, title=f"rmvm evaluation: {run.name}",
                         settings=settings, density=density, correspondence=corr,
-                        correspondence_curves=curves)
+                        correspondence_curves=curves, explanation=explained)
     bar.update()
     return path
 
@@ -148,6 +159,41 @@ def correspondence_curves(dataset: Dataset, spectra: Sequence[Spectrum],
     return curves
 
 
+def explain_example(run: EvaluationRun) -> ExplainExample | None:
+    """The report's explain view: the run's example mesh explained against its own class
+    by the fold model that tested it (:attr:`EvaluationRun.example_model`).
+
+    Parameters
+    ----------
+    run : EvaluationRun
+
+    Returns
+    -------
+    ExplainExample or None
+        ``None`` when the run kept no model (cross-collection, no RMVM method with an
+        eigenvector term) or the mesh cannot be explained (logged as a warning).
+    """
+    from rmvm.evaluation.report import ExplainExample
+
+    kept = run.example_model
+    if kept is None:
+        return None
+    i = kept.index
+    name = Path(run.paths[i]).name
+    try:
+        explanation = explain(load_mesh(run.paths[i]), kept.classifier, run.labels[i],
+                              spectrum=run.spectra[i])
+    except (RMVMError, ValueError) as exc:
+        logger.warning("report: the explain view of %s is left out: %s", name, exc)
+        return None
+    where = (f"fold {kept.fold + 1} of {kept.n_folds}" if kept.n_folds
+             else "the few-shot split") + f" of repeat {kept.repeat + 1}"
+    context = (f"{name} (class {run.labels[i]}) was tested in {where}; it is explained "
+               f"against its own class by the {kept.method} model of that fold, fitted "
+               "without it (no other fit).")
+    return ExplainExample(explanation, name, context)
+
+
 def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: Sequence[Path],
                     classifier: RMVMClassifier):
     """The report's two illustrations, from the first class of the collection.
@@ -166,8 +212,8 @@ def report_examples(spectra: Sequence[Spectrum], labels: Sequence[str], paths: S
     """
     from rmvm.evaluation.report import CorrespondenceExample, DensityExample
 
-    first = sorted(set(labels))[0]
-    members = [i for i, lab in enumerate(labels) if lab == first]
+    members = [int(i) for i in example_members(labels)]
+    first = str(labels[members[0]])
     clf = _copy(classifier)
     # the density figure is the clean Gaussian, which is the damage mixture's clean part:
     # fit it as such (no damage profiles are at hand here, and none are needed)

@@ -11,13 +11,15 @@
     extra Markdown sections given by the caller.
 ``index.html``
     The same as one self-contained page (:mod:`.html`): the tables, per test set and per
-    class results, the confusion matrices, every figure embedded, and a small interactive
-    3D viewer of the correspondence example's meshes (inline JavaScript, no network).
+    class results, the confusion matrices, every figure embedded, the explain view of one
+    mesh, and a small interactive 3D viewer of the example meshes coloured by the
+    correspondence and by the explain residual (inline JavaScript, no network).
 PNG figures
     ``pr_curves.png``, ``per_class_ap.png``, ``confusion_<method>.png``, ``densities.png``,
     ``correspondence.png``, ``correspondence_curves.png`` (correspondence quality against
     ground truth, :mod:`rmvm.evaluation.correspondence`), made by the ``plot_*`` functions
-    of :mod:`.figures` and :mod:`.mesh_views` (also usable alone).
+    of :mod:`.figures` and :mod:`.mesh_views` (also usable alone), and ``explain.png``
+    (:func:`rmvm.explanation.plot_explanation`).
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
 through :mod:`matplotlib.pyplot`, so nothing depends on a display or on global state and
@@ -39,7 +41,7 @@ Modules
 -------
 :mod:`.records`
     The inputs: :class:`QueryRecord`, :class:`MethodSummary`, :class:`DensityExample`,
-    :class:`CorrespondenceExample`.
+    :class:`CorrespondenceExample`, :class:`ExplainExample`.
 :mod:`.curves`
     Precision-recall curves (numpy only).
 :mod:`.figures`, :mod:`.mesh_views`
@@ -80,6 +82,7 @@ from rmvm.evaluation.report.mesh_views import plot_correspondence
 from rmvm.evaluation.report.records import (
     CorrespondenceExample,
     DensityExample,
+    ExplainExample,
     MethodSummary,
     QueryRecord,
 )
@@ -87,6 +90,7 @@ from rmvm.evaluation.report.summary import (
     _slug,
     best_summary,
     correspondence_table,
+    explain_caption,
     results_json,
     results_table,
     summary_markdown,
@@ -95,6 +99,7 @@ from rmvm.evaluation.report.summary import (
 __all__ = [
     "CorrespondenceExample",
     "DensityExample",
+    "ExplainExample",
     "MethodSummary",
     "PrecisionRecallCurve",
     "QueryRecord",
@@ -126,6 +131,7 @@ def write_report(
     density: DensityExample | None = None,
     correspondence: CorrespondenceExample | None = None,
     correspondence_curves: Sequence[Any] | None = None,
+    explanation: ExplainExample | None = None,
     extra_tables: Mapping[str, str] | None = None,
     max_confusions: int = 3,
 ) -> Path:
@@ -152,6 +158,10 @@ def write_report(
         (:func:`rmvm.evaluation.correspondence.evaluate_correspondence`): adds
         ``correspondence_curves.png``, a "Correspondence quality" table and the mean curves
         under ``correspondence_curves`` in ``results.json``.
+    explanation : ExplainExample, optional
+        Adds ``explain.png``, the explain section and the viewer's ``explain`` colouring
+        of ``index.html``, and :meth:`ExplainExample.to_dict` under ``explanation`` in
+        ``results.json``.
     extra_tables : mapping of str to str, optional
         Section title to Markdown body, appended verbatim.
     max_confusions : int
@@ -177,11 +187,11 @@ def write_report(
     curves_c = list(correspondence_curves or [])
     drawn = _Figures(out)
     _draw_score_figures(drawn, summaries, records, curves, max_confusions)
-    _draw_example_figures(drawn, density, correspondence, curves_c)
+    _draw_example_figures(drawn, density, correspondence, curves_c, explanation)
     results = results_json(
         title=title, settings=settings, summaries=summaries, curves=curves,
         figures=drawn.figures, seconds=drawn.seconds, errors=drawn.errors, density=density,
-        correspondence_curves=curves_c,
+        correspondence_curves=curves_c, explanation=explanation,
     )
     (out / "results.json").write_text(
         json.dumps(jsonable(results), indent=2, allow_nan=False) + "\n", encoding="utf-8")
@@ -192,7 +202,8 @@ def write_report(
     ), encoding="utf-8")
     write_html(out, title=title, settings=settings, summaries=summaries,
                figures=drawn.figures, errors=drawn.errors, correspondence_curves=curves_c,
-               extra_tables=extra_tables, correspondence=correspondence)
+               extra_tables=extra_tables, correspondence=correspondence,
+               explanation=explanation)
     return path
 
 
@@ -257,8 +268,10 @@ def _draw_example_figures(
     density: DensityExample | None,
     correspondence: CorrespondenceExample | None,
     curves_c: Sequence[Any],
+    explanation: ExplainExample | None,
 ) -> None:
-    """``densities.png``, ``correspondence.png`` and ``correspondence_curves.png``."""
+    """``densities.png``, ``correspondence.png``, ``correspondence_curves.png`` and
+    ``explain.png``."""
     if density is not None:
         drawn.draw("densities.png", f"Learnt densities of class {density.label}",
                    f"Class {density.label}: Gamma density of the squared eigenvector "
@@ -276,3 +289,13 @@ def _draw_example_figures(
                    f"the true partner (Kim et al. 2011), {n_pairs} seeded same-class pairs; "
                    "dotted: the left/right mirrored partner also counted as correct.",
                    lambda p: plot_correspondence_curves(p, curves_c))
+    if explanation is not None:
+        drawn.draw("explain.png", f"Where {explanation.name} departs from its class",
+                   explain_caption(explanation),
+                   lambda p: _plot_explanation(p, explanation))
+
+
+def _plot_explanation(path: Path, example: ExplainExample) -> Path:
+    from rmvm.explanation import plot_explanation  # the classifier: only when explaining
+
+    return plot_explanation(example.explanation, path, top=example.top)

@@ -1,7 +1,8 @@
 """``index.html``: the report as one self-contained page (no network needed to open it).
 
 :func:`write_html` writes the page from the records of ``summary.md`` (the method summaries,
-the figures drawn, the correspondence curves) and the correspondence example:
+the figures drawn, the correspondence curves), the correspondence example and the explain
+example:
 
 - the settings and the table of ``summary.md`` (one row per method and test set);
 - per test set: mAP and accuracy of each method on the clean and on each transformed test
@@ -9,22 +10,31 @@ the figures drawn, the correspondence curves) and the correspondence example:
 - per class: each method's AP (± std over repeats) and accuracy (the confusion matrix's
   diagonal share);
 - the confusion matrices as tables (counts, shaded by the share of the true class);
-- every figure, embedded as a base64 PNG data URI;
 - the correspondence quality table;
-- a small 3D viewer (hand-written canvas renderer, inline JavaScript) of the two meshes of
-  the correspondence example, decimated to at most ``max_faces`` faces and coloured per
-  vertex: by the function and its transfer (the colours of ``correspondence.png``) and,
-  when the example carries the vertex map, by position (mesh A's coordinates as RGB, carried
-  to mesh B through the recovered map: same colour = matched). Drag to turn both meshes,
-  the wheel to zoom.
+- the explain view of one mesh (:class:`~rmvm.evaluation.report.records.ExplainExample`):
+  which model explains it, its scores and residual statistics, the eigenvalues of largest
+  contribution as a table, and ``explain.png``;
+- a small 3D viewer (hand-written canvas renderer, inline JavaScript) of the example
+  meshes, decimated to at most ``max_faces`` faces and coloured per vertex, chosen in a
+  menu: by the function and its transfer (``function``, the colours of
+  ``correspondence.png``); when the example carries the vertex map, by position
+  (``matched position``: mesh A's coordinates as RGB, carried to mesh B through the
+  recovered map: same colour = matched); and by the explained mesh's residual
+  (``explain``, the colours of ``explain.png``; the other meshes grey). Drag to turn every
+  mesh, the wheel to zoom;
+- every other figure, embedded as a base64 PNG data URI (``explain.png`` is in the explain
+  view).
 
 The viewer's data sit in a ``<script type="application/json" id="rmvm-meshes">`` element:
-``{"meshes": [{"name", "positions", "faces", "colourings"}], "legends": {...}}`` with flat
-lists (``positions``: x, y, z per vertex, centred, unit radius, y up, 4 decimals;
-``faces``: three vertex indices per face; ``colourings``: name to r, g, b bytes per vertex),
-as :func:`viewer_meshes` returns them. Only the standard library writes the page
-(:mod:`html`, :mod:`json`, :mod:`base64`); the colours use matplotlib's colormaps, which the
-figures already need.
+``{"meshes": [{"name", "positions", "faces", "source", "colourings", "values"}],
+"legends": {...}}`` with flat lists (``positions``: x, y, z per vertex, centred, unit
+radius, y up, 4 decimals; ``faces``: three vertex indices per face; ``source``: the input
+mesh's vertex whose values each vertex shows; ``colourings``: name to r, g, b bytes per
+vertex; ``values``: name to the number per vertex a colouring shows, for ``explain`` the
+residual exactly as :func:`rmvm.explain` gives it), as :func:`viewer_meshes` returns them.
+Only the standard library writes the page (:mod:`html`, :mod:`json`, :mod:`base64`); the
+colours use matplotlib's colormaps, which the figures already need, and
+:func:`rmvm.explanation.residual_colours`.
 """
 
 from __future__ import annotations
@@ -36,8 +46,9 @@ import logging
 import math
 import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -45,7 +56,11 @@ from rmvm._imports import import_optional
 from rmvm._json import jsonable
 from rmvm.evaluation.report._plotting import _EXTRA
 from rmvm.evaluation.report.mesh_views import _colour_limits
-from rmvm.evaluation.report.records import CorrespondenceExample, MethodSummary
+from rmvm.evaluation.report.records import (
+    CorrespondenceExample,
+    ExplainExample,
+    MethodSummary,
+)
 from rmvm.evaluation.report.summary import (
     _RETRIEVAL_COLUMNS,
     _fmt,
@@ -54,6 +69,9 @@ from rmvm.evaluation.report.summary import (
     best_summary,
     correspondence_table,
 )
+
+if TYPE_CHECKING:
+    from rmvm.mesh import Mesh
 
 __all__ = ["MAX_VIEWER_FACES", "html_page", "viewer_meshes", "write_html"]
 
@@ -69,6 +87,9 @@ _GREY = (191, 191, 191)
 #: gives a method's summary on a transformed test set.
 _TEST_SET = re.compile(r"^(?P<method>.*) \[(?P<test>[^\]]+)\]$")
 _CLEAN = "clean"
+
+#: The figure shown in the explain section rather than among the other figures.
+_EXPLAIN_FIGURE = "explain.png"
 
 
 # ---------------------------------------------------------------- the viewer's meshes
@@ -117,13 +138,34 @@ def _bytes(rgb: np.ndarray) -> list[int]:
     return np.clip(np.round(255 * np.asarray(rgb, float)), 0, 255).astype(int).ravel().tolist()
 
 
-def viewer_meshes(example: CorrespondenceExample, *, max_faces: int = MAX_VIEWER_FACES,
-                  up: str = "y") -> dict[str, Any]:
-    """The 3D viewer's data: both meshes of ``example``, decimated and coloured.
+@dataclass
+class _Shown:
+    """A mesh of the viewer before decimation: per-vertex colourings (RGB in [0, 1],
+    shape (n_vertices, 3)) and the values behind them (shape (n_vertices,))."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    colourings: dict[str, np.ndarray] = field(default_factory=dict)
+    values: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def viewer_meshes(example: CorrespondenceExample | None = None, *,
+                  explanation: ExplainExample | None = None,
+                  max_faces: int = MAX_VIEWER_FACES, up: str = "y") -> dict[str, Any]:
+    """The 3D viewer's data: the meshes of ``example`` and ``explanation``, decimated and
+    coloured.
 
     Parameters
     ----------
-    example : CorrespondenceExample
+    example : CorrespondenceExample, optional
+        Meshes A and B, coloured by ``function`` and (with ``matches_b``) ``matched
+        position``.
+    explanation : ExplainExample, optional
+        The explained mesh, coloured by ``explain`` (its residual,
+        :func:`rmvm.explanation.residual_colours` up to
+        :meth:`~rmvm.explanation.Explanation.vmax`). It is mesh A when it has A's
+        vertices and faces, otherwise a mesh of its own after A and B.
     max_faces : int
         Faces of each mesh at most (quadric decimation; a decimated vertex takes the values
         of the nearest input vertex).
@@ -133,11 +175,46 @@ def viewer_meshes(example: CorrespondenceExample, *, max_faces: int = MAX_VIEWER
     Returns
     -------
     dict
-        JSON-plain: ``meshes``, a list of ``{"name", "positions", "faces", "colourings"}``
-        (flat lists, see the module docstring), and ``legends``, colouring name to
-        ``{"text", "lo", "hi", "stops"}`` (``stops``: 11 colours from ``lo`` to ``hi``,
-        ``lo``/``hi`` ``None`` for a colouring without a scale).
+        JSON-plain: ``meshes``, a list of ``{"name", "positions", "faces", "source",
+        "colourings", "values"}`` (flat lists, see the module docstring), and ``legends``,
+        colouring name to ``{"text", "lo", "hi", "stops"}`` (``stops``: 11 colours from
+        ``lo`` to ``hi``, ``lo``/``hi`` ``None`` for a colouring without a scale). A mesh
+        lacks the colourings that are not about it (drawn grey).
+
+    Raises
+    ------
+    ValueError
+        With neither ``example`` nor ``explanation``, values that do not fit their mesh,
+        or an explanation of a spectrum alone.
     """
+    shown: list[_Shown] = []
+    legends: dict[str, Any] = {}
+    if example is not None:
+        shown, legends = _correspondence_views(example, up)
+    if explanation is not None:
+        legends["explain"] = _explain_view(explanation, shown)
+    if not shown:
+        raise ValueError("nothing to show: give a correspondence example or an explanation")
+    meshes = []
+    for m in shown:
+        v, f, source = _decimated(_unit(_y_up(m.vertices, up)),
+                                  np.asarray(m.faces, np.int64), max_faces)
+        meshes.append({
+            "name": str(m.name),
+            "positions": np.round(v, 4).ravel().tolist(),
+            "faces": f.ravel().tolist(),
+            "source": np.asarray(source, dtype=np.int64).tolist(),
+            "colourings": {k: _bytes(c[source]) for k, c in m.colourings.items()
+                           if k in legends},
+            "values": {k: np.asarray(x, dtype=np.float64)[source].tolist()
+                       for k, x in m.values.items()},
+        })
+    return {"meshes": meshes, "legends": jsonable(legends)}
+
+
+def _correspondence_views(example: CorrespondenceExample,
+                          up: str) -> tuple[list[_Shown], dict[str, Any]]:
+    """Meshes A and B coloured by the function (and by matched position), with legends."""
     cmaps = import_optional("matplotlib", _EXTRA).colormaps
     va, vb = (np.asarray(x, dtype=np.float64) for x in (example.values_a, example.values_b))
     for verts, vals, label in ((example.vertices_a, va, example.label_a),
@@ -161,28 +238,55 @@ def viewer_meshes(example: CorrespondenceExample, *, max_faces: int = MAX_VIEWER
     legends: dict[str, Any] = {"function": {
         "text": example.title, "lo": lo, "hi": hi,
         "stops": [_bytes(c) for c in cmap(np.linspace(0, 1, 11))[:, :3]]}}
+    a = _Shown(example.label_a, example.vertices_a, example.faces_a,
+               {"function": by_value(va)})
+    b = _Shown(example.label_b, example.vertices_b, example.faces_b,
+               {"function": by_value(vb)})
     if matches is not None:
         legends["matched position"] = {
             "text": "A coloured by its position (x, y, z as red, green, blue), B by the "
                     "position of the vertex of A it is matched to: same colour = matched",
             "lo": None, "hi": None, "stops": []}
-    meshes = []
-    for name, verts, faces, colourings in (
-            (example.label_a, example.vertices_a, example.faces_a,
-             {"function": by_value(va), "matched position": xyz_a}),
-            (example.label_b, example.vertices_b, example.faces_b,
-             {"function": by_value(vb)}
-             | ({} if matches is None else {"matched position": xyz_a[matches]}))):
-        v, f, source = _decimated(_unit(_y_up(verts, up)), np.asarray(faces, np.int64),
-                                  max_faces)
-        meshes.append({
-            "name": str(name),
-            "positions": np.round(v, 4).ravel().tolist(),
-            "faces": f.ravel().tolist(),
-            "colourings": {k: _bytes(c[source]) for k, c in colourings.items()
-                           if k in legends},
-        })
-    return {"meshes": meshes, "legends": jsonable(legends)}
+        a.colourings["matched position"] = xyz_a
+        b.colourings["matched position"] = xyz_a[matches]
+    return [a, b], legends
+
+
+def _explain_view(example: ExplainExample, shown: list[_Shown]) -> dict[str, Any]:
+    """Colour the explained mesh by its residual, in ``shown`` (mesh A when it is A,
+    otherwise appended); returns the legend."""
+    from rmvm.explanation import residual_colours  # the classifier: only when explaining
+
+    e = example.explanation
+    if e.mesh is None:
+        raise ValueError("the explanation is of a spectrum alone: no mesh to show")
+    residual = np.asarray(e.residual, dtype=np.float64)
+    if len(residual) != len(e.mesh.vertices):
+        raise ValueError(f"{example.name}: {len(residual)} residuals for "
+                         f"{len(e.mesh.vertices)} vertices")
+    target = next((m for m in shown[:1] if _same_mesh(m, e.mesh)), None)
+    if target is None:
+        target = _Shown(f"explained: {example.name}", e.mesh.vertices, e.mesh.faces)
+        shown.append(target)
+    top = e.vmax()
+    target.colourings["explain"] = residual_colours(residual, top)[:, :3] / 255.0
+    target.values["explain"] = residual
+    where = " (mesh A)" if target is shown[0] and len(shown) > 1 else ""
+    others = "; the other meshes are grey" if len(shown) > 1 else ""
+    return {"text": f"residual of {example.name}{where} against class {e.label}: YlOrRd "
+                    f"from 0 to the 99th percentile (pale yellow: like the class, dark red: "
+                    f"departs), as explain.png{others}",
+            "lo": 0.0, "hi": top,
+            "stops": [[int(x) for x in c]
+                      for c in residual_colours(np.linspace(0.0, top, 11), top)[:, :3]]}
+
+
+def _same_mesh(shown: _Shown, mesh: Mesh) -> bool:
+    """Whether ``shown`` is ``mesh`` (the same vertices and faces)."""
+    return (np.shape(shown.vertices) == np.shape(mesh.vertices)
+            and np.shape(shown.faces) == np.shape(mesh.faces)
+            and np.array_equal(shown.vertices, mesh.vertices)
+            and np.array_equal(shown.faces, mesh.faces))
 
 
 # ---------------------------------------------------------------- HTML pieces
@@ -310,11 +414,55 @@ def _correspondence_rows(curves: Sequence[Any]) -> tuple[list[str], list[list[st
     return cells(lines[0]), [cells(line) for line in lines[2:]]
 
 
+def _explain_html(example: ExplainExample, directory: Path,
+                  figures: Sequence[tuple[str, str, str]]) -> str:
+    """The explain section: what is explained by which model, the scores, the top
+    eigenvalue contributions and ``explain.png`` (when drawn)."""
+    e = example.explanation
+    d = example.to_dict()
+    r = d["residual"]
+    verdict = "right" if e.predicted == e.label else "wrong"
+    rows = [
+        ["mesh", example.name], ["class explained", e.label],
+        ["predicted class", f"{e.predicted} ({verdict})"],
+        ["posterior of the class explained", f"{e.probability:.3f}"],
+        ["score log p(M | c)", f"{d['scores'][e.label]:.4g}"],
+        ["eigenvalue term log p(λ | c)", f"{e.eigenvalue_term:.4g}"],
+        ["eigenvector term log Γ(d²)", f"{e.eigenvector_term:.4g}"],
+        ["weight of the eigenvector term", f"{e.vector_weight:.4g}"],
+        ["d² (aligned eigenvectors to the centroid)", f"{e.d2:.4g}"],
+        ["alignment", e.alignment],
+        ["residual: median, 95th percentile, max",
+         f"{r['median']:.3g}, {r['p95']:.3g}, {r['max']:.3g}"],
+        ["colour scale top (99th percentile)", f"{e.vmax():.3g}"],
+    ]
+    comp = d["eigen_component"]
+    eig_rows = [[f"λ{t['k']}", f"{t['eigenvalue']:.4g}", f"{t['expected']:.4g}",
+                 f"{100 * t['relative']:+.1f} %", f"{t['z']:+.2f}", f"{t['contribution']:.3g}"]
+                for t in d["top_eigenvalues"]]
+    shown = [fig for fig in figures if fig[0] == _EXPLAIN_FIGURE]
+    return (f"<p>{_e(example.context)} The residual of a vertex is the distance of its "
+            "eigenvector values, aligned to the class centroid as the score aligns them, to "
+            "the centroid (<code>rmvm.explain</code>; the <em>explain</em> colouring of the "
+            "3D viewer).</p>"
+            + _table(["quantity", "value"], rows, table_id="explain-summary")
+            + f"<p>The {len(eig_rows)} eigenvalues of largest |contribution| to "
+            f"log p(λ | c), against the {_e(comp['name'])} component of the class's "
+            f"eigenvalue model (responsibility {comp['responsibility']:.2f}): contribution "
+            "= −½ d<sub>k</sub> (C⁻¹d)<sub>k</sub>, d = log λ − m; z &gt; 0 when the mesh's "
+            "λ<sub>k</sub> is above the class's. Over all "
+            f"{e.eigen.contribution.size} eigenvalues they sum to "
+            f"{d['contribution_total']:.4g}.</p>"
+            + _table(["eigenvalue", "mesh", "class (expected)", "deviation", "z",
+                      "contribution"], eig_rows, table_id="explain-eigenvalues")
+            + "".join(_figure_html(directory, *fig) for fig in shown))
+
+
 def _viewer_html(payload: Mapping[str, Any]) -> str:
     data = json.dumps(payload, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     return ('<div class="viewer-controls"><label>colour by <select id="rmvm-colouring">'
             '</select></label> <button type="button" id="rmvm-reset">reset view</button> '
-            "<span class=\"hint\">drag to turn both meshes, wheel to zoom</span></div>"
+            "<span class=\"hint\">drag to turn the meshes, wheel to zoom</span></div>"
             '<p id="rmvm-legend-text" class="hint"></p><div id="rmvm-legend"></div>'
             '<div id="rmvm-viewer"></div>'
             f'<script type="application/json" id="rmvm-meshes">{data}</script>'
@@ -335,6 +483,7 @@ def html_page(
     extra_tables: Mapping[str, str] | None,
     directory: str | Path,
     meshes: Mapping[str, Any] | None = None,
+    explanation: ExplainExample | None = None,
 ) -> str:
     """The text of ``index.html``.
 
@@ -346,6 +495,8 @@ def html_page(
         Where the figure files are (they are embedded).
     meshes : mapping, optional
         The viewer's data (:func:`viewer_meshes`); no viewer without.
+    explanation : ExplainExample, optional
+        The explain section (with ``explain.png`` when ``figures`` lists it); none without.
 
     Returns
     -------
@@ -380,20 +531,26 @@ def html_page(
                 f"<details{' open' if s is top else ''}><summary>"
                 f"{_e(s.method)}</summary>{_confusion_table(s, i)}</details>"
                 for i, s in enumerate(summaries)))))
-    if meshes is not None or correspondence_curves:
-        body = ""
-        if meshes is not None:
-            body += ("<p>Two meshes of the first class, the second aligned to the first by "
-                     "the matching; decimated for the page.</p>" + _viewer_html(meshes))
-        if correspondence_curves:
-            c_head, c_rows = _correspondence_rows(correspondence_curves)
-            body += ("<h3>Correspondence quality</h3><p>Fraction of evaluated query vertices "
-                     "within geodesic radius r (unit-area target) of a true partner, mean "
-                     "over pairs; AUC over the radii.</p>"
-                     + _table(c_head, c_rows, table_id="correspondence-quality"))
-        sections.append(("correspondence", "Correspondence", body))
-    if figures or errors:
-        body = "".join(_figure_html(directory, *fig) for fig in figures)
+    if correspondence_curves:
+        c_head, c_rows = _correspondence_rows(correspondence_curves)
+        sections.append(("correspondence", "Correspondence", (
+            "<h3>Correspondence quality</h3><p>Fraction of evaluated query vertices within "
+            "geodesic radius r (unit-area target) of a true partner, mean over pairs; AUC "
+            "over the radii.</p>"
+            + _table(c_head, c_rows, table_id="correspondence-quality"))))
+    if explanation is not None:
+        sections.append(("explain", "Explain",
+                         _explain_html(explanation, directory, figures)))
+    if meshes is not None:
+        modes = ", ".join(f"<em>{_e(k)}</em>" for k in meshes["legends"])
+        sections.append(("viewer", "3D viewer", (
+            "<p>The report's example meshes, decimated for the page; colour them by "
+            f"{modes} (the legend under the menu says what a colouring shows; a mesh "
+            "without it is grey).</p>" + _viewer_html(meshes))))
+    others = [fig for fig in figures
+              if not (explanation is not None and fig[0] == _EXPLAIN_FIGURE)]
+    if others or errors:
+        body = "".join(_figure_html(directory, *fig) for fig in others)
         if errors:
             body += ("<p>Figures not drawn: " + ", ".join(
                 f"<code>{_e(n)}</code> ({_e(e)})" for n, e in errors.items()) + "</p>")
@@ -422,6 +579,7 @@ def write_html(
     correspondence_curves: Sequence[Any],
     extra_tables: Mapping[str, str] | None = None,
     correspondence: CorrespondenceExample | None = None,
+    explanation: ExplainExample | None = None,
     max_faces: int = MAX_VIEWER_FACES,
 ) -> Path:
     """Write ``directory / "index.html"`` (see the module docstring).
@@ -433,8 +591,11 @@ def write_html(
     title, settings, summaries, figures, errors, correspondence_curves, extra_tables
         As for :func:`rmvm.evaluation.report.summary.summary_markdown`.
     correspondence : CorrespondenceExample, optional
-        The meshes of the 3D viewer. When they cannot be shown (values that do not fit the
-        meshes) the page has no viewer and a warning is logged.
+        Meshes A and B of the 3D viewer.
+    explanation : ExplainExample, optional
+        The explain section, and the mesh coloured by ``explain`` in the viewer. When the
+        viewer's meshes cannot be shown (values that do not fit the meshes) the page has no
+        viewer and a warning is logged.
     max_faces : int
         Faces of each viewer mesh at most.
 
@@ -444,16 +605,18 @@ def write_html(
     """
     out = Path(directory)
     meshes = None
-    if correspondence is not None:
+    if correspondence is not None or explanation is not None:
         try:
-            meshes = viewer_meshes(correspondence, max_faces=max_faces)
+            meshes = viewer_meshes(correspondence, explanation=explanation,
+                                   max_faces=max_faces)
         except (ValueError, IndexError) as err:
             logger.warning("report viewer left out: %s", err)
     path = out / "index.html"
     path.write_text(html_page(title=title, settings=settings, summaries=summaries,
                               figures=figures, errors=errors,
                               correspondence_curves=correspondence_curves,
-                              extra_tables=extra_tables, directory=out, meshes=meshes),
+                              extra_tables=extra_tables, directory=out, meshes=meshes,
+                              explanation=explanation),
                     encoding="utf-8")
     return path
 

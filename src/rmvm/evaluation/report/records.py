@@ -4,13 +4,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rmvm._json import jsonable
 
-__all__ = ["CorrespondenceExample", "DensityExample", "MethodSummary", "QueryRecord"]
+if TYPE_CHECKING:  # the classifier and scikit-learn are imported only where one explains
+    from rmvm.explanation import Explanation
+
+__all__ = ["CorrespondenceExample", "DensityExample", "ExplainExample", "MethodSummary",
+           "QueryRecord"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,3 +219,34 @@ class CorrespondenceExample:
     label_a: str = "A: function"
     label_b: str = "B: transferred through the correspondence"
     matches_b: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ExplainExample:
+    """One mesh explained against a class model (:func:`rmvm.explain`): the report's
+    explain view.
+
+    Attributes
+    ----------
+    explanation : rmvm.explanation.Explanation
+        Of a mesh (its :attr:`~rmvm.explanation.Explanation.mesh` is drawn), not of a
+        spectrum alone.
+    name : str
+        The mesh as the report names it (its file name).
+    context : str
+        Which model explains it and why that one, one sentence (e.g. the fold that tested
+        the mesh).
+    top : int
+        Eigenvalues of largest ``|contribution|`` in the figure and the table.
+    """
+
+    explanation: Explanation
+    name: str
+    context: str = ""
+    top: int = 10
+
+    def to_dict(self) -> dict:
+        """JSON-plain: ``mesh``, ``context`` and
+        :meth:`rmvm.explanation.Explanation.summary` with ``top`` eigenvalues."""
+        return jsonable({"mesh": self.name, "context": self.context,
+                         **self.explanation.summary(top=self.top)})

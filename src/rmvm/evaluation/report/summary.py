@@ -11,11 +11,12 @@ from typing import Any
 import numpy as np
 
 from rmvm._json import jsonable
-from rmvm.evaluation.report.records import MethodSummary
+from rmvm.evaluation.report.records import ExplainExample, MethodSummary
 
 __all__ = [
     "best_summary",
     "correspondence_table",
+    "explain_caption",
     "results_json",
     "results_table",
     "summary_markdown",
@@ -121,6 +122,16 @@ def _version() -> str:
     return str(__version__)
 
 
+def explain_caption(example: ExplainExample) -> str:
+    """The caption of ``explain.png``: which mesh against which class, and the colour scale."""
+    e = example.explanation
+    return (f"{example.name} against class {e.label}: the residual of its aligned "
+            f"eigenvectors per vertex (YlOrRd from 0 to the 99th percentile, "
+            f"{e.vmax():.3g}; pale yellow: like the class, dark red: departs) from three "
+            f"views, and the {min(example.top, e.eigen.contribution.size)} eigenvalues "
+            "that weigh most in log p(λ | c) (red: above the class, blue: below).")
+
+
 def best_summary(summaries: Sequence[MethodSummary]) -> MethodSummary:
     """The summary with the highest finite mAP (the first of equals); NaN ranks last."""
     return max(summaries, key=lambda s: s.map if math.isfinite(s.map) else -math.inf)
@@ -137,6 +148,7 @@ def results_json(
     errors: Mapping[str, str],
     density: Any | None,
     correspondence_curves: Sequence[Any],
+    explanation: ExplainExample | None = None,
 ) -> dict[str, Any]:
     """The content of ``results.json`` (see :func:`rmvm.evaluation.report.write_report`).
 
@@ -154,6 +166,7 @@ def results_json(
         Figures not drawn and why.
     density : DensityExample or None
     correspondence_curves : sequence of CorrespondenceResult
+    explanation : ExplainExample, optional
 
     Returns
     -------
@@ -181,6 +194,8 @@ def results_json(
             r.strategy: {"params": r.params, "pairs": len(r.pairs), "auc": r.auc(),
                          "auc_symmetric": r.auc("symmetric"), "radii": r.radii,
                          "mean_curve": r.mean_curve()} for r in correspondence_curves}
+    if explanation is not None:
+        results["explanation"] = explanation.to_dict()
     if errors:
         results["figure_errors"] = errors
     return results
