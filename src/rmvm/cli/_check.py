@@ -34,6 +34,7 @@ import argparse
 import sys
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rmvm._progress import progress_bar
 from rmvm.cli._common import (
@@ -48,6 +49,9 @@ from rmvm.cli._common import (
 )
 from rmvm.diagnosis import MeshReport, diagnose
 from rmvm.spectrum import SpectrumSettings
+
+if TYPE_CHECKING:
+    from rmvm.classifier import RMVMClassifier
 
 # summary keys: report attribute whose non-zero value marks the problem
 _PROBLEM_KINDS = (
@@ -156,14 +160,12 @@ def _line(report: MeshReport, path: Path) -> str:
     return f"{path}  n={n}  {problems}  {status}\n"
 
 
-def _model_verdicts(model: Path, paths: list[Path], reports: list[MeshReport],
+def _model_verdicts(clf: RMVMClassifier, paths: list[Path], reports: list[MeshReport],
                     progress: bool) -> dict[int, dict]:
     """:func:`rmvm.cli._models.model_verdicts` of every usable mesh, by index."""
     from rmvm.batch import compute_spectra
     from rmvm.cli._models import model_verdicts
-    from rmvm.persistence import load_model
 
-    clf = load_model(model)
     usable = [i for i, r in enumerate(reports) if r.usable]
     batch = compute_spectra([paths[i] for i in usable],
                             SpectrumSettings.from_dict(clf.spectrum_settings_),
@@ -173,6 +175,11 @@ def _model_verdicts(model: Path, paths: list[Path], reports: list[MeshReport],
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    clf = None
+    if args.model is not None:  # first: a bad model file fails before the meshes are read
+        from rmvm.persistence import load_model
+
+        clf = load_model(args.model)
     paths, labels = resolve_inputs(args.inputs)
     reports = []
     with progress_bar(total=len(paths), desc="check", unit="mesh",
@@ -183,9 +190,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             if not args.json and args.model is None:
                 out(_line(report, path))
             bar.update()
-    verdicts = {} if args.model is None else \
-        _model_verdicts(args.model, paths, reports, show_progress(args))
-    if args.model is not None and not args.json:
+    verdicts = {} if clf is None else _model_verdicts(clf, paths, reports, show_progress(args))
+    if clf is not None and not args.json:
         from rmvm.cli._models import doubts
 
         for i, (path, report) in enumerate(zip(paths, reports, strict=True)):
