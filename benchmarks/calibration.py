@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +35,7 @@ from _record import header
 
 from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier, posteriors
+from rmvm.datasets import load_dataset
 from rmvm.evaluation import run_evaluation
 from rmvm.evaluation.metrics import Reliability, reliability_diagram
 from rmvm.parallel import make_backend
@@ -43,6 +45,8 @@ HERE = Path(__file__).resolve().parent
 COLLECTIONS = ["faust_5k", "faust_registrations", "tosca_5k", "tosca_hires",
                "sumner_deformation_transfer"]
 CLEAN = "clean"
+#: Training meshes per class of the few-shot protocol.
+FEW_SHOT = 3
 
 #: Run inside the earlier release's interpreter: its ``rmvm evaluate`` with the given
 #: options, capturing the out-of-fold scores of every test set (``argv``: output JSON path,
@@ -124,11 +128,18 @@ def diagram(rel: Reliability) -> str:
     return ", ".join(reversed(cells))
 
 
-def protocols(name: str, damaged: set[str], transforms: list[str], few_repeats: int
-              ) -> list[tuple[str, dict]]:
-    """(label, options) of each run on one collection."""
-    runs = [("10-fold", {"transforms": transforms if name in damaged else []})]
-    runs.append(("3 per class", {"train_per_class": 3, "repeats": few_repeats}))
+def protocols(name: str, labels: list[str], damaged: set[str], transforms: list[str],
+              few_repeats: int) -> list[tuple[str, dict | str]]:
+    """(label, options) of each run on one collection; in place of the options, the reason
+    why the few-shot protocol cannot run (a class with no mesh left to test)."""
+    runs: list[tuple[str, dict | str]] = [
+        ("10-fold", {"transforms": transforms if name in damaged else []})]
+    sizes = Counter(labels)
+    small = sorted(c for c, n in sizes.items() if n <= FEW_SHOT)
+    runs.append((f"{FEW_SHOT} per class",
+                 {"train_per_class": FEW_SHOT, "repeats": few_repeats} if not small else
+                 f"not possible: class {small[0]!r} has {sizes[small[0]]} meshes, none left "
+                 f"to test after {FEW_SHOT} training meshes"))
     return runs
 
 
@@ -192,11 +203,15 @@ def main() -> None:
     transforms = [t for t in args.transforms.split(",") if t]
     before_on = set(filter(None, args.before_collections.split(","))) if args.before else set()
     lines: list[str] = []
+    args.out.parent.mkdir(parents=True, exist_ok=True)
 
     def emit(text: str) -> None:
+        """Print, and rewrite the record so far (a run that dies leaves its rows; only a
+        finished one ends with the total wall time)."""
         lines.append(text)
         sys.stdout.write(text)
         sys.stdout.flush()
+        args.out.write_text("".join(lines), encoding="utf-8")
 
     start = time.perf_counter()
     emit(header("rmvm calibration: ECE and reliability of the default's posteriors"))
@@ -216,7 +231,12 @@ def main() -> None:
     try:
         for name in filter(None, args.collections.split(",")):
             manifest = args.data / name / "labels.csv"
-            for label, options in protocols(name, damaged, transforms, args.few_shot_repeats):
+            labels = list(load_dataset(manifest).labels)
+            for label, options in protocols(name, labels, damaged, transforms,
+                                            args.few_shot_repeats):
+                if isinstance(options, str):
+                    emit(f"| {name} | {label} | *({options})* | | | | | | | |\n")
+                    continue
                 versions = (["before"] if name in before_on else []) + ["now"]
                 for version in versions:
                     t0 = time.perf_counter()
@@ -234,8 +254,6 @@ def main() -> None:
     finally:
         backend.close()
     emit(f"\nWall time: {time.perf_counter() - start:.0f} s.\n")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("".join(lines), encoding="utf-8")
 
 
 if __name__ == "__main__":
