@@ -15,9 +15,10 @@ The mass is lumped: ``a_j`` = one third of the area of the faces around ``j``.
 
 A near-degenerate triangle (a sliver or a needle, whose height is a tiny fraction of its
 edges) has cotangents of order ``edge / height``: their large, cancelling entries make
-``S`` ill-conditioned (with a height of ``1e-10`` edge lengths no eigensolver returns a
-positive semi-definite result). When some ``|cot|`` exceeds :data:`COT_LIMIT`, the
-operator is built on the intrinsic Delaunay triangulation of the same metric instead
+``S`` ill-conditioned (with a height of ``1e-10`` to ``1e-11`` edge lengths on an
+icosphere, no eigensolver returns a positive semi-definite result). When some ``|cot|``
+exceeds :data:`COT_LIMIT`, the operator is built on the intrinsic Delaunay triangulation of
+the same metric instead
 (:mod:`rmvm.laplacian.intrinsic`: bounded, non-negative weights), with a warning;
 ``params["fallback"]`` then records it. On the meshes of ``../shared/data`` the largest
 ``|cot|`` is below ``3e3``, so none of them falls back.
