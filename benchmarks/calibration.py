@@ -74,8 +74,9 @@ json.dump({"rc": rc, "sets": captured}, open(sys.argv[1], "w"))
 """
 
 
-def calibration(oof: np.ndarray, classes: list[str], labels: list[str]) -> Reliability:
-    """Reliability of the out-of-fold posteriors.
+def top_posteriors(oof: np.ndarray, classes: list[str], labels: list[str]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Top-class posterior and correctness of every out-of-fold prediction.
 
     Parameters
     ----------
@@ -88,7 +89,8 @@ def calibration(oof: np.ndarray, classes: list[str], labels: list[str]) -> Relia
 
     Returns
     -------
-    Reliability
+    top : numpy.ndarray, shape (n_predictions,)
+    right : numpy.ndarray of bool, shape (n_predictions,)
     """
     truth = np.asarray(labels)
     top, right = [], []
@@ -97,28 +99,17 @@ def calibration(oof: np.ndarray, classes: list[str], labels: list[str]) -> Relia
         p = posteriors(scores[tested], np.zeros(len(classes)))
         top.append(p.max(axis=1))
         right.append(np.asarray(classes)[p.argmax(axis=1)] == truth[tested])
-    return reliability_diagram(np.concatenate(top), np.concatenate(right))
+    return np.concatenate(top), np.concatenate(right)
 
 
-def summary(rel: Reliability, top_wrong: int) -> dict:
-    """Figures of one row: tested count, accuracy, ECE, mean confidence (percent)."""
+def summary(rel: Reliability, top: np.ndarray, right: np.ndarray) -> dict:
+    """Figures of one row: tested count, accuracy, ECE, mean confidence (percent), and the
+    wrong predictions made with a top-class posterior of at least 0.99."""
     n = int(rel.counts.sum())
     conf = float(np.nansum(rel.confidence * rel.counts) / n)
     acc = float(np.nansum(rel.accuracy * rel.counts) / n)
     return {"n": n, "accuracy": 100 * acc, "ece": 100 * rel.ece, "confidence": 100 * conf,
-            "wrong_at_99": top_wrong}
-
-
-def wrong_at(oof: np.ndarray, classes: list[str], labels: list[str], level: float) -> int:
-    """Wrong out-of-fold predictions whose top-class posterior is at least ``level``."""
-    truth = np.asarray(labels)
-    count = 0
-    for scores in oof:
-        tested = np.isfinite(scores).all(axis=1)
-        p = posteriors(scores[tested], np.zeros(len(classes)))
-        wrong = np.asarray(classes)[p.argmax(axis=1)] != truth[tested]
-        count += int(np.sum(wrong & (p.max(axis=1) >= level)))
-    return count
+            "wrong_at_99": int(np.sum(~right & (top >= 0.99)))}
 
 
 def diagram(rel: Reliability) -> str:
@@ -144,7 +135,8 @@ def protocols(name: str, labels: list[str], damaged: set[str], transforms: list[
 
 
 def now_sets(manifest: Path, cache: str, backend, options: dict) -> dict[str, tuple]:
-    """This checkout's default ``rmvm``: (oof, classes, labels) per test set."""
+    """This checkout's default ``rmvm``: (oof, classes, labels, the ECE ``rmvm evaluate``
+    reports) per test set."""
     params = {**preset_params("default"), "backend": backend}
     run = run_evaluation(manifest, methods=["rmvm"], params=params,
                          settings=RMVMClassifier(**params).spectrum_settings(),
@@ -152,19 +144,15 @@ def now_sets(manifest: Path, cache: str, backend, options: dict) -> dict[str, tu
                          transforms=options.get("transforms", []),
                          train_per_class=options.get("train_per_class"),
                          repeats=options.get("repeats", 1))
-    out = {}
-    for t, by_method in run.results.items():
-        res = by_method["rmvm"]
-        rel = calibration(res.oof_scores, list(res.classes), list(run.labels))
-        if res.reliability is not None:  # the same code path as ``rmvm evaluate``'s ECE
-            assert abs(rel.ece - res.reliability.ece) < 1e-9, (t, rel.ece, res.reliability.ece)
-        out[t] = (res.oof_scores, list(res.classes), list(run.labels))
-    return out
+    return {t: (res.oof_scores, list(res.classes), list(run.labels),
+                None if res.reliability is None else res.reliability.ece)
+            for t, res in ((t, by_method["rmvm"]) for t, by_method in run.results.items())}
 
 
 def before_sets(python: str, manifest: Path, cache: str, jobs: int, options: dict
                 ) -> dict[str, tuple]:
-    """The earlier release's default under ``python``: (oof, classes, labels) per test set."""
+    """The earlier release's default under ``python``: (oof, classes, labels, ``None``: it
+    reports no ECE) per test set."""
     argv = ["evaluate", str(manifest), "--json", "--cache", cache, "--jobs", str(jobs)]
     if options.get("transforms"):
         argv += ["--transform", ",".join(options["transforms"])]
@@ -178,7 +166,7 @@ def before_sets(python: str, manifest: Path, cache: str, jobs: int, options: dic
         data = json.loads(path.read_text())
     if data["rc"] not in (0, None):
         raise RuntimeError(f"{python} rmvm {' '.join(argv)} exited {data['rc']}")
-    return {t: (np.array(v["oof"], dtype=np.float64), v["classes"], v["labels"])
+    return {t: (np.array(v["oof"], dtype=np.float64), v["classes"], v["labels"], None)
             for t, v in data["sets"].items()}
 
 
@@ -243,9 +231,12 @@ def main() -> None:
                     sets = (before_sets(args.before, manifest, cache + "-before", args.jobs,
                                         options) if version == "before"
                             else now_sets(manifest, cache, backend, options))
-                    for t, (oof, classes, labels) in sets.items():
-                        rel = calibration(oof, classes, labels)
-                        s = summary(rel, wrong_at(oof, classes, labels, 0.99))
+                    for t, (oof, classes, labels, reported) in sets.items():
+                        top, right = top_posteriors(oof, classes, labels)
+                        rel = reliability_diagram(top, right)
+                        if reported is not None:  # the ECE ``rmvm evaluate`` prints
+                            assert abs(rel.ece - reported) < 1e-9, (t, rel.ece, reported)
+                        s = summary(rel, top, right)
                         emit(f"| {name} | {label} | {t or CLEAN} | {version} | {s['n']} | "
                              f"{s['accuracy']:.1f} | {s['ece']:.1f} | {s['confidence']:.1f} | "
                              f"{s['wrong_at_99']} | {diagram(rel)} |\n")
