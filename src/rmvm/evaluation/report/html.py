@@ -283,10 +283,8 @@ def _explain_view(example: ExplainExample, shown: list[_Shown]) -> dict[str, Any
 
 def _same_mesh(shown: _Shown, mesh: Mesh) -> bool:
     """Whether ``shown`` is ``mesh`` (the same vertices and faces)."""
-    return (np.shape(shown.vertices) == np.shape(mesh.vertices)
-            and np.shape(shown.faces) == np.shape(mesh.faces)
-            and np.array_equal(shown.vertices, mesh.vertices)
-            and np.array_equal(shown.faces, mesh.faces))
+    return (np.array_equal(shown.vertices, mesh.vertices)
+            and np.array_equal(shown.faces, mesh.faces))  # False for other shapes
 
 
 # ---------------------------------------------------------------- HTML pieces
