@@ -1,7 +1,8 @@
 """Calibration of the default preset's posteriors on every collection -> results/calibration.md.
 
 For each collection of ``../shared/data`` (or ``$RMVM_DATA``), the default ``rmvm`` in the
-10-fold protocol and in the few-shot protocol (3 training meshes per class), and on
+10-fold protocol and in the few-shot protocols (3 training meshes per class, and one: then
+the spread within a class cannot be measured at all), and on
 ``--damaged`` collections also the damaged test sets of ``--transforms`` (trained on clean
 meshes): accuracy, the expected calibration error (ECE, 10 equal-width bins of the
 top-class posterior; :mod:`rmvm.evaluation.metrics`), the mean top-class posterior, the
@@ -45,8 +46,8 @@ HERE = Path(__file__).resolve().parent
 COLLECTIONS = ["faust_5k", "faust_registrations", "tosca_5k", "tosca_hires",
                "sumner_deformation_transfer"]
 CLEAN = "clean"
-#: Training meshes per class of the few-shot protocol.
-FEW_SHOT = 3
+#: Training meshes per class of the few-shot protocols.
+FEW_SHOT = (3, 1)
 
 #: Run inside the earlier release's interpreter: its ``rmvm evaluate`` with the given
 #: options, capturing the out-of-fold scores of every test set (``argv``: output JSON path,
@@ -120,18 +121,20 @@ def diagram(rel: Reliability) -> str:
 
 
 def protocols(name: str, labels: list[str], damaged: set[str], transforms: list[str],
-              few_repeats: int) -> list[tuple[str, dict | str]]:
-    """(label, options) of each run on one collection; in place of the options, the reason
-    why the few-shot protocol cannot run (a class with no mesh left to test)."""
+              few_repeats: int, chosen: set[str]) -> list[tuple[str, dict | str]]:
+    """(label, options) of each run on one collection whose label is in ``chosen``
+    (``10-fold``, ``3 per class``, ``1 per class``); in place of the options, the reason
+    why a few-shot protocol cannot run (a class with no mesh left to test)."""
     runs: list[tuple[str, dict | str]] = [
         ("10-fold", {"transforms": transforms if name in damaged else []})]
     sizes = Counter(labels)
-    small = sorted(c for c, n in sizes.items() if n <= FEW_SHOT)
-    runs.append((f"{FEW_SHOT} per class",
-                 {"train_per_class": FEW_SHOT, "repeats": few_repeats} if not small else
-                 f"not possible: class {small[0]!r} has {sizes[small[0]]} meshes, none left "
-                 f"to test after {FEW_SHOT} training meshes"))
-    return runs
+    for k in FEW_SHOT:
+        small = sorted(c for c, n in sizes.items() if n <= k)
+        runs.append((f"{k} per class",
+                     {"train_per_class": k, "repeats": few_repeats} if not small else
+                     f"not possible: class {small[0]!r} has {sizes[small[0]]} meshes, none "
+                     f"left to test after {k} training meshes"))
+    return [(label, options) for label, options in runs if label in chosen]
 
 
 def now_sets(manifest: Path, cache: str, backend, options: dict) -> dict[str, tuple]:
@@ -179,6 +182,9 @@ def main() -> None:
                     help="collections that also get the damaged test sets")
     ap.add_argument("--transforms", default="partiality:4,holes:4,noise:5,topology:3")
     ap.add_argument("--few-shot-repeats", type=int, default=3)
+    ap.add_argument("--protocols", default=",".join(
+        ["10-fold"] + [f"{k} per class" for k in FEW_SHOT]),
+        help="comma-separated: 10-fold, 3 per class, 1 per class (default: all)")
     ap.add_argument("--before", default=None, metavar="PYTHON",
                     help="an earlier release's interpreter, run on faust_5k and tosca_5k")
     ap.add_argument("--before-collections", default="faust_5k,tosca_5k")
@@ -189,6 +195,7 @@ def main() -> None:
     cache = args.cache or tempfile.mkdtemp(prefix="rmvm-calib-cache-")
     damaged = set(filter(None, args.damaged.split(",")))
     transforms = [t for t in args.transforms.split(",") if t]
+    chosen = {p.strip() for p in args.protocols.split(",") if p.strip()}
     before_on = set(filter(None, args.before_collections.split(","))) if args.before else set()
     lines: list[str] = []
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -221,7 +228,7 @@ def main() -> None:
             manifest = args.data / name / "labels.csv"
             labels = list(load_dataset(manifest).labels)
             for label, options in protocols(name, labels, damaged, transforms,
-                                            args.few_shot_repeats):
+                                            args.few_shot_repeats, chosen):
                 if isinstance(options, str):
                     emit(f"| {name} | {label} | *({options})* | | | | | | | |\n")
                     continue

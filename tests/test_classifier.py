@@ -93,6 +93,34 @@ def test_one_class_fit_is_refused(synthetic_spectra):
     assert list(clf.classes_) == [labels[0]] and len(clf.models_) == 1
 
 
+def test_one_mesh_per_class_bounds_the_spread_by_the_classes(synthetic_spectra, caplog):
+    """With one training mesh per class nothing measures the spread within a class: the
+    fit warns, and the shared Gamma term is the exponential whose mean is the distance of
+    each class's mesh to the next class's centroid (a class's own mesh is at distance 0,
+    which would make the term certain). The eigenvalue model is isotropic, with the mean
+    variance of the class means."""
+    spectra, labels = synthetic_spectra
+    first = [labels.index(c) for c in sorted(set(labels))]
+    train = [spectra[i].truncated(10) for i in first]
+    with caplog.at_level("WARNING", logger="rmvm.classifier"):
+        clf = RMVMClassifier(n_eigs=10, n_samples=100, eigen_model="pooled").fit(
+            train, [labels[i] for i in first])
+    assert "every class has one training mesh" in caplog.text
+    models, matcher = clf.models_, clf.matcher()
+    bound = np.mean([models[(i + 1) % 3].distance(s, matcher) for i, s in enumerate(train)])
+    for m in models:
+        assert (m.gamma.shape, m.gamma.scale) == (1.0, pytest.approx(bound, rel=1e-12))
+    logs = np.log(np.stack([s.eigenvalues[:10] for s in train]))
+    np.testing.assert_allclose(models[0].eigen.cov,
+                               np.var(logs, axis=0, ddof=1).mean() * np.eye(10), rtol=1e-12)
+    rest = [i for i in range(len(labels)) if i not in first]
+    proba = clf.predict_proba([spectra[i] for i in rest])
+    # every held-out pose right (the degenerate Gamma of a zero distance got 7 of 9 right,
+    # each with posterior exactly 1), and no posterior rounds to certainty
+    assert list(clf.classes_[proba.argmax(axis=1)]) == [labels[i] for i in rest]
+    assert 1.0 - proba.max() > 1e-6
+
+
 def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):
     spectra, labels = synthetic_spectra
     train = [i for i in range(len(labels)) if i % 4 != 3]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rmvm._errors import ModelFileError
+from rmvm._version import __version__
 from rmvm.classifier import RMVMClassifier
 from rmvm.persistence import FORMAT_VERSION, load_model, save_model
 
@@ -44,7 +45,7 @@ def test_refined_model_round_trip(synthetic_spectra, tmp_path):
                                   model.decision_function(spectra[:3]))
 
 
-REFIT = "written by another rmvm version; refit the model with this one \\(rmvm fit"
+REFIT = "refit the model with this one \\(rmvm fit"
 
 
 def test_refine_parameters_reach_the_matcher_and_round_trip(synthetic_spectra, tmp_path):
@@ -75,8 +76,12 @@ def test_files_of_an_older_format_are_refused(model, tmp_path):
         return meta
 
     _rewrite(path, older, edit_meta=drop_matching)
-    with pytest.raises(ModelFileError, match=f"older.rmvm: model format version 4 .*{REFIT}"):
+    with pytest.raises(ModelFileError, match=f"older.rmvm: model format version 4 .*{REFIT}"
+                       ) as info:
         load_model(older)
+    # the message names the rmvm that wrote the file, and asks for a refit, not an upgrade
+    assert f"written by rmvm {__version__}; refit" in str(info.value)
+    assert "upgrade" not in str(info.value)
     assert load_model(path).matching == model.matching
 
 
@@ -118,6 +123,11 @@ def test_bad_files_give_clear_errors(model, tmp_path):
     with pytest.raises(ModelFileError, match=f"format version {newer} is not supported"):
         load_model(future)
     with pytest.raises(ModelFileError, match=REFIT):
+        load_model(future)
+    _rewrite(good, future, edit_meta=lambda m: {**m, "format_version": FORMAT_VERSION + 1,
+                                                "rmvm_version": "9.9"})
+    with pytest.raises(ModelFileError, match=r"written by rmvm 9\.9, which is newer; upgrade "
+                       f"rmvm to read it, or {REFIT}"):
         load_model(future)
     garbage = tmp_path / "garbage.rmvm"
     garbage.write_bytes(b"not a model at all\n" * 20)

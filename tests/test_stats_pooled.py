@@ -57,13 +57,49 @@ def test_pooled_logpdf_is_the_multivariate_lognormal_density():
 
 def test_pooled_fit_with_one_mesh_per_class_and_identical_meshes_stays_finite():
     one = fit_pooled_lognormal([np.array([[1.0, 2.0, 3.0]]), np.array([[2.0, 3.0, 4.0]])])
-    np.testing.assert_allclose(np.diag(one[0].cov), 1e-4)  # min_sigma**2, no data for more
+    # one mesh per class: the mean variance of the class means (ddof 1), isotropic
+    v = np.mean(np.log([2.0, 1.5, 4.0 / 3.0]) ** 2 / 2.0)
+    np.testing.assert_allclose(one[0].cov, v * np.eye(3), rtol=1e-12)
+    alone = fit_pooled_lognormal([np.array([[1.0, 2.0, 3.0]])])
+    np.testing.assert_allclose(alone[0].cov, 1e-4 * np.eye(3))  # min_sigma**2: nothing more
     same = fit_pooled_lognormal([np.tile([1.0, 2.0, 3.0], (4, 1)),
                                  np.tile([2.0, 3.0, 4.0], (3, 1))])
     assert np.all(np.isfinite(same[0].logpdf(np.array([1.0, 2.0, 3.0]))))
     assert np.linalg.eigvalsh(same[0].cov).min() > 0
     with pytest.raises(ValueError, match="positive"):
         fit_pooled_lognormal([np.array([[1.0, -2.0]])])
+
+
+def test_one_mesh_per_class_gives_cautious_posteriors_and_the_same_nearest_class():
+    """Classes of one training mesh: within-class sd 0.05 and class means 0.05 apart (log
+    units, p = 10). The floor ``min_sigma = 0.01`` would be five times too narrow and give
+    wrong answers with p >= 0.99; the spread of the class means bounds the within-class
+    spread from above, so the posteriors are cautious, and the nearest class is the same."""
+    rng = np.random.default_rng(7)
+    p, n_classes, within = 10, 6, 0.05
+    wrong_sure, floor_wrong_sure, n_wrong = 0, 0, 0
+    for _ in range(50):
+        centres = rng.normal(scale=0.05, size=(n_classes, p)) + np.log(np.arange(1, p + 1))
+        train = [np.exp(c + rng.normal(scale=within, size=(1, p))) for c in centres]
+        fits = fit_pooled_lognormal(train)
+        floor = [PooledLogNormalFit(f.mu, 1e-4 * np.eye(p), 1.0) for f in fits]
+        for truth, c in enumerate(centres):
+            lam = np.exp(c + rng.normal(scale=within, size=p))
+            for models, counter in ((fits, "new"), (floor, "floor")):
+                logp = np.array([m.logpdf(lam) for m in models])
+                post = np.exp(logp - logp.max())
+                post /= post.sum()
+                if counter == "new":
+                    wrong = post.argmax() != truth
+                    n_wrong += wrong
+                    wrong_sure += wrong and post.max() >= 0.99
+                    nearest = np.argmin([np.sum((np.log(lam) - m.mu) ** 2) for m in fits])
+                    assert post.argmax() == nearest  # isotropic: the Euclidean nearest class
+                else:
+                    floor_wrong_sure += post.argmax() != truth and post.max() >= 0.99
+    assert n_wrong > 50  # a hard task: many wrong answers either way
+    assert floor_wrong_sure > 0.5 * n_wrong  # the floor is sure of most of them
+    assert wrong_sure <= 0.02 * n_wrong
 
 
 def test_few_shot_split_is_seeded_and_stratified():

@@ -57,6 +57,7 @@ def compute_spectra(
     components: str = "largest",
     mesh_hook: Callable[[Mesh], Mesh] | None = None,
     backend: Backend | None = None,
+    desc: str = "spectra",
     **overrides: object,
 ) -> BatchResult:
     """Load each file and compute (or fetch from ``cache``) its spectrum.
@@ -87,6 +88,8 @@ def compute_spectra(
         Where the per-mesh tasks run (left open); overrides ``n_jobs``. Workers read the
         files from their paths and use the cache folder, so both must be reachable from
         every worker (a shared file system for a cluster).
+    desc : str
+        Label of the progress bar (e.g. ``"spectra [noise:2]"`` for a transformed set).
     **overrides
         Fields of :class:`~rmvm.spectrum.SpectrumSettings` replacing those of ``settings``,
         as in :func:`rmvm.spectrum.compute_spectrum`: ``compute_spectra(paths, n_eigs=8)``
@@ -102,7 +105,7 @@ def compute_spectra(
            "mesh_hook": mesh_hook}
     result = BatchResult(spectra=[None] * len(paths))
     with using(backend, n_jobs) as runner:
-        outcomes = runner.map(_one, [(str(p), job) for p in paths], desc="spectra",
+        outcomes = runner.map(_one, [(str(p), job) for p in paths], desc=desc,
                               progress=progress, unit="mesh")
     for i, outcome in enumerate(outcomes):
         _record(result, i, outcome)

@@ -29,7 +29,7 @@ from rmvm.damage import DamageSettings, damage_profile
 from rmvm.matching import MATCHERS, Matcher, make_matcher, matcher_params
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import MeshLike, as_mesh
-from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model
+from rmvm.model import TERMS, ClassModel, embedding_of, fit_class_model, shared_gamma
 from rmvm.parallel import Backend, chunks, using
 from rmvm.pooling import fit_rda_lognormal
 from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, first_eigenpairs
@@ -41,7 +41,6 @@ from rmvm.stats import (
     clean_mahalanobis2,
     damage_mixture,
     damage_responsibility,
-    fit_gamma,
     fit_mixture_lognormal,
 )
 
@@ -357,10 +356,18 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                             for m, f in zip(self.models_, fits, strict=True)]
             logger.info("eigenvalue covariance: shrinkage %.3f, pooling weight %.3g",
                         fits[0].shrinkage, getattr(fits[0], "pooling", 1.0))
-        if self.gamma_model == "pooled" and self.terms != "eigenvalues":
-            gamma = fit_gamma(np.concatenate([m.train_distances for m in self.models_]))
-            self.models_ = [dataclasses.replace(m, gamma=gamma) for m in self.models_]
         counts = np.array([np.sum(labels == c) for c in self.classes_], dtype=np.float64)
+        if counts.max() < 2 and len(self.classes_) > 1:
+            logger.warning("every class has one training mesh: the spread within a class "
+                           "cannot be measured, so rmvm bounds it by the spread between the "
+                           "classes (cautious probabilities; give two or more meshes of a "
+                           "class for calibrated ones)")
+        if self.gamma_model == "pooled" and self.terms != "eigenvalues":
+            members = [next(s for s, lab in zip(spectra, labels, strict=True) if lab == c)
+                       for c in self.classes_]
+            gamma = shared_gamma(self.models_, members, self.matcher(),
+                                 correspondence=self.correspondence)
+            self.models_ = [dataclasses.replace(m, gamma=gamma) for m in self.models_]
         if self.priors == "empirical":
             self.log_prior_ = np.log(counts / counts.sum())
         else:

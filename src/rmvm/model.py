@@ -18,7 +18,7 @@ import numpy as np
 from rmvm._text import plural
 from rmvm.matching import Embedding, Matcher, align_identity, polar, procrustes
 from rmvm.spectrum import Spectrum
-from rmvm.stats import EigenFit, GammaFit, fit_gamma, fit_lognormal
+from rmvm.stats import MIN_DISTANCE, EigenFit, GammaFit, fit_gamma, fit_lognormal
 
 logger = logging.getLogger(__name__)
 
@@ -187,6 +187,50 @@ def fit_class_model(
                 plural(n_iter, "iteration"), " (vertex correspondence)" if shared else "")
     gamma = fit_gamma(x) if terms != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
+
+
+def shared_gamma(models: Sequence[ClassModel], members: Sequence[Spectrum], matcher: Matcher,
+                 *, correspondence: bool = True) -> GammaFit:
+    """The Gamma model of squared distances shared by every class (``gamma_model="pooled"``).
+
+    Fitted (:func:`rmvm.stats.fit_gamma`) to the training distances of the classes that
+    have at least two meshes; a class of one mesh is its own centroid, at distance 0,
+    which says nothing of the spread and is left out.
+
+    When **no class has two meshes**, nothing measures the within-class distances. The
+    distance of each class's mesh to the *next* class's centroid (classes in order,
+    cyclically) is a within-class distance plus the difference between the classes: an
+    upper bound. The fit is then the exponential (shape 1: decreasing, so a nearer
+    centroid always scores higher) with their mean as its mean, which keeps the nearest
+    class and makes the term cautious rather than certain.
+
+    Parameters
+    ----------
+    models : sequence of ClassModel
+        Fitted with the eigenvector term, at least one.
+    members : sequence of Spectrum
+        One training spectrum of each class, in the order of ``models`` (used only when
+        no class has two meshes).
+    matcher : Matcher
+    correspondence : bool
+        As :meth:`ClassModel.distance`.
+
+    Returns
+    -------
+    GammaFit
+    """
+    informative = [m.train_distances for m in models if m.train_distances.size > 1]
+    if informative:
+        return fit_gamma(np.concatenate(informative))
+    if len(models) < 2:  # one class of one mesh: nothing to bound it with
+        return fit_gamma(np.concatenate([m.train_distances for m in models]))
+    bounds = np.array([models[(i + 1) % len(models)].distance(s, matcher,
+                                                               correspondence=correspondence)
+                       for i, s in enumerate(members)])
+    mean = max(float(bounds.mean()), MIN_DISTANCE)
+    logger.info("Gamma term: no class has two meshes; exponential with the mean distance "
+                "between classes, %.3g", mean)
+    return GammaFit(1.0, mean, int(bounds.size), 0)
 
 
 def _rotated_sum(phis: Sequence[np.ndarray], rots: Sequence[np.ndarray]) -> np.ndarray:

@@ -116,11 +116,7 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
         raise ModelFileError(f"{where}: not an rmvm model file (format {meta.get('format')!r})")
     version = meta.get("format_version")
     if type(version) is not int or version != FORMAT_VERSION:
-        raise ModelFileError(
-            f"{where}: model format version {version!r} is not supported by rmvm "
-            f"{__version__} (it reads format {FORMAT_VERSION} only): the file was written by "
-            f"another rmvm version; refit the model with this one (rmvm fit ...)"
-        )
+        raise ModelFileError(f"{where}: {_version_mismatch(version, meta.get('rmvm_version'))}")
     try:
         clf = RMVMClassifier(**meta["params"])
         models = [_class_from_record(i, rec, arrays) for i, rec in enumerate(meta["classes"])]
@@ -135,6 +131,18 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
     logger.debug("loaded %s: %d classes, written by rmvm %s", where, len(models),
                  meta.get("rmvm_version"))
     return clf
+
+
+def _version_mismatch(version: object, writer: object) -> str:
+    """Why a file of format ``version``, written by rmvm ``writer``, is refused, and what
+    the user can do: refit with this rmvm, or (a newer format) upgrade to read it."""
+    by = f"rmvm {writer}" if isinstance(writer, str) else "an unknown rmvm version"
+    head = (f"model format version {version!r} is not supported by rmvm {__version__} "
+            f"(it reads format {FORMAT_VERSION} only): the file was written by {by}")
+    if type(version) is int and version > FORMAT_VERSION:
+        return (f"{head}, which is newer; upgrade rmvm to read it, or refit the model with "
+                "this one (rmvm fit ...)")
+    return f"{head}; refit the model with this one (rmvm fit ...)"
 
 
 def _class_from_record(i: int, rec: dict, arrays: dict[str, np.ndarray]) -> ClassModel:

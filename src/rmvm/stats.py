@@ -269,7 +269,19 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
     shrinkage : float in [0, 1], optional
     min_sigma : float
         Floor of the per-index standard deviations (log units), as in
-        :func:`fit_lognormal`; also what a collection of one mesh per class gets.
+        :func:`fit_lognormal`.
+
+    Notes
+    -----
+    A collection of **one mesh per class** has no within-class residual, so its spread is
+    not estimable. Each class "mean" is then one mesh, and the variance of the class means
+    about their grand mean is the between-class variance *plus* the within-class one: an
+    upper bound (in expectation) of the within-class variance. Such a collection gets the
+    isotropic covariance ``v I``, ``v`` the mean over the ``p`` indices of that variance
+    (divisor ``C - 1``; floored at ``min_sigma**2``; shrinkage 1). Being isotropic, it
+    leaves the nearest class (Euclidean in ``log lambda``) as it was; being an upper bound,
+    it makes the posteriors cautious rather than certain. With one class and one mesh,
+    the floor ``min_sigma**2 I``.
 
     Returns
     -------
@@ -284,8 +296,9 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
     mus = [g.mean(axis=0) for g in logs]
     resid = np.concatenate([g - m for g, m in zip(logs, mus, strict=True)])
     dof = resid.shape[0] - len(logs)
-    if dof < 1:
-        cov = np.diag(np.full(p, min_sigma**2))
+    if dof < 1:  # one mesh per class: the spread of the class means bounds it (Notes)
+        between = np.var(np.stack(mus), axis=0, ddof=1).mean() if len(mus) > 1 else 0.0
+        cov = np.eye(p) * max(float(between), min_sigma**2)
         a = 1.0
     else:
         s = resid.T @ resid / dof

@@ -71,6 +71,17 @@ def test_json_keeps_stdout_clean_and_progress_goes_to_stderr(synthetic_manifest,
     assert sum(row["reliability"]["counts"]) == 12  # every mesh once (one repeat)
 
 
+def test_each_transformed_test_set_has_its_own_named_spectra_bar(synthetic_manifest, cache):
+    proc = _run(_cmd(synthetic_manifest, cache, "--jobs", "1", "--transform", "noise:1"))
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    clean = [line for line in lines if line.startswith("spectra:")]
+    noisy = [line for line in lines if line.startswith("spectra [noise:1]:")]
+    assert clean and noisy, proc.stderr
+    assert "100%|" in noisy[-1] and "12/12" in noisy[-1]
+    assert [t["test_set"] for t in json.loads(proc.stdout)["results"]] == ["clean", "noise:1"]
+
+
 def test_no_progress_means_no_bar(synthetic_manifest, cache):
     proc = _run(_cmd(synthetic_manifest, cache, "--no-progress"))  # default --jobs
     assert proc.returncode == 0, proc.stderr

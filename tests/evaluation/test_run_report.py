@@ -99,3 +99,16 @@ def test_the_report_explains_the_example_mesh(run, tmp_path):
     np.testing.assert_array_equal(a["values"]["explain"],
                                   again.residual[np.asarray(a["source"])])
     assert f"residual of {name} (mesh A)" in data["legends"]["explain"]["text"]
+
+
+def test_the_report_bar_counts_and_names_each_stage(run, tmp_path, capsys):
+    """Without ground truth (no curves) the bar has three steps: illustrations, explain
+    view, figures and files, each named while it runs."""
+    from rmvm import RMVMClassifier
+    from rmvm.evaluation.run_report import write_run_report
+
+    write_run_report(run, tmp_path, classifier=RMVMClassifier(**PARAMS), progress=True)
+    err = capsys.readouterr().err
+    assert "3/3" in err and "4/" not in err
+    for stage in ("illustrations", "explain view", "figures and files"):
+        assert stage in err, err

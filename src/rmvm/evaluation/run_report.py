@@ -70,7 +70,8 @@ def write_run_report(run: EvaluationRun, directory: str | Path, *,
         ``folds``, ``repeats`` and ``seed`` shown in the report (default: the run's).
     progress : bool
         A progress bar on standard error (``"report"``): one step per correspondence pair
-        and matching run, one for the illustrations, one for the files and figures.
+        and matching run, then one each for the illustrations, the explain view and the
+        files and figures; the bar names the stage it is in.
 
     Returns
     -------
@@ -79,7 +80,7 @@ def write_run_report(run: EvaluationRun, directory: str | Path, *,
     """
     shown_protocol = {"folds": run.folds, "repeats": run.repeats, "seed": run.seed,
                       **(protocol or {})}
-    steps = 2 + (_curve_steps(run.dataset, classifier, correspondence_pairs, run.seed or 0)
+    steps = 3 + (_curve_steps(run.dataset, classifier, correspondence_pairs, run.seed or 0)
                  if run.dataset is not None else 0)
     with progress_bar(total=steps, desc="report", unit="step", enabled=progress) as bar:
         return _write(run, directory, classifier, correspondence_pairs, shown_protocol, bar)
@@ -90,6 +91,7 @@ def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier
     """:func:`write_run_report`, advancing ``bar``."""
     from rmvm.evaluation.report import MethodSummary, QueryRecord, write_report
 
+    bar.set_postfix_str("correspondence curves")
     curves = (correspondence_curves(run.dataset, run.spectra, classifier,
                                     n_pairs=correspondence_pairs, seed=run.seed or 0,
                                     on_pair=lambda _: bar.update())
@@ -102,9 +104,13 @@ def _write(run: EvaluationRun, directory: str | Path, classifier: RMVMClassifier
                                                        retrieval=run.retrieval[t].get(m)))
             if t == CLEAN:
                 records.extend(QueryRecord.from_outcomes(shown, res.queries))
+    bar.set_postfix_str("illustrations")
     density, corr = report_examples(run.spectra, run.labels, run.paths, classifier)
+    bar.update()
+    bar.set_postfix_str("explain view")
     explained = explain_example(run)
     bar.update()
+    bar.set_postfix_str("figures and files")
     settings = {"dataset": run.name, "laplacian": classifier.laplacian,
                 "n_eigs": classifier.n_eigs, "matching": classifier.matching,
                 "n_samples": classifier.n_samples, "folds": shown_protocol["folds"],

@@ -19,7 +19,7 @@ from rmvm.evaluation.errors import EvaluationError
 from rmvm.mesh import Mesh
 from rmvm.parallel import Backend
 from rmvm.spectrum import SpectrumSettings
-from rmvm.transforms import TransformHook
+from rmvm.transforms import TransformHook, canonical_spec
 
 __all__ = ["BatchCheck", "check_batch", "compute_batch", "failure_rows",
            "transformed_test_sets"]
@@ -41,14 +41,19 @@ def compute_batch(paths: Sequence[Path], settings: SpectrumSettings, *,
     paths : sequence of Path
     settings : SpectrumSettings
     cache, backend, progress, mesh_hook
-        As :func:`rmvm.batch.compute_spectra` takes them.
+        As :func:`rmvm.batch.compute_spectra` takes them. The progress bar is labelled
+        ``spectra``, or ``spectra [SPEC]`` when ``mesh_hook`` is a transform (it has a
+        ``spec``, as :class:`~rmvm.transforms.TransformHook`), so that each test set's bar
+        says which set it computes.
 
     Returns
     -------
     BatchResult
     """
+    spec = getattr(mesh_hook, "spec", None)
+    desc = f"spectra [{canonical_spec(spec)}]" if isinstance(spec, str) else "spectra"
     return compute_spectra(paths, settings, cache=cache, progress=progress, mesh_hook=mesh_hook,
-                           backend=backend)
+                           backend=backend, desc=desc)
 
 
 def failure_rows(batch: BatchResult, paths: Sequence[Path]) -> list[dict]:
