@@ -51,12 +51,18 @@ FEW_SHOT = (3, 1)
 
 #: Run inside the earlier release's interpreter: its ``rmvm evaluate`` with the given
 #: options, capturing the out-of-fold scores of every test set (``argv``: output JSON path,
-#: then the command line after ``rmvm``).
+#: then the command line after ``rmvm``). ``compare_test_sets`` is looked up where the
+#: release's evaluate command calls it (ed993a0: the CLI module; later: the evaluation run).
 _BEFORE = r"""
-import contextlib, io, json, sys
+import contextlib, importlib, io, json, sys
 import numpy as np
-import rmvm.cli._evaluate as ev
 from rmvm.cli import main
+for name in ("rmvm.cli._evaluate", "rmvm.evaluation.run"):  # where each release calls it
+    ev = importlib.import_module(name)
+    if hasattr(ev, "compare_test_sets"):
+        break
+else:
+    raise SystemExit("this rmvm has no compare_test_sets to capture")
 captured = {}
 original = ev.compare_test_sets
 def capture(spectra, labels, methods, test_sets, **kw):
