@@ -119,6 +119,11 @@ def test_one_mesh_per_class_bounds_the_spread_by_the_classes(synthetic_spectra, 
     # each with posterior exactly 1), and no posterior rounds to certainty
     assert list(clf.classes_[proba.argmax(axis=1)]) == [labels[i] for i in rest]
     assert 1.0 - proba.max() > 1e-6
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="rmvm.classifier"):
+        RMVMClassifier(n_eigs=10, terms="eigenvalues", eigen_model="lognormal").fit(
+            train, [labels[i] for i in first])
+    assert "with eigen_model='lognormal' nothing bounds it" in caplog.text
 
 
 def test_refined_strategy_classifies_held_out_poses(synthetic_spectra):

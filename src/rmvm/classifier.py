@@ -358,10 +358,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                         fits[0].shrinkage, getattr(fits[0], "pooling", 1.0))
         counts = np.array([np.sum(labels == c) for c in self.classes_], dtype=np.float64)
         if counts.max() < 2 and len(self.classes_) > 1:
-            logger.warning("every class has one training mesh: the spread within a class "
-                           "cannot be measured, so rmvm bounds it by the spread between the "
-                           "classes (cautious probabilities; give two or more meshes of a "
-                           "class for calibrated ones)")
+            self._warn_one_mesh_per_class()
         if self.gamma_model == "pooled" and self.terms != "eigenvalues":
             members = [next(s for s, lab in zip(spectra, labels, strict=True) if lab == c)
                        for c in self.classes_]
@@ -373,6 +370,25 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         else:
             self.log_prior_ = np.full(len(self.classes_), -np.log(len(self.classes_)))
         return self
+
+    def _warn_one_mesh_per_class(self) -> None:
+        """The warning of a fit whose classes all have one training mesh: what bounds the
+        spread within a class, or which parameter leaves it unbounded."""
+        unbounded = [f"{name}={value!r}" for name, value, used in (
+            ("eigen_model", self.eigen_model, self.eigen_model == "lognormal"
+             and self.terms != "eigenvectors"),
+            ("gamma_model", self.gamma_model, self.gamma_model == "class"
+             and self.terms != "eigenvalues")) if used]
+        if unbounded:
+            logger.warning("every class has one training mesh: the spread within a class "
+                           "cannot be measured, and with %s nothing bounds it, so the "
+                           "probabilities will be over-confident (the default models bound "
+                           "it by the spread between classes)", " and ".join(unbounded))
+        else:
+            logger.warning("every class has one training mesh: the spread within a class "
+                           "cannot be measured, so rmvm bounds it by the spread between the "
+                           "classes (cautious probabilities; give two or more meshes of a "
+                           "class for calibrated ones)")
 
     def check_params(self) -> None:
         """Check the model parameters without fitting anything (the first step of :meth:`fit`).
