@@ -202,6 +202,10 @@ def main() -> None:
     damaged = set(filter(None, args.damaged.split(",")))
     transforms = [t for t in args.transforms.split(",") if t]
     chosen = {p.strip() for p in args.protocols.split(",") if p.strip()}
+    known = {"10-fold", *(f"{k} per class" for k in FEW_SHOT)}
+    if not chosen or chosen - known:
+        ap.error(f"--protocols: unknown {sorted(chosen - known) or 'empty'}; "
+                 f"choose from {sorted(known)}")
     before_on = set(filter(None, args.before_collections.split(","))) if args.before else set()
     lines: list[str] = []
     args.out.parent.mkdir(parents=True, exist_ok=True)
