@@ -4,7 +4,7 @@ from helpers import bumpy_ellipsoid, permuted
 
 from rmvm.matching import RefinedMatcher, SampledMatcher
 from rmvm.mesh import mesh_from_arrays
-from rmvm.model import embedding_of, fit_class_model
+from rmvm.model import embedding_of, fit_class_model, shared_gamma
 from rmvm.spectrum import compute_spectrum
 
 
@@ -126,3 +126,24 @@ def test_fit_class_model_asks_the_strategy_for_its_centroid():
     np.testing.assert_array_equal(model.centroid.values, expected.centroid.values)
     np.testing.assert_array_equal(model.train_distances, expected.distances)
     np.testing.assert_array_equal(model.centroid.vertices, spectra[calls[0][1]].order[:40])
+
+
+def test_shared_gamma_leaves_out_the_zero_distance_of_a_one_mesh_class(synthetic_spectra):
+    """A class of one mesh is its own centroid (distance 0): the pooled Gamma is the fit of
+    the other classes' distances alone, as if that class were not there."""
+    from rmvm.matching import make_matcher
+    from rmvm.stats import fit_gamma
+
+    spectra, labels = synthetic_spectra
+    matcher = make_matcher("refined", n_samples=100)
+    by = {c: [s for s, lab in zip(spectra, labels, strict=True) if lab == c]
+          for c in sorted(set(labels))}
+    a, b, c = sorted(by)
+    models = [fit_class_model(by[a], a, matcher), fit_class_model(by[b][:1], b, matcher),
+              fit_class_model(by[c], c, matcher)]
+    assert models[1].train_distances.size == 1 and models[1].train_distances[0] < 1e-10
+    got = shared_gamma(models, [by[a][0], by[b][0], by[c][0]], matcher)
+    want = fit_gamma(np.concatenate([models[0].train_distances, models[2].train_distances]))
+    assert (got.shape, got.scale) == (want.shape, want.scale)
+    with_zero = fit_gamma(np.concatenate([m.train_distances for m in models]))
+    assert with_zero.shape < 0.5 * want.shape  # what the zero did: a far too wide Gamma
