@@ -116,7 +116,9 @@ def test_pooled_statistics_with_a_class_of_one_mesh_and_one_of_identical_meshes(
     train = [spectra[0]] * 4 + [spectra[4]] + spectra[8:11]
     y = ["twins"] * 4 + [labels[4]] + labels[8:11]
     clf = _clf(eigen_model="pooled", gamma_model="pooled", vector_weight=0.5).fit(train, y)
-    assert np.isfinite(clf.models_[0].gamma.shape) and clf.models_[0].gamma.n_samples == 8
+    # the pooled Gamma: the 4 + 3 distances of the two larger classes; the one-mesh class's
+    # distance 0 (it is its own centroid) says nothing of the spread and is left out
+    assert np.isfinite(clf.models_[0].gamma.shape) and clf.models_[0].gamma.n_samples == 7
     assert np.linalg.eigvalsh(clf.models_[0].eigen.cov).min() > 0
     test = [spectra[0], spectra[4], spectra[9], _scaled(spectra[0], 100.0)]
     _check_posteriors(clf, test)
