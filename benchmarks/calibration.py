@@ -48,6 +48,8 @@ COLLECTIONS = ["faust_5k", "faust_registrations", "tosca_5k", "tosca_hires",
 CLEAN = "clean"
 #: Training meshes per class of the few-shot protocols.
 FEW_SHOT = (3, 1)
+#: Every protocol's label, as ``--protocols`` and the record name them.
+PROTOCOLS = ("10-fold", *(f"{k} per class" for k in FEW_SHOT))
 
 #: Run inside the earlier release's interpreter: its ``rmvm evaluate`` with the given
 #: options, capturing the out-of-fold scores of every test set (``argv``: output JSON path,
@@ -188,8 +190,7 @@ def main() -> None:
                     help="collections that also get the damaged test sets")
     ap.add_argument("--transforms", default="partiality:4,holes:4,noise:5,topology:3")
     ap.add_argument("--few-shot-repeats", type=int, default=3)
-    ap.add_argument("--protocols", default=",".join(
-        ["10-fold"] + [f"{k} per class" for k in FEW_SHOT]),
+    ap.add_argument("--protocols", default=",".join(PROTOCOLS),
         help="comma-separated: 10-fold, 3 per class, 1 per class (default: all)")
     ap.add_argument("--before", default=None, metavar="PYTHON",
                     help="an earlier release's interpreter, run on faust_5k and tosca_5k")
@@ -202,10 +203,9 @@ def main() -> None:
     damaged = set(filter(None, args.damaged.split(",")))
     transforms = [t for t in args.transforms.split(",") if t]
     chosen = {p.strip() for p in args.protocols.split(",") if p.strip()}
-    known = {"10-fold", *(f"{k} per class" for k in FEW_SHOT)}
-    if not chosen or chosen - known:
-        ap.error(f"--protocols: unknown {sorted(chosen - known) or 'empty'}; "
-                 f"choose from {sorted(known)}")
+    if not chosen or chosen - set(PROTOCOLS):
+        ap.error(f"--protocols: unknown {sorted(chosen - set(PROTOCOLS)) or 'empty'}; "
+                 f"choose from {list(PROTOCOLS)}")
     before_on = set(filter(None, args.before_collections.split(","))) if args.before else set()
     lines: list[str] = []
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -42,16 +42,16 @@ def compute_batch(paths: Sequence[Path], settings: SpectrumSettings, *,
     settings : SpectrumSettings
     cache, backend, progress, mesh_hook
         As :func:`rmvm.batch.compute_spectra` takes them. The progress bar is labelled
-        ``spectra``, or ``spectra [SPEC]`` when ``mesh_hook`` is a transform (it has a
-        ``spec``, as :class:`~rmvm.transforms.TransformHook`), so that each test set's bar
-        says which set it computes.
+        ``spectra``, or ``spectra [SPEC]`` when ``mesh_hook`` is a
+        :class:`~rmvm.transforms.TransformHook`, so that each test set's bar says which
+        set it computes.
 
     Returns
     -------
     BatchResult
     """
-    spec = getattr(mesh_hook, "spec", None)
-    desc = f"spectra [{canonical_spec(spec)}]" if isinstance(spec, str) else "spectra"
+    desc = (f"spectra [{canonical_spec(mesh_hook.spec)}]"
+            if isinstance(mesh_hook, TransformHook) else "spectra")
     return compute_spectra(paths, settings, cache=cache, progress=progress, mesh_hook=mesh_hook,
                            backend=backend, desc=desc)
 
