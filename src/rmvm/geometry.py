@@ -60,9 +60,15 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (n_edges, 2), int64
         ``edges[:, 0] < edges[:, 1]``, rows in lexicographic order.
     """
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    if e.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     e = np.sort(e, axis=1)
-    return np.unique(e, axis=0).astype(np.int64)
+    # One int64 key per edge sorts as the pairs do lexicographically (both indices are
+    # below n), and a 1-D unique is several times faster than ``unique(axis=0)``.
+    n = int(e.max()) + 1
+    keys = np.unique(e[:, 0] * n + e[:, 1])
+    return np.stack([keys // n, keys % n], axis=1)
 
 
 def edge_lengths(vertices: np.ndarray, edges: np.ndarray) -> np.ndarray:

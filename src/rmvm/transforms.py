@@ -648,13 +648,7 @@ def topology(mesh: Mesh, strength: int, rng: np.random.Generator) -> Mesh:
                   mesh.source or "<array>", r)
         return _finish(v, f, mesh.source)
     dist = np.linalg.norm(v[pairs[:, 0]] - v[pairs[:, 1]], axis=1)
-    used = np.zeros(len(v), dtype=bool)
-    matched = []
-    for i, j in pairs[np.argsort(dist, kind="stable")]:
-        if not (used[i] or used[j]):
-            used[i] = used[j] = True
-            matched.append((i, j))
-    m = np.asarray(matched, dtype=np.int64)
+    m = _greedy_matching(pairs[np.argsort(dist, kind="stable")], len(v))
     new_v = np.array(v, dtype=np.float64)
     new_v[m[:, 0]] = 0.5 * (v[m[:, 0]] + v[m[:, 1]])
     remap = np.arange(len(v))
@@ -662,6 +656,46 @@ def topology(mesh: Mesh, strength: int, rng: np.random.Generator) -> Mesh:
     log.debug("%s: topology welded %d vertex pairs (radius %.3g)",
               mesh.source or "<array>", len(m), r)
     return _finish(new_v, remap[f], mesh.source)
+
+
+def _greedy_matching(pairs: np.ndarray, n: int) -> np.ndarray:
+    """The greedy one-to-one matching of ``pairs`` taken in the order given.
+
+    The result is that of the sequential rule (take each pair in order unless one of its
+    vertices is already taken), computed in rounds: every pair that comes first among the
+    remaining pairs of *both* its vertices is taken, and the pairs touching a taken vertex
+    are dropped. Such a pair is the one the sequential rule takes for those vertices (each
+    earlier pair at either vertex was dropped because of a pair that came before it), so
+    both give the same matching (the locally-dominant algorithm for the greedy matching;
+    Preis, STACS 1999), in a few vectorised rounds instead of a loop over every pair.
+
+    Parameters
+    ----------
+    pairs : numpy.ndarray, shape (m, 2), int
+        Vertex pairs in order of priority (``i != j``).
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    numpy.ndarray, shape (k, 2), int64
+        The matched pairs, in the order given.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64)
+    rank = np.arange(len(pairs))
+    alive = np.ones(len(pairs), dtype=bool)
+    taken = np.zeros(len(pairs), dtype=bool)
+    used = np.zeros(n, dtype=bool)
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        first = np.full(n, len(pairs))
+        np.minimum.at(first, pairs[idx, 0], rank[idx])
+        np.minimum.at(first, pairs[idx, 1], rank[idx])
+        win = idx[(first[pairs[idx, 0]] == idx) & (first[pairs[idx, 1]] == idx)]
+        taken[win] = True
+        used[pairs[win].ravel()] = True
+        alive[idx] = ~(used[pairs[idx, 0]] | used[pairs[idx, 1]])
+    return pairs[taken]
 
 
 #: The transformations by name; each maps ``(mesh, strength, rng)`` to a new mesh.
