@@ -621,7 +621,9 @@ def stage_evaluate(args, report: list[str]) -> None:
     manifest = DATA / "faust_5k" / "labels.csv"
     runs = args.evaluate_runs or ["--jobs 1", "--jobs 2"] + (
         ["--dask-local 2"] if _have("distributed") else [])
-    backends = [(run, run.split()) for run in runs]
+    # "default": no backend option, as a user types the command (each version's own
+    # default --jobs: 1 before 0.2, the cores available since)
+    backends = [(run, [] if run == "default" else run.split()) for run in runs]
     versions = [("now", sys.executable)]
     if args.before:
         versions = [("before", args.before), *versions]
@@ -695,7 +697,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a smoke run of under 2 minutes")
     ap.add_argument("--exact-max", type=int, default=10_000)
     ap.add_argument("--evaluate-runs", default=None,
-                    help="';'-separated option sets of the evaluate stage (default: "
+                    help="';'-separated option sets of the evaluate stage, 'default' for "
+                    "none (default: "
                     "'--jobs 1;--jobs 2;--dask-local 2')")
     ap.add_argument("--before", default=None, metavar="PYTHON",
                     help="evaluate stage: also time this interpreter's rmvm (an earlier "

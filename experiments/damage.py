@@ -41,10 +41,11 @@ from scipy.special import logsumexp
 
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
-from rmvm.damage import DamageSettings, damage_profiles
+from rmvm.damage import DamageSettings, _draws, damage_profiles
 from rmvm.datasets import load_dataset
 from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import few_shot_split, kfold_splits
+from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import SpectrumSettings
 from rmvm.stats import _kernel_logpdf, fit_damage_mixture, fit_pooled_lognormal
 from rmvm.transforms import TransformHook
@@ -75,11 +76,11 @@ def scorer(name: str):
     """``score(fits, own, d, x) -> (n_test, n_classes)`` log-densities of a variant."""
     kind, _, arg = name.partition(":")
     if kind in ("pooled", "pooled-density"):  # the library's density (Jacobian included)
-        return lambda fits, own, d, x: np.stack([f.logpdf(np.exp(x)) for f in fits], 1)
+        return lambda fits, own, d, x, dk=None: np.stack([f.logpdf(np.exp(x)) for f in fits], 1)
     if kind == "pdev":
         h = float(arg)
 
-        def pdev(fits, own, d, x):
+        def pdev(fits, own, d, x, dk=None):
             groups = [np.exp(o) for o in own]
             return np.stack([f.logpdf(np.exp(x)) + x.sum(axis=1) for f in
                              fit_damage_mixture(groups, d, bandwidth=h)], 1)
@@ -87,7 +88,7 @@ def scorer(name: str):
     if kind == "pdev2":  # the damaged part split between two kernel widths
         h1, h2 = (float(v) for v in arg.split("/"))
 
-        def pdev2(fits, own, d, x):
+        def pdev2(fits, own, d, x, dk=None):
             groups = [np.exp(o) for o in own]
             out = []
             for f1, f2 in zip(fit_damage_mixture(groups, d, bandwidth=h1),
@@ -98,10 +99,48 @@ def scorer(name: str):
                            + x.sum(axis=1))
             return np.stack(out, 1)
         return pdev2
+    if kind == "pkind":  # a kernel width per kind: partiality copies, every other copy
+        h1, h2 = (float(v) for v in arg.split("/"))
+
+        def pkind(fits, own, d, x, dk):
+            groups = [np.exp(o) for o in own]
+            cut = np.char.startswith(dk.astype(str), "partiality")
+            w1 = np.log(cut.mean())
+            w2 = np.log1p(-cut.mean())
+            out = []
+            for f1, f2 in zip(fit_damage_mixture(groups, d[cut], bandwidth=h1),
+                              fit_damage_mixture(groups, d[~cut], bandwidth=h2), strict=True):
+                clean, narrow = f1.parts(np.exp(x))
+                _, wide = f2.parts(np.exp(x))
+                out.append(np.logaddexp(clean, np.logaddexp(narrow + w1, wide + w2))
+                           + x.sum(axis=1))
+            return np.stack(out, 1)
+        return pkind
+    if kind == "grp":  # partiality copies as kernels, every other (kind, strength) a Gaussian
+        h, _, shrink = arg.partition("/")
+        h, a = float(h), float(shrink or 0.1)
+
+        def grp(fits, own, d, x, dk):
+            cut = np.char.startswith(dk.astype(str), "partiality")
+            names = [g for g in np.unique(dk[~cut])]
+            stats = []
+            for g in names:
+                dg = d[dk == g]
+                c = np.cov(dg.T) if len(dg) > 2 else np.zeros((d.shape[1], d.shape[1]))
+                stats.append((np.log(len(dg) / len(d)), dg.mean(0), _shrunk(c, a)))
+            out = []
+            for f in fits:
+                terms = [np.log(0.5) + _gauss(x, f.mu, f.cov)]
+                if cut.any():
+                    terms.append(np.log(0.5 * cut.mean()) + _gauss(x, f.mu + d[cut], h * h * f.cov))
+                terms += [np.log(0.5) + lw + _gauss(x, f.mu + m, f.cov + c) for lw, m, c in stats]
+                out.append(logsumexp(np.stack(terms), axis=0))
+            return np.stack(out, 1)
+        return grp
     if kind == "devg":
         h = float(arg)
 
-        def devg(fits, own, d, x):
+        def devg(fits, own, d, x, dk=None):
             out = []
             for f, o in zip(fits, own, strict=True):
                 moved = (o[:, None, :] + d[None]).reshape(-1, o.shape[1])
@@ -111,7 +150,7 @@ def scorer(name: str):
     if kind == "nuis":
         k = int(arg)
 
-        def nuis(fits, own, d, x):
+        def nuis(fits, own, d, x, dk=None):
             _, lab = kmeans2(d, k, seed=0, minit="++")
             comps = [(np.mean(lab == j), d[lab == j].mean(0),
                       _shrunk(np.cov(d[lab == j].T) + 1e-6 * np.eye(d.shape[1]), 0.2))
@@ -136,6 +175,11 @@ def main() -> None:
                     help="damage the profiles draw from, comma-separated (default: the "
                     "library's, rmvm.damage.DAMAGE_KINDS)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile-vertices", type=int, default=DamageSettings().n_vertices,
+                    help="DamageSettings.n_vertices (0: full resolution)")
+    ap.add_argument("--profile-seed", type=int, default=0, help="DamageSettings.seed")
+    ap.add_argument("-p", "--n-eigs", type=int, default=SpectrumSettings().n_eigs,
+                    help="eigenpairs of the spectra and the profiles")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--train-per-class", type=int, default=0)
     ap.add_argument("--cache", default=None)
@@ -144,7 +188,7 @@ def main() -> None:
     args = ap.parse_args()
     ds = load_dataset(args.dataset)
     paths, y = list(ds.paths), np.asarray(ds.labels)
-    settings = SpectrumSettings(fill_holes=not args.keep_holes)
+    settings = SpectrumSettings(fill_holes=not args.keep_holes, n_eigs=args.n_eigs)
     cache = SpectrumCache(args.cache) if args.cache else SpectrumCache()
     t0 = time.perf_counter()
     clean = log_eigs(paths, settings, cache, args.workers)
@@ -153,10 +197,16 @@ def main() -> None:
         tests[spec] = log_eigs(paths, settings, cache, args.workers, spec, args.seed)
     t1 = time.perf_counter()
     kinds = {"kinds": tuple(args.kinds.split(","))} if args.kinds else {}
-    profiles = damage_profiles(paths, settings, DamageSettings(n_copies=args.copies, **kinds),
+    dmg = DamageSettings(n_copies=args.copies, seed=args.profile_seed,
+                         n_vertices=args.profile_vertices, **kinds)
+    profiles = damage_profiles(paths, settings, dmg,
                                cache=cache, n_jobs=args.workers)
     prof = np.stack([np.full((args.copies, settings.n_eigs), np.nan) if p is None else p
                      for p in profiles])
+    kind_of = np.array([_draws(load_mesh(path), dmg) for path in paths]) \
+        if any(v.startswith(("pkind", "grp")) for v in
+                                                   args.variants.split(",")) \
+        else np.full(prof.shape[:2], "")
     print(f"# test sets {t1 - t0:.0f} s, damage profiles {time.perf_counter() - t1:.0f} s "
           f"({args.copies} copies per mesh)", flush=True)
     classes = np.unique(y)
@@ -173,9 +223,11 @@ def main() -> None:
                 own = [clean[train][y[train] == c] for c in classes]
                 fits = fit_pooled_lognormal([np.exp(o) for o in own])
                 d = prof[train].reshape(-1, settings.n_eigs)
-                d = d[np.isfinite(d).all(axis=1)]
+                dk = kind_of[train].reshape(-1)
+                finite = np.isfinite(d).all(axis=1)
+                d, dk = d[finite], dk[finite]
                 ok = test[np.isfinite(tx[test]).all(axis=1)]
-                s = score(fits, own, d, tx[ok])
+                s = score(fits, own, d, tx[ok], dk)
                 if variant != "pooled-density":
                     s = s - logsumexp(s, axis=1, keepdims=True)
                 truth = y[ok]

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from helpers import bumpy_ellipsoid
 
 from rmvm.cache import SpectrumCache
-from rmvm.damage import DamageSettings, damage_profile, damage_profiles, working_mesh
+from rmvm.damage import DamageSettings, _draws, damage_profile, damage_profiles, working_mesh
 from rmvm.mesh import mesh_from_arrays
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import SpectrumSettings, compute_spectrum
+from rmvm.transforms import apply_transform
 
 SETTINGS = SpectrumSettings(n_eigs=8)
 
@@ -57,6 +60,23 @@ def test_profiles_are_deterministic_and_seeded(mesh):
     c = damage_profile(mesh, SETTINGS, DamageSettings(n_copies=3, seed=1))
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
+
+
+def test_default_profile_is_at_the_resolution_of_the_spectra(mesh):
+    # by default a copy is damaged and solved as the mesh's own spectrum is: its row is
+    # the difference of the two spectra at the mesh's resolution, computed here by hand
+    assert DamageSettings().n_vertices == 0
+    damage = DamageSettings(n_copies=3, kinds=("noise",))
+    profile = damage_profile(mesh, SETTINGS, damage)
+    ref = np.log(compute_spectrum(mesh, SETTINGS).eigenvalues)
+    for c, spec in enumerate(_draws(mesh, damage)):
+        copy = apply_transform(mesh, spec, seed=damage.seed + 1 + c)
+        expected = np.log(compute_spectrum(copy, SETTINGS).eigenvalues) - ref
+        np.testing.assert_allclose(profile[c], expected, rtol=0, atol=1e-12)
+    # decimating the noisy copy smooths much of the noise away: a working resolution
+    # shows a smaller displacement than the one a noisy mesh scored at full resolution has
+    coarse = damage_profile(mesh, SETTINGS, dataclasses.replace(damage, n_vertices=200))
+    assert np.abs(coarse).mean() < 0.8 * np.abs(profile).mean()  # 0.028 against 0.043
 
 
 def test_working_mesh_decimates_to_about_the_target(mesh):

@@ -10,9 +10,10 @@ from rmvm.spectrum import SpectrumSettings
 
 #: The best measured choices, which the defaults are.
 BEST = {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "damage", "gamma_model": "pooled",
-        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 8}
-#: Defaults of the damage model that no option sets (experiments/RESULTS.md, "Damaged meshes").
-DAMAGE = {"damage_vertices": 1000, "damage_bandwidth": 6.0, "damage_weight": 0.5}
+        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 32}
+#: Defaults of the damage model that no option sets (experiments/RESULTS.md, "Damaged meshes"
+#: and "Damage profiles at the resolution of the spectra").
+DAMAGE = {"damage_vertices": 0, "damage_bandwidth": 4.0, "damage_weight": 0.5}
 
 
 def _args(*argv):
@@ -54,7 +55,7 @@ def test_preset_params_applies_a_preset_under_explicit_values():
     paper = preset_params("paper")
     assert {k: paper[k] for k in BEST} == {
         "laplacian": "belkin", "n_eigs": 20, "eigen_model": "lognormal", "gamma_model": "class",
-        "vector_weight": 1.0, "matching": "sampled", "n_samples": 300, "damage_copies": 8}
+        "vector_weight": 1.0, "matching": "sampled", "n_samples": 300, "damage_copies": 32}
     assert set(paper) == set(RMVMClassifier().get_params())
     mine = preset_params("paper", laplacian="cotangent", n_eigs=30, shrinkage=None,
                          laplacian_params={"t": 1e-3})

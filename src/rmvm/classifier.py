@@ -164,12 +164,14 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         term in the score (1: the paper's plain sum; default 0.5;
         :meth:`rmvm.model.ClassModel.score`).
     damage_copies : int
-        Damaged copies per training mesh of ``eigen_model="damage"``, at least 1
-        (:class:`rmvm.damage.DamageSettings`).
+        Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
+        32; :class:`rmvm.damage.DamageSettings`).
     damage_vertices : int
-        Working resolution of those copies (vertices, at least 100; 0: full resolution).
+        Working resolution of those copies (vertices, at least 100); 0 (default): the
+        resolution of the spectra, which is what a damaged test mesh is scored at.
     damage_bandwidth : float
-        Kernel width of the damaged part, in units of the clean kernel's (at least 1).
+        Kernel width of the damaged part, in units of the clean kernel's (at least 1;
+        default 4).
     damage_weight : float
         Prior weight of the damaged part of the mixture, in [0, 1].
     cascade : float, optional
@@ -226,9 +228,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         pooling: float | None = None,
         gamma_model: str = "pooled",
         vector_weight: float = 0.5,
-        damage_copies: int = 8,
-        damage_vertices: int = 1000,
-        damage_bandwidth: float = 6.0,
+        damage_copies: int = 32,
+        damage_vertices: int = 0,
+        damage_bandwidth: float = 4.0,
         damage_weight: float = 0.5,
         cascade: float | None = DEFAULT_CASCADE,
         n_jobs: int = 1,

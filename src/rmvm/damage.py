@@ -11,12 +11,18 @@ themselves: each training mesh gets a **damage profile**, the log-eigenvalue dis
 of ``n_copies`` damaged copies of it. The class models move their means by every
 displacement of the training set (pooled over the classes,
 :func:`rmvm.stats.fit_damage_mixture`). The damage is applied to the mesh as given (noise
-amplitudes and welding radii are in its own edge lengths), then the copy is decimated to
-the working resolution (:func:`working_mesh`, about :attr:`DamageSettings.n_vertices`
-vertices for the whole mesh, by quadric decimation) and compared with the working mesh,
-the clean mesh decimated the same way: the displacement is a difference of two spectra of
-the same resolution, so the discretisation bias of the coarse mesh cancels, and the
-eigensolves cost a fraction of full-resolution ones.
+amplitudes and welding radii are in its own edge lengths). By default
+(``DamageSettings.n_vertices = 0``) the copy's spectrum is then computed with the very
+settings of the mesh's own spectrum, at its resolution (``SpectrumSettings.max_vertices``
+included), so a displacement is the one a damaged mesh scored at that resolution shows.
+That matters: decimation smooths noise away and coarsens a cut. On faust_5k (eigenvalue
+term, 32 copies, kernel width 4) profiles of copies decimated to 1000 vertices give
+noise:5 79.3 mAP and partiality:4 86.7, full-resolution ones 99.0 and 92.7
+(``experiments/RESULTS.md``, "Damage profiles at the resolution of the spectra"). With
+``n_vertices > 0`` the copy is decimated to the working resolution instead
+(:func:`working_mesh`, about ``n_vertices`` vertices for the whole mesh, by quadric
+decimation) and compared with the clean mesh decimated the same way: cheaper eigensolves
+for large meshes, at that cost in accuracy.
 
 The kinds (uniform over :attr:`DamageSettings.kinds`, :mod:`rmvm.transforms`) and the
 strengths (uniform in ``1..5``) of the copies are drawn by
@@ -75,16 +81,18 @@ class DamageSettings:
     n_copies : int
         Damaged copies per mesh (at least 1).
     n_vertices : int
-        Working resolution: meshes with more vertices are decimated to about this many
-        before they are damaged (at least 100; 0: full resolution).
+        Working resolution: with ``n_vertices > 0`` (at least 100) meshes with more
+        vertices are decimated to about this many after they are damaged, and their clean
+        spectrum is taken at that resolution too; 0 (default): copies keep the
+        resolution of the mesh's own spectrum (the module docstring says why).
     kinds : tuple of str
         Transforms drawn from, uniformly.
     seed : int
         Non-negative.
     """
 
-    n_copies: int = 8
-    n_vertices: int = 1000
+    n_copies: int = 32
+    n_vertices: int = 0
     kinds: tuple[str, ...] = DAMAGE_KINDS
     seed: int = 0
 

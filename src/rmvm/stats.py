@@ -447,7 +447,7 @@ class DamageMixtureFit:
 
 
 def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray | None, *,
-                       bandwidth: float = 6.0, weight: float = 0.5,
+                       bandwidth: float = 4.0, weight: float = 0.5,
                        shrinkage: float | None = None, min_sigma: float = 1e-2,
                        max_displacements: int = 4096) -> list[DamageMixtureFit]:
     """Per class, the pooled log-normal and its damaged versions: :func:`damage_mixture`
@@ -475,7 +475,7 @@ def fit_damage_mixture(groups: Sequence[np.ndarray], displacements: np.ndarray |
 
 
 def damage_mixture(clean: Sequence[PooledLogNormalFit], displacements: np.ndarray | None, *,
-                   bandwidth: float = 6.0, weight: float = 0.5,
+                   bandwidth: float = 4.0, weight: float = 0.5,
                    max_displacements: int = 4096) -> list[DamageMixtureFit]:
     """Each clean class model in a mixture with its damaged versions.
 
