@@ -126,3 +126,10 @@ def test_a_slit_is_left_open():
     assert n == 1 and len(v2) == len(v) + 1
     loops = boundary_loops(f2)
     assert len(loops) == 1 and sorted(loops[0].tolist()) == sorted([a, b, c])
+
+
+def test_unique_edges_are_sorted_unique_pairs():
+    faces = np.array([[0, 1, 2], [2, 1, 3], [3, 4, 2]])
+    np.testing.assert_array_equal(unique_edges(faces),
+                                  [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3], [2, 4], [3, 4]])
+    assert unique_edges(np.zeros((0, 3), dtype=np.int64)).shape == (0, 2)

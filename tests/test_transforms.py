@@ -250,6 +250,27 @@ def _icosphere_arrays():
     return np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
 
 
+def _greedy_by_loop(pairs, n):
+    used, out = np.zeros(n, dtype=bool), []
+    for i, j in pairs:
+        if not (used[i] or used[j]):
+            used[i] = used[j] = True
+            out.append((i, j))
+    return np.asarray(out, dtype=np.int64).reshape(-1, 2)
+
+
+def test_greedy_matching_in_rounds_equals_the_sequential_rule():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 40))
+        pairs = rng.integers(0, n, size=(int(rng.integers(1, 150)), 2))
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        np.testing.assert_array_equal(T._greedy_matching(pairs, n), _greedy_by_loop(pairs, n))
+    # a chain 0-1-2-3 in the order (1, 2), (0, 1), (2, 3): the first pair blocks both others
+    np.testing.assert_array_equal(T._greedy_matching(np.array([[1, 2], [0, 1], [2, 3]]), 4),
+                                  [[1, 2]])
+
+
 def test_topology_joins_two_close_spheres():
     v, f = _icosphere_arrays()
     gap = 0.25 * geometry.mean_edge_length(v, f)
