@@ -104,7 +104,7 @@ def scorer(name: str):
 
         def pkind(fits, own, d, x, dk):
             groups = [np.exp(o) for o in own]
-            cut = np.char.startswith(dk.astype(str), "partiality")
+            cut = np.char.startswith(dk, "partiality")
             w1 = np.log(cut.mean())
             w2 = np.log1p(-cut.mean())
             out = []
@@ -121,10 +121,9 @@ def scorer(name: str):
         h, a = float(h), float(shrink or 0.1)
 
         def grp(fits, own, d, x, dk):
-            cut = np.char.startswith(dk.astype(str), "partiality")
-            names = [g for g in np.unique(dk[~cut])]
+            cut = np.char.startswith(dk, "partiality")
             stats = []
-            for g in names:
+            for g in np.unique(dk[~cut]):
                 dg = d[dk == g]
                 c = np.cov(dg.T) if len(dg) > 2 else np.zeros((d.shape[1], d.shape[1]))
                 stats.append((np.log(len(dg) / len(d)), dg.mean(0), _shrunk(c, a)))
@@ -203,10 +202,10 @@ def main() -> None:
                                cache=cache, n_jobs=args.workers)
     prof = np.stack([np.full((args.copies, settings.n_eigs), np.nan) if p is None else p
                      for p in profiles])
-    kind_of = np.array([_draws(load_mesh(path), dmg) for path in paths]) \
-        if any(v.startswith(("pkind", "grp")) for v in
-                                                   args.variants.split(",")) \
-        else np.full(prof.shape[:2], "")
+    # the spec ("kind:strength") of every copy, for the variants that treat kinds apart
+    by_kind = any(v.startswith(("pkind", "grp")) for v in args.variants.split(","))
+    kind_of = (np.array([_draws(load_mesh(path), dmg) for path in paths]) if by_kind
+               else np.full(prof.shape[:2], ""))
     print(f"# test sets {t1 - t0:.0f} s, damage profiles {time.perf_counter() - t1:.0f} s "
           f"({args.copies} copies per mesh)", flush=True)
     classes = np.unique(y)

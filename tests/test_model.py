@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 from helpers import bumpy_ellipsoid, permuted
 
-from rmvm.matching import RefinedMatcher, SampledMatcher
+from rmvm.matching import RefinedMatcher, SampledMatcher, make_matcher
 from rmvm.mesh import mesh_from_arrays
 from rmvm.model import embedding_of, fit_class_model, shared_gamma
 from rmvm.spectrum import compute_spectrum
+from rmvm.stats import fit_gamma
 
 
 def _jittered(mesh, seed, scale=0.01):
@@ -131,9 +132,6 @@ def test_fit_class_model_asks_the_strategy_for_its_centroid():
 def test_shared_gamma_leaves_out_the_zero_distance_of_a_one_mesh_class(synthetic_spectra):
     """A class of one mesh is its own centroid (distance 0): the pooled Gamma is the fit of
     the other classes' distances alone, as if that class were not there."""
-    from rmvm.matching import make_matcher
-    from rmvm.stats import fit_gamma
-
     spectra, labels = synthetic_spectra
     matcher = make_matcher("refined", n_samples=100)
     by = {c: [s for s, lab in zip(spectra, labels, strict=True) if lab == c]

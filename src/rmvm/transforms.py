@@ -682,15 +682,14 @@ def _greedy_matching(pairs: np.ndarray, n: int) -> np.ndarray:
         The matched pairs, in the order given.
     """
     pairs = np.asarray(pairs, dtype=np.int64)
-    rank = np.arange(len(pairs))
     alive = np.ones(len(pairs), dtype=bool)
     taken = np.zeros(len(pairs), dtype=bool)
     used = np.zeros(n, dtype=bool)
     while alive.any():
         idx = np.flatnonzero(alive)
         first = np.full(n, len(pairs))
-        np.minimum.at(first, pairs[idx, 0], rank[idx])
-        np.minimum.at(first, pairs[idx, 1], rank[idx])
+        np.minimum.at(first, pairs[idx, 0], idx)  # a pair's index is its priority
+        np.minimum.at(first, pairs[idx, 1], idx)
         win = idx[(first[pairs[idx, 0]] == idx) & (first[pairs[idx, 1]] == idx)]
         taken[win] = True
         used[pairs[win].ravel()] = True
