@@ -140,33 +140,35 @@ COMBINED = ["noise:2+holes:2", "partiality:2+noise:2", "holes:2+topology:2", "sc
 def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     methods = args.transform_methods
     specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]] + COMBINED
-    res, sec = run(args, cache, args.data / "faust_5k" / "labels.csv", methods=methods,
-                   transforms=(",".join(specs),))
+    manifest = args.data / "faust_5k" / "labels.csv"
+    # the paper preset (Belkin operator, per-class log-normals and Gamma, plain sum), full model
+    paper, paper_sec = run(args, cache, manifest, methods="rmvm", preset_name="paper",
+                           transforms=(",".join(specs),))
+    res, sec = run(args, cache, manifest, methods=methods, transforms=(",".join(specs),))
     # the previous default (pooled eigenvalue model, ranked by density, holes kept open),
     # eigenvalue term
-    prev, prev_sec = run(args, cache, args.data / "faust_5k" / "labels.csv",
-                         methods="rmvm-eigenvalues", transforms=(",".join(specs),),
-                         eigen_model="pooled", scores="density", fill_holes=False)
+    prev, prev_sec = run(args, cache, manifest, methods="rmvm-eigenvalues",
+                         transforms=(",".join(specs),), eigen_model="pooled",
+                         scores="density", fill_holes=False)
     rows = list(res["results"])
     names = methods.split(",")
     by = {(r["test_set"], r["method"]): r for r in rows}
+    by.update({(r["test_set"], "paper preset"): r for r in paper["results"]})
     by.update({(r["test_set"], "previous"): r for r in prev["results"]})
-    cols = [*names, "previous"]
+    cols = [*names, "paper preset", "previous"]
     sets = list(dict.fromkeys(r["test_set"] for r in rows))
     emit("## faust_5k under SHREC'10 transformations (model-as-query mAP / accuracy)\n\n"
          "Models trained on clean meshes, tested on transformed copies (10-fold, "
-         f"{res['protocol']['n_repeats']} repeat, seed 0). The RMVM methods use the "
-         "default preset (holes filled before the eigensolve, eigenvalue model `damage`, "
-         "ranked by posterior); the descriptor baselines use the same spectra (holes "
-         "filled); `previous`: the previous default's eigenvalue term (`--methods "
-         "rmvm-eigenvalues --eigen-model pooled --scores density --keep-holes`). The full "
-         "`rmvm` (both terms) is not in this table (about 3 minutes per test set on 2 "
-         "cores); the default's figures with no option on the issue's four sets are in "
-         "`experiments/RESULTS.md`, \"Hole filling\". The paper preset is not in this "
-         "table (its Belkin "
-         "spectra of every transformed set would double the run; "
-         f"`benchmarks/results/presets.md` has it on clean meshes). Wall time {sec:.0f} s "
-         f"and {prev_sec:.0f} s.\n\n"
+         f"{res['protocol']['n_repeats']} repeat, seed 0). `rmvm` is the default preset "
+         "with no option (both terms; holes filled before the eigensolve, eigenvalue model "
+         "`damage` with 32 damaged copies per training mesh at the resolution of the "
+         "spectra, ranked by posterior); `rmvm-eigenvalues` its eigenvalue term alone; the "
+         "descriptor baselines use the same spectra (holes filled); `paper preset`: "
+         "`--methods rmvm --preset paper` (Belkin operator, per-class log-normals and "
+         "Gamma, plain sum, sampled matching); `previous`: the previous default's "
+         "eigenvalue term (`--methods rmvm-eigenvalues --eigen-model pooled --scores "
+         "density --keep-holes`). Wall time "
+         f"{sec:.0f} s, {paper_sec:.0f} s and {prev_sec:.0f} s.\n\n"
          "| test set | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols) + "\n")
     for spec in sets:
         emit(f"| {spec} | " + " | ".join(
@@ -258,8 +260,9 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=None)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--transform-methods", default="rmvm,rmvm-eigenvalues,shapedna,hks,wks",
-                        help="methods of the transforms section (the full rmvm costs about "
-                        "3 minutes per transformed set on 2 cores)")
+                        help="methods of the transforms section, beside the paper preset and the "
+                        "previous default's eigenvalue term (the full rmvm costs about 1.5 "
+                        "minutes per transformed set on 2 cores)")
     parser.add_argument("--core-repeats", type=int, default=1,
                         help="repeats of the operator/ablation section (4 operators x 3)")
     parser.add_argument("--jobs", type=int, default=2)
