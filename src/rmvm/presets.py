@@ -15,17 +15,22 @@ a command-line option) overrides it. :func:`preset_params` applies one::
   over every vertex (``matching="exact"``) is impractical at 5k vertices and separated
   the measured pairs no better (``benchmarks/speed-2026-12-13.md``, "Summary", matching).
 - ``default``: the classifier's defaults, which are the best measured choices
-  (``benchmarks/results/presets.md``): the cotangent operator, ``p = 20``,
-  the pooled, shrunk covariance of the log-eigenvalues
-  (:func:`rmvm.stats.fit_pooled_lognormal`), one Gamma of the squared distances pooled
-  over the classes, and the Gamma term at weight 0.5 (``experiments/weights.py``;
-  ``experiments/RESULTS.md``, "Weight of the eigenvector (Gamma) term"), and the
-  ``refined`` matching: the sampled strategy's rotation refined by closest points on 1000
-  farthest-point vertices, chosen because its full-resolution assignment objective meets
-  the bound of staying within 1 % of the exact strategy's (median over the measured pairs),
-  which the sampled strategy's does not on tosca_5k, at the same evaluation mAP
-  (``benchmarks/speed-2026-12-13.md``, "Summary" and "Refined strategy (the default since issue 4)";
-  ``experiments/RESULTS.md``, "Default matching: refined instead of sampled").
+  (``benchmarks/results/presets.md``, ``benchmarks/results/transforms.md``): the
+  cotangent operator on the mesh with its holes filled, ``p = 20``; the ``damage``
+  eigenvalue model (docs/method.md §3.7 and §3.9): class means with a pooled, shrunk covariance
+  (:func:`rmvm.stats.fit_pooled_lognormal`), in a mixture with the same Gaussians moved by
+  the displacements of 32 damaged copies of every training mesh, made at the resolution
+  of the spectra, with a kernel 4 times as wide (:mod:`rmvm.damage`;
+  ``experiments/RESULTS.md``, "Damage profiles at the resolution of the spectra"); one
+  Gamma of the squared distances pooled over the classes, and the Gamma term at weight
+  0.5 (``experiments/weights.py``; ``experiments/RESULTS.md``, "Weight of the eigenvector
+  (Gamma) term"); and the ``refined`` matching: the sampled strategy's rotation refined
+  by closest points on 1000 farthest-point vertices, chosen because its full-resolution
+  assignment objective meets the bound of staying within 1 % of the exact strategy's
+  (median over the measured pairs), which the sampled strategy's does not on tosca_5k,
+  at the same evaluation mAP (``benchmarks/speed-2026-12-13.md``, "Summary" and "Refined
+  strategy (the default since issue 4)"; ``experiments/RESULTS.md``, "Default matching:
+  refined instead of sampled").
 """
 
 from __future__ import annotations

@@ -216,6 +216,9 @@ BAD = [
     (["correspond", M, M, "--ply", "/dev/null/p"], "--ply"),
     # model options that the other options would ignore
     (_fit("--eigen-model", "pooled", "--damage-copies", "4"), "--damage-copies"),
+    (_fit("--eigen-model", "lognormal", "--damage-vertices", "500"), "--damage-vertices"),
+    (_fit("--damage-vertices", "50"), "--damage-vertices"),  # 0 or at least 100
+    (_fit("--damage-vertices", "-1"), "--damage-vertices"),
     (_fit("--terms", "eigenvalues", "--vector-weight", "2"), "--vector-weight"),
 ]
 
@@ -245,6 +248,9 @@ GOOD = [
     (_fit("--shrinkage", "0", "--vector-weight", "0"), {"shrinkage": 0.0}),
     (_fit("--shrinkage", "1"), {"shrinkage": 1.0}),
     (_fit("--pooling", "1"), {"pooling": 1.0}),
+    (_fit("--damage-vertices", "1000", "--damage-copies", "8"),
+     {"damage_vertices": 1000, "damage_copies": 8}),
+    (_fit("--damage-vertices", "0"), {"damage_vertices": 0}),
     (_fit("--preset", "paper", "--n-samples", "200"), {"matching": "sampled"}),
     (_fit("--n-refine", "300", "--refine-iter", "0"), {"n_refine": 300, "refine_iter": 0}),
     (_fit("--eigen-model", "mixture", "--augment-copies", "2", "--augment", "noise"),

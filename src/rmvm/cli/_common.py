@@ -268,6 +268,12 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    help="damaged copies per training mesh of --eigen-model damage "
                    "(preset default: %(preset_default)s; computed once per mesh "
                    "and cached)")
+    g.add_argument("--damage-vertices", type=non_negative_int, default=None, metavar="N",
+                   help="working resolution of those copies: each is decimated to about N "
+                   "vertices (at least 100) before its eigensolve, for meshes too large to "
+                   "solve --damage-copies times; 0: the resolution of the spectra, which "
+                   "is what a damaged test mesh is scored at (preset default: "
+                   "%(preset_default)s)")
     g.add_argument("--gamma-model", choices=("class", "pooled"), default=None,
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "
@@ -362,7 +368,8 @@ _OPTION_OF_PARAM = {"n_eigs": "-p/--n-eigs", "n_samples": "--n-samples",
                     "n_refine": "--n-refine", "refine_iter": "--refine-iter",
                     "shrinkage": "--shrinkage", "vector_weight": "--vector-weight",
                     "pooling": "--pooling",
-                    "damage_copies": "--damage-copies", "max_vertices": "--max-vertices"}
+                    "damage_copies": "--damage-copies",
+                    "damage_vertices": "--damage-vertices", "max_vertices": "--max-vertices"}
 _PARAM_WORD = re.compile(r"\b(" + "|".join(_OPTION_OF_PARAM) + r")\b")
 
 
@@ -423,9 +430,10 @@ def _check_model_combinations(args: argparse.Namespace) -> None:
     if args.shrinkage is not None and params["eigen_model"] == "lognormal":
         raise UsageError("--shrinkage applies to --eigen-model damage, pooled or mixture, "
                          "not lognormal")
-    if args.damage_copies is not None and params["eigen_model"] != "damage":
-        raise UsageError(f"--damage-copies applies to --eigen-model damage, not "
-                         f"{params['eigen_model']}")
+    for name in ("damage_copies", "damage_vertices"):
+        if getattr(args, name) is not None and params["eigen_model"] != "damage":
+            raise UsageError(f"{_OPTION_OF_PARAM[name]} applies to --eigen-model damage, "
+                             f"not {params['eigen_model']}")
     if args.vector_weight is not None and params["terms"] != "both":
         raise UsageError(f"--vector-weight weighs the eigenvector term against the "
                          f"eigenvalue term: it does not apply to --terms {params['terms']}")
