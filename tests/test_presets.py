@@ -35,6 +35,8 @@ def test_paper_preset_is_the_papers_choices_and_explicit_options_win():
         "belkin", "lognormal", "class", 1.0)
     assert (args.n_eigs, args.matching, args.n_samples) == (20, "sampled", 300)
     assert args.t is None and args.rho is None  # the Belkin defaults: the authors' t, rho
+    assert args.fill_holes is False  # G&T fill no holes (and a filled cut can disconnect
+    # the Belkin operator: test_spectrum's test of the paper preset on a cut mesh)
     args = _args("--preset", "paper", "--laplacian", "cotangent", "-p", "30")
     assert (args.laplacian, args.n_eigs, args.eigen_model) == ("cotangent", 30, "lognormal")
 
@@ -62,7 +64,8 @@ def test_preset_params_applies_a_preset_under_explicit_values():
     assert (mine["laplacian"], mine["n_eigs"], mine["eigen_model"], mine["shrinkage"]) == (
         "cotangent", 30, "lognormal", None)
     clf = RMVMClassifier(**preset_params("paper", n_eigs=12, laplacian_params={"rho": 2.0}))
-    assert clf.spectrum_settings() == SpectrumSettings("belkin", 12, {"rho": 2.0})
+    assert clf.spectrum_settings() == SpectrumSettings("belkin", 12, {"rho": 2.0},
+                                                       fill_holes=False)
     with pytest.raises(ValueError, match="not RMVMClassifier parameters: n_eig"):
         preset_params("paper", n_eig=30)
     with pytest.raises(ValueError, match="unknown preset 'fast'"):
@@ -75,7 +78,7 @@ def test_cli_builds_the_classifier_and_its_settings_from_the_preset():
     assert (clf.laplacian, clf.laplacian_params, clf.eigen_model, clf.shrinkage) == (
         "belkin", {"t": 0.01, "rho": 2.0}, "lognormal", 0.3)
     assert settings_from_args(args) == clf.spectrum_settings() == SpectrumSettings(
-        "belkin", 20, {"rho": 2.0, "t": 0.01})
+        "belkin", 20, {"rho": 2.0, "t": 0.01}, fill_holes=False)
     args = _args("--no-correspondence", "-p", "12")
     clf = classifier_from_args(args)
     assert clf.get_params() == {**preset_params(n_eigs=12, correspondence=False),

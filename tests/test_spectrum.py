@@ -255,3 +255,24 @@ def test_a_closed_mesh_has_the_same_spectrum_with_or_without_hole_filling(bumpy)
     np.testing.assert_array_equal(a.eigenvalues, b.eigenvalues)
     np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
     assert a.info["filled_holes"] == 0 and a.info["filled_area"] == 0.0
+
+
+def test_a_filled_wide_cut_disconnects_the_belkin_operator_so_the_paper_preset_keeps_holes():
+    """A sphere with a cap of a quarter of its area cut off. Closed by the fan of §2.8,
+    the cut's centre lies farther than the Belkin kernel's cut-off (six mean edges) from
+    every other vertex: a second zero eigenvalue, refused. The paper preset leaves the cut
+    open, as G&T do, and gets a spectrum (the cotangent fan keeps its triangles, so the
+    default operator is connected either way)."""
+    from rmvm.classifier import RMVMClassifier
+    from rmvm.presets import preset_params
+
+    s = trimesh.creation.icosphere(subdivisions=4)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
+    mesh = mesh_from_arrays(v, f[v[f].mean(axis=1)[:, 2] < 0.5], source="cut")
+    with pytest.raises(SpectrumError, match="cut: zero .* disconnected"):
+        compute_spectrum(mesh, n_eigs=10, laplacian="belkin")
+    paper = RMVMClassifier(**preset_params("paper")).spectrum_settings()
+    assert paper.fill_holes is False and paper.laplacian == "belkin"
+    spec = compute_spectrum(mesh, paper)
+    assert spec.info["filled_holes"] == 0 and np.all(spec.eigenvalues > 1.0)
+    assert compute_spectrum(mesh, n_eigs=10).info["filled_holes"] == 1

@@ -9,11 +9,14 @@ a command-line option) overrides it. :func:`preset_params` applies one::
     spectra = compute_spectra(paths, clf.spectrum_settings(), cache=SpectrumCache())
 
 - ``paper``: what Gasparetto & Torsello describe (docs/method.md §6): the Belkin–Sun–Wang
-  heat-kernel operator with the authors' ``t = mean_edge^2`` and ``rho = 3``, ``p = 20``,
-  per-class independent log-normal eigenvalues, and the plain sum of the Gamma and
-  log-normal log-densities. Matching is the sampled strategy: the paper's dense assignment
-  over every vertex (``matching="exact"``) is impractical at 5k vertices and separated
-  the measured pairs no better (``benchmarks/speed-2026-12-13.md``, "Summary", matching).
+  heat-kernel operator with the authors' ``t = mean_edge^2`` and ``rho = 3`` on the mesh
+  as given (holes left open, ``fill_holes=False``: the paper fills none, and the fan that
+  closes a large cut puts its centre farther than the kernel's cut-off from every other
+  vertex, which disconnects the operator), ``p = 20``, per-class independent log-normal
+  eigenvalues, and the plain sum of the Gamma and log-normal log-densities. Matching is
+  the sampled strategy: the paper's dense assignment over every vertex
+  (``matching="exact"``) is impractical at 5k vertices and separated the measured pairs no
+  better (``benchmarks/speed-2026-12-13.md``, "Summary", matching).
 - ``default``: the classifier's defaults, which are the best measured choices
   (``benchmarks/results/presets.md``, ``benchmarks/results/transforms.md``): the
   cotangent operator on the mesh with its holes filled, ``p = 20``; the ``damage``
@@ -61,8 +64,8 @@ DEFAULTS: Mapping[str, object] = MappingProxyType({
 #: RMVMClassifier and the CLI). ``default`` sets none: it is the defaults.
 PRESETS: dict[str, dict[str, object]] = {
     "default": {},
-    "paper": {"laplacian": "belkin", "eigen_model": "lognormal", "gamma_model": "class",
-              "vector_weight": 1.0, "matching": "sampled"},
+    "paper": {"laplacian": "belkin", "fill_holes": False, "eigen_model": "lognormal",
+              "gamma_model": "class", "vector_weight": 1.0, "matching": "sampled"},
 }
 
 

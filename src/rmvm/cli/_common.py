@@ -176,9 +176,10 @@ def spectrum_args(p: argparse.ArgumentParser, operator: bool = True) -> None:
                        "default: %(preset_default)s, full resolution; benchmarks/bigmesh.md)")
         g.add_argument("--keep-holes", dest="fill_holes", action="store_const", const=False,
                        default=None, help="compute spectra of meshes as they are, holes and "
-                       "cuts open (default: close every boundary loop first, which makes "
-                       "the eigenvalues of scans with holes nearly those of the closed "
-                       "surface; docs/method.md §2.8)")
+                       "cuts open (default preset: close every boundary loop first, which "
+                       "makes the eigenvalues of scans with holes nearly those of the "
+                       "closed surface; the paper preset keeps them open; docs/method.md "
+                       "§2.8)")
         g.add_argument("--t", type=positive_float, help="Belkin kernel parameter t > 0 "
                        "(default: squared mean edge length of the unit-area mesh)")
         g.add_argument("--rho", type=positive_float, help="Belkin truncation radius > 0 in "
