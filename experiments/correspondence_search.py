@@ -1,0 +1,148 @@
+"""Where `rmvm.correspond` goes wrong: the candidate search, or the choice among candidates?
+
+For pairs of ``test_pairs.txt`` (every ``--every``-th line), this runs the candidate
+alignments of :func:`rmvm.correspond` under several sign searches and reports, per pair,
+the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) of
+
+- ``chosen``: the map the search's candidates give under ``correspond``'s own rule (the
+  best-fitting ZoomOut map among the orientation-preserving candidates);
+- ``best``: the best candidate by ground truth (what a perfect choice would give);
+- ``oracle``: ZoomOut started from the ground-truth map (its rotation on the first 20
+  eigenvectors), to see whether ``correspond``'s criteria would prefer the right map if
+  the search offered it: ``yes`` when that map is orientation-preserving and its fit is
+  at most that of every search's chosen map (where a search already chose the right
+  basin, the two fits are nearly equal and either answer can come out).
+
+Searches (``--searches``): ``S/N`` tries every sign pattern of the ``N`` least certain of
+the first ``S`` eigenvectors (``rmvm.matching.sign_candidates``; ``correspond`` uses 6/4);
+``A+B`` is the union of two searches' candidates.
+
+    python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
+
+from rmvm.correspondence import (
+    ALIGN_EIGS,
+    MIN_ORIENTATION,
+    ZOOMOUT_SAMPLES,
+    _candidates,
+    _score,
+    _unit_geometry,
+    sample_embedding,
+)
+from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
+from rmvm.matching import point_map
+from rmvm.matching.linalg import procrustes
+from rmvm.mesh_io import load_mesh
+from rmvm.spectrum import compute_spectrum
+
+HERE = Path(__file__).resolve().parent
+
+
+def rotations(sa, sb, search: str) -> list[np.ndarray]:
+    """Distinct candidate rotations of a search (``S/N`` or ``A+B``)."""
+    out: list[np.ndarray] = []
+    for part in search.split("+"):
+        n_eigs, n_search = (int(x) for x in part.split("/"))
+        for rot in _candidates(sa, sb, ALIGN_EIGS, n_eigs=n_eigs, n_search=n_search):
+            if not any(np.abs(rot - seen).max() < 1e-6 for seen in out):
+                out.append(rot)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=Path(
+        os.environ.get("RMVM_DATA", HERE.parents[1] / "shared" / "data")))
+    ap.add_argument("--dataset", default="faust_5k")
+    ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--searches", default="6/4,6/4+8/6")
+    args = ap.parse_args()
+    folder = args.data / args.dataset
+    pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
+             if ln.strip()][::args.every]
+    searches = args.searches.split(",")
+    cache: dict[str, tuple] = {}
+
+    def get(stem: str) -> tuple:
+        if stem not in cache:
+            path = folder / "vtx_5k" / f"{stem}.off"
+            mesh = load_mesh(path)
+            cache[stem] = (mesh, compute_spectrum(mesh, n_eigs=60),
+                           load_ground_truth(path, mesh), geodesic_graph(mesh, refine=False))
+        return cache[stem]
+
+    rows: dict[str, list[tuple[float, float, float]]] = {s: [] for s in searches}
+    oracle: list[tuple[float, bool]] = []
+    print("pair | " + " | ".join(f"{s} chosen / best (s)" for s in searches)
+          + " | oracle error, preferred by fit and orientation")
+    for a, b in pairs:
+        ma, sa, ga, _ = get(a)
+        mb, sb, gb, graph = get(b)
+        va, na = _unit_geometry(ma)
+        vb, nb = _unit_geometry(mb)
+        za, zb = sample_embedding(sa, ZOOMOUT_SAMPLES), sample_embedding(sb, ZOOMOUT_SAMPLES)
+        geo_a, geo_b = (va[za.vertices], na[za.vertices]), (vb[zb.vertices], nb[zb.vertices])
+        votes = np.arange(300)
+        keep = (ga.rows >= 0) & (gb.rows >= 0)
+
+        # geodesic distances from every ground-truth target vertex, once per pair
+        rows_a, rows_b = ga.rows[keep], gb.rows[keep]
+        uniq, inv = np.unique(rows_b, return_inverse=True)
+        dist = dijkstra(graph, directed=False, indices=uniq)
+
+        def error(candidate, sa=sa, sb=sb, rows_a=rows_a, inv=inv, dist=dist) -> float:
+            mapping = point_map(sa.eigenvectors @ candidate.map, sb.eigenvectors)
+            return 100 * float(dist[inv, mapping[rows_a]].mean())
+
+        cells = []
+        with threadpool_limits(limits=1, user_api="blas"):
+            chosen_fits = []
+            for search in searches:
+                t0 = time.perf_counter()
+                scored = [_score(r, za, zb, geo_a, geo_b, votes)
+                          for r in rotations(sa, sb, search)]
+                admissible = [c for c in scored if c.orientation >= MIN_ORIENTATION]
+                chosen = (min(admissible, key=lambda c: c.fit) if admissible
+                          else max(scored, key=lambda c: c.orientation))
+                seconds = time.perf_counter() - t0
+                errors = [error(c) for c in scored]
+                rows[search].append((error(chosen), min(errors), seconds))
+                chosen_fits.append(chosen.fit)
+                cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
+            # ZoomOut from the ground truth: each A sample's true partner's nearest B sample
+            src, dst = ga.rows[keep], gb.rows[keep]
+            _, near = cKDTree(va[src]).query(va[za.vertices])
+            _, truth = cKDTree(vb[zb.vertices]).query(vb[dst[near]])
+            p = ALIGN_EIGS
+            start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
+            best = _score(start, za, zb, geo_a, geo_b, votes)
+            preferred = best.orientation >= MIN_ORIENTATION and best.fit <= min(chosen_fits)
+            oracle.append((error(best), preferred))
+        print(f"{a}->{b} | " + " | ".join(cells)
+              + f" | {oracle[-1][0]:.1f}, {'yes' if preferred else 'no'}", flush=True)
+    print(f"\n{args.dataset}, {len(pairs)} pairs (every {args.every}th):")
+    for search, values in rows.items():
+        v = np.array(values)
+        print(f"  {search}: mean error chosen {v[:, 0].mean():.1f}, best candidate "
+              f"{v[:, 1].mean():.1f}; pairs above 20: {int((v[:, 0] > 20).sum())}; "
+              f"median {np.median(v[:, 2]):.1f} s")
+    o = np.array(oracle)
+    print(f"  oracle (ZoomOut from the ground truth): mean error {o[:, 0].mean():.1f}; "
+          f"preferred over every search's choice by fit and orientation on "
+          f"{int(o[:, 1].sum())} of {len(o)} pairs")
+
+
+if __name__ == "__main__":
+    main()
