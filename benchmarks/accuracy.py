@@ -141,15 +141,16 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
     methods = args.transform_methods
     specs = ["isometry:1"] + [f"{t}:1-5" for t in TRANSFORMS[1:]] + COMBINED
     manifest = args.data / "faust_5k" / "labels.csv"
+    transforms = (",".join(specs),)
     # the paper preset (Belkin operator, per-class log-normals and Gamma, plain sum), full model
     paper, paper_sec = run(args, cache, manifest, methods="rmvm", preset_name="paper",
-                           transforms=(",".join(specs),))
-    res, sec = run(args, cache, manifest, methods=methods, transforms=(",".join(specs),))
+                           transforms=transforms)
+    res, sec = run(args, cache, manifest, methods=methods, transforms=transforms)
     # the previous default (pooled eigenvalue model, ranked by density, holes kept open),
     # eigenvalue term
     prev, prev_sec = run(args, cache, manifest, methods="rmvm-eigenvalues",
-                         transforms=(",".join(specs),), eigen_model="pooled",
-                         scores="density", fill_holes=False)
+                         transforms=transforms, eigen_model="pooled", scores="density",
+                         fill_holes=False)
     rows = list(res["results"])
     names = methods.split(",")
     by = {(r["test_set"], r["method"]): r for r in rows}
@@ -168,9 +169,8 @@ def section_transforms(args: argparse.Namespace, cache: str, emit) -> None:
          "open; per-class log-normals and Gamma, plain sum, sampled matching); the paper "
          "reports 76.7 mAP at SHREC'10 partiality strength 4 with transformed meshes in "
          "its training folds, where these models see clean meshes only; `previous`: the "
-         "previous default's "
-         "eigenvalue term (`--methods rmvm-eigenvalues --eigen-model pooled --scores "
-         "density --keep-holes`). Wall time "
+         "previous default's eigenvalue term (`--methods rmvm-eigenvalues --eigen-model "
+         "pooled --scores density --keep-holes`). Wall time "
          f"{sec:.0f} s, {paper_sec:.0f} s and {prev_sec:.0f} s.\n\n"
          "| test set | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols) + "\n")
     for spec in sets:

@@ -37,6 +37,7 @@ from rmvm.correspondence import (
     MIN_ORIENTATION,
     ZOOMOUT_SAMPLES,
     _candidates,
+    _choose,
     _score,
     _unit_geometry,
     sample_embedding,
@@ -113,9 +114,7 @@ def main() -> None:
                 t0 = time.perf_counter()
                 scored = [_score(r, za, zb, geo_a, geo_b, votes)
                           for r in rotations(sa, sb, search)]
-                admissible = [c for c in scored if c.orientation >= MIN_ORIENTATION]
-                chosen = (min(admissible, key=lambda c: c.fit) if admissible
-                          else max(scored, key=lambda c: c.orientation))
+                chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]
                 rows[search].append((error(chosen), min(errors), seconds))

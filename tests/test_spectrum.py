@@ -4,7 +4,9 @@ import trimesh
 from helpers import bumpy_ellipsoid, permuted
 
 from rmvm._errors import SpectrumError
+from rmvm.classifier import RMVMClassifier
 from rmvm.mesh import mesh_from_arrays
+from rmvm.presets import preset_params
 from rmvm.spectrum import (
     SpectrumSettings,
     apply_sign_rule,
@@ -263,9 +265,6 @@ def test_a_filled_wide_cut_disconnects_the_belkin_operator_so_the_paper_preset_k
     every other vertex: a second zero eigenvalue, refused. The paper preset leaves the cut
     open, as G&T do, and gets a spectrum (the cotangent fan keeps its triangles, so the
     default operator is connected either way)."""
-    from rmvm.classifier import RMVMClassifier
-    from rmvm.presets import preset_params
-
     s = trimesh.creation.icosphere(subdivisions=4)
     v, f = np.asarray(s.vertices), np.asarray(s.faces, dtype=np.int64)
     mesh = mesh_from_arrays(v, f[v[f].mean(axis=1)[:, 2] < 0.5], source="cut")

@@ -189,10 +189,7 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     with threadpool_limits(limits=1, user_api="blas"):
         scored = [_score(rot, za, zb, ga, gb, votes)
                   for rot in _candidates(sa, sb, align_eigs)]
-        admissible = [c for c in scored
-                      if sign * c.orientation >= min_orientation or not sign]
-        chosen = (min(admissible, key=lambda c: c.fit) if admissible
-                  else max(scored, key=lambda c: sign * c.orientation))
+        chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
         mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
     final = orientation_score(va, na, vb, nb, mapping,
@@ -210,6 +207,15 @@ class _Candidate(NamedTuple):
     orientation: float
     fit: float
     map: np.ndarray
+
+
+def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
+    """The best-fitting candidate whose orientation score, times ``sign`` (+1 preserve, -1
+    reverse, 0 ignore), is at least ``min_orientation``; the one of highest signed score
+    when none is."""
+    admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
+    return (min(admissible, key=lambda c: c.fit) if admissible
+            else max(scored, key=lambda c: sign * c.orientation))
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
