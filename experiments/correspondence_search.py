@@ -15,9 +15,15 @@ the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) o
 
 Searches (``--searches``): ``S/N`` tries every sign pattern of the ``N`` least certain of
 the first ``S`` eigenvectors (``rmvm.matching.sign_candidates``; ``correspond`` uses 6/4);
-``A+B`` is the union of two searches' candidates.
+``A+B`` is the union of two searches' candidates. ``S/N:T:Z`` is a *screened* search:
+the patterns in order of their coarse objective, each grown to ``ALIGN_EIGS`` columns,
+dropped when the grown map already reverses orientation (score below 0 on the
+samples), until ``T`` distinct ones are kept; those are refined, dropped again when
+reversing, and only the ``Z`` of lowest fit on the first ``ALIGN_EIGS`` eigenvectors go
+on to ZoomOut (the costly step, 0.1-0.2 s a candidate).
 
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
+    python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
 """
 
 from __future__ import annotations
@@ -40,10 +46,19 @@ from rmvm.correspondence import (
     _choose,
     _score,
     _unit_geometry,
+    orientation_score,
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.matching import point_map
+from rmvm.matching import (
+    Embedding,
+    RefinedMatcher,
+    SampledMatcher,
+    extend_rotation,
+    point_map,
+    refine_rotation,
+    sign_candidates,
+)
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import compute_spectrum
@@ -51,15 +66,57 @@ from rmvm.spectrum import compute_spectrum
 HERE = Path(__file__).resolve().parent
 
 
-def rotations(sa, sb, search: str) -> list[np.ndarray]:
-    """Distinct candidate rotations of a search (``S/N`` or ``A+B``)."""
+def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
+    """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z`` or ``A+B``);
+    ``samples``: ``(za, zb, geo_a, geo_b, votes)`` for the screened ones."""
     out: list[np.ndarray] = []
     for part in search.split("+"):
-        n_eigs, n_search = (int(x) for x in part.split("/"))
-        for rot in _candidates(sa, sb, ALIGN_EIGS, n_eigs=n_eigs, n_search=n_search):
+        sign_part, *screen = part.split(":")
+        n_eigs, n_search = (int(x) for x in sign_part.split("/"))
+        found = (screened(sa, sb, n_eigs, n_search, *(int(x) for x in screen), *samples)
+                 if screen else _candidates(sa, sb, ALIGN_EIGS, n_eigs=n_eigs,
+                                            n_search=n_search))
+        for rot in found:
             if not any(np.abs(rot - seen).max() < 1e-6 for seen in out):
                 out.append(rot)
     return out
+
+
+def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, geo_a, geo_b,
+             votes) -> list[np.ndarray]:
+    """The rotations of a screened search (see the module docstring), lowest fit first."""
+    p = ALIGN_EIGS
+    ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
+    eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
+    sampled, refined = SampledMatcher(), RefinedMatcher()
+    qa, qb = sampled.view(ea), sampled.view(eb)
+    ra, rb = refined.view(ea), refined.view(eb)
+
+    def on_samples(rot: np.ndarray) -> tuple[float, float]:
+        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
+        r = za.values[:, :p] @ rot - zb.values[mp, :p]
+        return (orientation_score(*geo_a, *geo_b, mp, votes, neighbours=20),
+                float(za.mass @ np.einsum("ij,ij->i", r, r)))
+
+    starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
+                    key=lambda c: -c[0])
+    kept: list[np.ndarray] = []
+    for _, start in starts:
+        rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+        if any(np.abs(rot - seen).max() < 1e-6 for seen in kept) or on_samples(rot)[0] < 0:
+            continue
+        kept.append(rot)
+        if len(kept) == top:
+            break
+    fitted: list[tuple[float, np.ndarray]] = []
+    for rot in kept:
+        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
+        if any(np.abs(rot - seen).max() < 1e-6 for _, seen in fitted):
+            continue
+        score, fit = on_samples(rot)
+        if score >= 0:
+            fitted.append((fit, rot))
+    return [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:zoom]]
 
 
 def main() -> None:
@@ -113,7 +170,7 @@ def main() -> None:
             for search in searches:
                 t0 = time.perf_counter()
                 scored = [_score(r, za, zb, geo_a, geo_b, votes)
-                          for r in rotations(sa, sb, search)]
+                          for r in rotations(sa, sb, search, (za, zb, geo_a, geo_b, votes))]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]
