@@ -84,7 +84,8 @@ def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
 
 def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, geo_a, geo_b,
              votes) -> list[np.ndarray]:
-    """The rotations of a screened search (see the module docstring), lowest fit first."""
+    """The rotations of a screened search (see the module docstring), lowest fit first;
+    the best start's alone when every start reverses orientation."""
     p = ALIGN_EIGS
     ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
     eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
@@ -116,6 +117,9 @@ def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, ge
         score, fit = on_samples(rot)
         if score >= 0:
             fitted.append((fit, rot))
+    if not fitted:  # every start reverses orientation: keep the best one, unscreened
+        rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
+        fitted.append((0.0, refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)))
     return [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:zoom]]
 
 
