@@ -44,21 +44,16 @@ from rmvm.correspondence import (
     ZOOMOUT_SAMPLES,
     _candidates,
     _choose,
+    _fit,
+    _is_new,
     _score,
+    _search_views,
     _unit_geometry,
     orientation_score,
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.matching import (
-    Embedding,
-    RefinedMatcher,
-    SampledMatcher,
-    extend_rotation,
-    point_map,
-    refine_rotation,
-    sign_candidates,
-)
+from rmvm.matching import extend_rotation, point_map, refine_rotation, sign_candidates
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import compute_spectrum
@@ -77,7 +72,7 @@ def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
                  if screen else _candidates(sa, sb, ALIGN_EIGS, n_eigs=n_eigs,
                                             n_search=n_search))
         for rot in found:
-            if not any(np.abs(rot - seen).max() < 1e-6 for seen in out):
+            if _is_new(rot, out):
                 out.append(rot)
     return out
 
@@ -87,24 +82,19 @@ def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, ge
     """The rotations of a screened search (see the module docstring), lowest fit first;
     the best start's alone when every start reverses orientation."""
     p = ALIGN_EIGS
-    ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
-    eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
-    sampled, refined = SampledMatcher(), RefinedMatcher()
-    qa, qb = sampled.view(ea), sampled.view(eb)
-    ra, rb = refined.view(ea), refined.view(eb)
+    sampled, refined, (qa, qb), (ra, rb) = _search_views(sa, sb, p)
 
     def on_samples(rot: np.ndarray) -> tuple[float, float]:
         mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
-        r = za.values[:, :p] @ rot - zb.values[mp, :p]
         return (orientation_score(*geo_a, *geo_b, mp, votes, neighbours=20),
-                float(za.mass @ np.einsum("ij,ij->i", r, r)))
+                _fit(za, zb, rot, mp))
 
     starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
                     key=lambda c: -c[0])
     kept: list[np.ndarray] = []
     for _, start in starts:
         rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
-        if any(np.abs(rot - seen).max() < 1e-6 for seen in kept) or on_samples(rot)[0] < 0:
+        if not _is_new(rot, kept) or on_samples(rot)[0] < 0:
             continue
         kept.append(rot)
         if len(kept) == top:
@@ -112,7 +102,7 @@ def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, ge
     fitted: list[tuple[float, np.ndarray]] = []
     for rot in kept:
         rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-        if any(np.abs(rot - seen).max() < 1e-6 for _, seen in fitted):
+        if not _is_new(rot, [seen for _, seen in fitted]):
             continue
         score, fit = on_samples(rot)
         if score >= 0:
@@ -182,9 +172,8 @@ def main() -> None:
                 chosen_fits.append(chosen.fit)
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
             # ZoomOut from the ground truth: each A sample's true partner's nearest B sample
-            src, dst = ga.rows[keep], gb.rows[keep]
-            _, near = cKDTree(va[src]).query(va[za.vertices])
-            _, truth = cKDTree(vb[zb.vertices]).query(vb[dst[near]])
+            _, near = cKDTree(va[rows_a]).query(va[za.vertices])
+            _, truth = cKDTree(vb[zb.vertices]).query(vb[rows_b[near]])
             p = ALIGN_EIGS
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
             best = _score(start, za, zb, geo_a, geo_b, votes)

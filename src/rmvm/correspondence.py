@@ -224,29 +224,48 @@ def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
     """ZoomOut from ``rot``, the fit of its last map and the orientation of its votes
     (``ga``, ``gb``: the samples' positions and normals)."""
     big, mp = upsample_map(za, zb, rot)
-    residual = za.values @ big - zb.values[mp]
-    fit = float(za.mass @ np.einsum("ij,ij->i", residual, residual))
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
-    return _Candidate(score, fit, big)
+    return _Candidate(score, _fit(za, zb, big, mp), big)
+
+
+def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> float:
+    """Mass-weighted mean squared distance between the first ``k = len(rot)`` columns of
+    ``za``'s rows, carried by ``rot``, and those of their matched rows ``zb[mapping]``."""
+    k = rot.shape[0]
+    residual = za.values[:, :k] @ rot - zb.values[mapping, :k]
+    return float(za.mass @ np.einsum("ij,ij->i", residual, residual))
 
 
 def _candidates(sa: Spectrum, sb: Spectrum, p: int, n_eigs: int = 6, n_search: int = 4
                 ) -> list[np.ndarray]:
     """Distinct refined rotations (``p x p``) of every coarse sign pattern, best first."""
-    ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
-    eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
-    sampled, refined = SampledMatcher(), RefinedMatcher()
-    qa, qb = sampled.view(ea), sampled.view(eb)
-    ra, rb = refined.view(ea), refined.view(eb)
+    sampled, refined, (qa, qb), (ra, rb) = _search_views(sa, sb, p)
     out: list[np.ndarray] = []
     starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
                     key=lambda c: -c[0])
     for _, start in starts:
         rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
         rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-        if not any(np.abs(rot - seen).max() < 1e-6 for seen in out):
+        if _is_new(rot, out):
             out.append(rot)
     return out
+
+
+def _search_views(sa: Spectrum, sb: Spectrum, p: int
+                  ) -> tuple[SampledMatcher, RefinedMatcher, tuple[Embedding, Embedding],
+                             tuple[Embedding, Embedding]]:
+    """The two matchers of the candidate search and their views of the first ``p``
+    eigenvectors of both spectra: ``(sampled, refined, (coarse a, b), (refined a, b))``."""
+    ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)
+    eb = Embedding(sb.eigenvectors[:, :p], sb.mass, sb.order)
+    sampled, refined = SampledMatcher(), RefinedMatcher()
+    return (sampled, refined, (sampled.view(ea), sampled.view(eb)),
+            (refined.view(ea), refined.view(eb)))
+
+
+def _is_new(rot: np.ndarray, seen: list[np.ndarray]) -> bool:
+    """Whether ``rot`` differs from every rotation of ``seen`` (by more than 1e-6)."""
+    return not any(np.abs(rot - other).max() < 1e-6 for other in seen)
 
 
 def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
