@@ -14,8 +14,9 @@ the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) o
   basin, the two fits are nearly equal and either answer can come out).
 
 Searches (``--searches``): ``S/N`` tries every sign pattern of the ``N`` least certain of
-the first ``S`` eigenvectors (``rmvm.matching.sign_candidates``; ``correspond`` uses 6/4);
-``A+B`` is the union of two searches' candidates. ``S/N:T:Z`` is a *screened* search:
+the first ``S`` eigenvectors (``rmvm.matching.sign_candidates``; ``correspond`` used 6/4
+before it took ``6/4:8:3+8/6:8:3``, ``rmvm.correspondence.SEARCHES``); ``A+B`` is
+the union of two searches' candidates. ``S/N:T:Z`` is a *screened* search:
 the patterns in order of their coarse objective, each grown to ``ALIGN_EIGS`` columns,
 dropped when the grown map already reverses orientation (score below 0 on the
 samples), until ``T`` distinct ones are kept; those are refined, dropped again when
@@ -41,19 +42,20 @@ from threadpoolctl import threadpool_limits
 from rmvm.correspondence import (
     ALIGN_EIGS,
     MIN_ORIENTATION,
+    VOTE_NEIGHBOURS,
     ZOOMOUT_SAMPLES,
+    Search,
     _candidates,
     _choose,
     _fit,
     _is_new,
     _score,
-    _search_views,
     _unit_geometry,
     orientation_score,
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.matching import extend_rotation, point_map, refine_rotation, sign_candidates
+from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import compute_spectrum
@@ -64,53 +66,24 @@ HERE = Path(__file__).resolve().parent
 def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
     """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z`` or ``A+B``);
     ``samples``: ``(za, zb, geo_a, geo_b, votes)`` for the screened ones."""
+    za, zb, geo_a, geo_b, votes = samples
+    p = ALIGN_EIGS
+
+    def screen(rot: np.ndarray) -> tuple[float, float]:
+        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
+        return (orientation_score(*geo_a, *geo_b, mp, votes, neighbours=VOTE_NEIGHBOURS),
+                _fit(za, zb, rot, mp))
+
     out: list[np.ndarray] = []
     for part in search.split("+"):
-        sign_part, *screen = part.split(":")
+        sign_part, *counts = part.split(":")
         n_eigs, n_search = (int(x) for x in sign_part.split("/"))
-        found = (screened(sa, sb, n_eigs, n_search, *(int(x) for x in screen), *samples)
-                 if screen else _candidates(sa, sb, ALIGN_EIGS, n_eigs=n_eigs,
-                                            n_search=n_search))
+        found = _candidates(sa, sb, p, screen if counts else None,
+                            searches=(Search(n_eigs, n_search, *(int(x) for x in counts)),))
         for rot in found:
             if _is_new(rot, out):
                 out.append(rot)
     return out
-
-
-def screened(sa, sb, n_eigs: int, n_search: int, top: int, zoom: int, za, zb, geo_a, geo_b,
-             votes) -> list[np.ndarray]:
-    """The rotations of a screened search (see the module docstring), lowest fit first;
-    the best start's alone when every start reverses orientation."""
-    p = ALIGN_EIGS
-    sampled, refined, (qa, qb), (ra, rb) = _search_views(sa, sb, p)
-
-    def on_samples(rot: np.ndarray) -> tuple[float, float]:
-        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
-        return (orientation_score(*geo_a, *geo_b, mp, votes, neighbours=20),
-                _fit(za, zb, rot, mp))
-
-    starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
-                    key=lambda c: -c[0])
-    kept: list[np.ndarray] = []
-    for _, start in starts:
-        rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
-        if not _is_new(rot, kept) or on_samples(rot)[0] < 0:
-            continue
-        kept.append(rot)
-        if len(kept) == top:
-            break
-    fitted: list[tuple[float, np.ndarray]] = []
-    for rot in kept:
-        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-        if not _is_new(rot, [seen for _, seen in fitted]):
-            continue
-        score, fit = on_samples(rot)
-        if score >= 0:
-            fitted.append((fit, rot))
-    if not fitted:  # every start reverses orientation: keep the best one, unscreened
-        rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
-        fitted.append((0.0, refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)))
-    return [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:zoom]]
 
 
 def main() -> None:

@@ -5,10 +5,14 @@ no landmarks and no correspondence given:
 
 1. **Spectra** of both meshes (cotangent Laplacian, unit-area meshes, ``n_eigs``
    eigenpairs; :func:`rmvm.spectrum.compute_spectrum`).
-2. **Candidate alignments** of the first ``align_eigs`` eigenvectors: every sign pattern
-   of the classification matching's coarse search (:func:`rmvm.matching.sign_candidates`),
-   each grown to ``align_eigs`` columns (:func:`rmvm.matching.extend_rotation`) and refined
-   by closest points (:func:`rmvm.matching.refine_rotation`), duplicates dropped.
+2. **Candidate alignments** of the first ``align_eigs`` eigenvectors, from each search of
+   :data:`SEARCHES`: the sign patterns of the coarse search
+   (:func:`rmvm.matching.sign_candidates`), best coarse objective first, each grown to
+   ``align_eigs`` columns (:func:`rmvm.matching.extend_rotation`). Patterns whose grown
+   map already has the wrong orientation (:func:`orientation_score` on the samples) are
+   dropped until 8 are kept; those are refined by closest points
+   (:func:`rmvm.matching.refine_rotation`), screened again, and the 3 that fit the
+   spectra best go on (duplicates dropped; up to 6 in all).
 3. **ZoomOut** (Melzi et al., "ZoomOut: spectral upsampling for efficient shape
    correspondence", 2019) of each candidate to all ``n_eigs`` columns on the stored
    farthest-point samples (:func:`rmvm.matching.upsample_map`).
@@ -43,6 +47,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -79,6 +84,21 @@ ZOOMOUT_SAMPLES = 1000
 VOTE_NEIGHBOURS = 20
 #: Least orientation score of a candidate that counts as orientation-preserving.
 MIN_ORIENTATION = 0.3
+
+
+class Search(NamedTuple):
+    """One sign search of the candidate alignments: every sign pattern of the ``n_search``
+    least certain of the first ``n_eigs`` eigenvectors (:func:`rmvm.matching.sign_candidates`),
+    screened to ``keep`` grown and ``zoom`` refined rotations (see :func:`_candidates`)."""
+
+    n_eigs: int
+    n_search: int
+    keep: int = 8
+    zoom: int = 3
+
+
+#: The candidate searches of :func:`correspond`, screened (up to 6 ZoomOut candidates).
+SEARCHES = (Search(6, 4), Search(8, 6))
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,9 +206,16 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     # One BLAS thread: the search is hundreds of small SVDs and products, which threads
     # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
     # 14 s), and results must not depend on the machine's thread count.
+    p = align_eigs
+
+    def screen(rot: np.ndarray) -> tuple[float, float]:
+        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
+        return (orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS),
+                _fit(za, zb, rot, mp))
+
     with threadpool_limits(limits=1, user_api="blas"):
         scored = [_score(rot, za, zb, ga, gb, votes)
-                  for rot in _candidates(sa, sb, align_eigs)]
+                  for rot in _candidates(sa, sb, p, screen, sign)]
         chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
         mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
@@ -236,18 +263,56 @@ def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> 
     return float(za.mass @ np.einsum("ij,ij->i", residual, residual))
 
 
-def _candidates(sa: Spectrum, sb: Spectrum, p: int, n_eigs: int = 6, n_search: int = 4
+def _candidates(sa: Spectrum, sb: Spectrum, p: int,
+                screen: Callable[[np.ndarray], tuple[float, float]] | None = None,
+                sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES
                 ) -> list[np.ndarray]:
-    """Distinct refined rotations (``p x p``) of every coarse sign pattern, best first."""
+    """Distinct refined rotations (``p x p``) of the sign searches ``searches``, in order.
+
+    ``screen(rot) -> (orientation, fit)`` scores a rotation's point map on the samples
+    (:func:`orientation_score`, :func:`_fit`); with it, each search is *screened*: its
+    patterns, in order of their coarse objective, are grown to ``p`` columns and dropped
+    when ``sign * orientation < 0`` (of the wrong orientation already), until ``keep`` of
+    them are kept; those are refined, dropped again when of the wrong orientation, and
+    the ``zoom`` of lowest fit are returned (the best start's alone when every start is of
+    the wrong orientation). Without it, every pattern's refined rotation is returned, best
+    coarse objective first.
+    """
     sampled, refined, (qa, qb), (ra, rb) = _search_views(sa, sb, p)
     out: list[np.ndarray] = []
-    starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=n_eigs, n_search=n_search),
-                    key=lambda c: -c[0])
-    for _, start in starts:
-        rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
-        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-        if _is_new(rot, out):
-            out.append(rot)
+    for search in searches:
+        starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=search.n_eigs,
+                                        n_search=search.n_search), key=lambda c: -c[0])
+        found: list[np.ndarray] = []
+        if screen is None:
+            for _, start in starts:
+                rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+                rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
+                if _is_new(rot, found):
+                    found.append(rot)
+        else:
+            kept: list[np.ndarray] = []
+            for _, start in starts:
+                rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+                if _is_new(rot, kept) and sign * screen(rot)[0] >= 0:
+                    kept.append(rot)
+                    if len(kept) == search.keep:
+                        break
+            fitted: list[tuple[float, np.ndarray]] = []
+            for rot in kept:
+                rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
+                if _is_new(rot, [seen for _, seen in fitted]):
+                    orientation, fit = screen(rot)
+                    if sign * orientation >= 0:
+                        fitted.append((fit, rot))
+            if not fitted:  # every start is of the wrong orientation: keep the best one
+                rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
+                fitted.append((0.0, refine_rotation(ra, rb, rot,
+                                                    max_iter=refined.refine_iter)))
+            found = [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:search.zoom]]
+        for rot in found:
+            if _is_new(rot, out):
+                out.append(rot)
     return out
 
 
