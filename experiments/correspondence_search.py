@@ -4,14 +4,15 @@ For pairs of ``test_pairs.txt`` (every ``--every``-th line), this runs the candi
 alignments of :func:`rmvm.correspond` under several sign searches and reports, per pair,
 the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) of
 
-- ``chosen``: the map the search's candidates give under ``correspond``'s own rule (the
-  best-fitting ZoomOut map among the orientation-preserving candidates);
+- ``chosen``: the map the search's candidates give under ``correspond``'s own rule
+  (``rmvm.correspondence._choose``: among the orientation-preserving ZoomOut maps, the
+  one of least fit times descriptor residual; before 2026-12-22, of least fit);
 - ``best``: the best candidate by ground truth (what a perfect choice would give);
 - ``oracle``: ZoomOut started from the ground-truth map (its rotation on the first 20
   eigenvectors), to see whether ``correspond``'s criteria would prefer the right map if
-  the search offered it: ``yes`` when that map is orientation-preserving and its fit is
-  at most that of every search's chosen map (where a search already chose the right
-  basin, the two fits are nearly equal and either answer can come out).
+  the search offered it: ``yes`` when that map is orientation-preserving and scores at
+  most what every search's chosen map scores (where a search already chose the right
+  basin, the two scores are nearly equal and either answer can come out).
 
 Searches (``--searches``): ``S/N`` tries every sign pattern of the ``N`` least certain of
 the first ``S`` eigenvectors (``rmvm.matching.sign_candidates``; ``correspond`` used 6/4
@@ -21,7 +22,9 @@ the patterns in order of their coarse objective, each grown to ``ALIGN_EIGS`` co
 dropped when the grown map already reverses orientation (score below 0 on the
 samples), until ``T`` distinct ones are kept; those are refined, dropped again when
 reversing, and only the ``Z`` of lowest fit on the first ``ALIGN_EIGS`` eigenvectors go
-on to ZoomOut (the costly step, 0.1-0.2 s a candidate).
+on to ZoomOut (the costly step, 0.1-0.2 s a candidate). ``fmap`` is the two descriptor
+starts of ``correspond`` (``rmvm.fmaps.descriptor_map`` without and with the orientation
+operators).
 
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
     python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
@@ -47,6 +50,7 @@ from rmvm.correspondence import (
     Search,
     _candidates,
     _choose,
+    _descriptor_starts,
     _fit,
     _is_new,
     _score,
@@ -55,6 +59,7 @@ from rmvm.correspondence import (
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
+from rmvm.fmaps import pair_descriptors
 from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
@@ -64,9 +69,9 @@ HERE = Path(__file__).resolve().parent
 
 
 def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
-    """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z`` or ``A+B``);
-    ``samples``: ``(za, zb, geo_a, geo_b, votes)`` for the screened ones."""
-    za, zb, geo_a, geo_b, votes = samples
+    """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z``, ``fmap`` or
+    ``A+B``); ``samples``: ``(za, zb, geo_a, geo_b, votes, meshes, descriptors)``."""
+    za, zb, geo_a, geo_b, votes, meshes, descriptors = samples
     p = ALIGN_EIGS
 
     def screen(rot: np.ndarray) -> tuple[float, float]:
@@ -76,10 +81,14 @@ def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
 
     out: list[np.ndarray] = []
     for part in search.split("+"):
-        sign_part, *counts = part.split(":")
-        n_eigs, n_search = (int(x) for x in sign_part.split("/"))
-        found = _candidates(sa, sb, p, screen if counts else None,
-                            searches=(Search(n_eigs, n_search, *(int(x) for x in counts)),))
+        if part == "fmap":
+            found = _descriptor_starts(sa, sb, *meshes, descriptors, p, 1.0)
+        else:
+            sign_part, *counts = part.split(":")
+            n_eigs, n_search = (int(x) for x in sign_part.split("/"))
+            found = _candidates(sa, sb, p, screen if counts else None,
+                                searches=(Search(n_eigs, n_search,
+                                                 *(int(x) for x in counts)),))
         for rot in found:
             if _is_new(rot, out):
                 out.append(rot)
@@ -111,7 +120,7 @@ def main() -> None:
     rows: dict[str, list[tuple[float, float, float]]] = {s: [] for s in searches}
     oracle: list[tuple[float, bool]] = []
     print("pair | " + " | ".join(f"{s} chosen / best (s)" for s in searches)
-          + " | oracle error, preferred by fit and orientation")
+          + " | oracle error, preferred by correspond's rule")
     for a, b in pairs:
         ma, sa, ga, _ = get(a)
         mb, sb, gb, graph = get(b)
@@ -120,6 +129,9 @@ def main() -> None:
         za, zb = sample_embedding(sa, ZOOMOUT_SAMPLES), sample_embedding(sb, ZOOMOUT_SAMPLES)
         geo_a, geo_b = (va[za.vertices], na[za.vertices]), (vb[zb.vertices], nb[zb.vertices])
         votes = np.arange(300)
+        wa, wb = pair_descriptors(sa, sb)
+        dz = (wa[za.vertices], wb[zb.vertices])
+        samples = (za, zb, geo_a, geo_b, votes, ((va, ma.faces), (vb, mb.faces)), (wa, wb))
         keep = (ga.rows >= 0) & (gb.rows >= 0)
 
         # geodesic distances from every ground-truth target vertex, once per pair
@@ -136,21 +148,22 @@ def main() -> None:
             chosen_fits = []
             for search in searches:
                 t0 = time.perf_counter()
-                scored = [_score(r, za, zb, geo_a, geo_b, votes)
-                          for r in rotations(sa, sb, search, (za, zb, geo_a, geo_b, votes))]
+                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz)
+                          for r in rotations(sa, sb, search, samples)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]
                 rows[search].append((error(chosen), min(errors), seconds))
-                chosen_fits.append(chosen.fit)
+                chosen_fits.append(chosen.fit * chosen.descriptors)
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
             # ZoomOut from the ground truth: each A sample's true partner's nearest B sample
             _, near = cKDTree(va[rows_a]).query(va[za.vertices])
             _, truth = cKDTree(vb[zb.vertices]).query(vb[rows_b[near]])
             p = ALIGN_EIGS
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
-            best = _score(start, za, zb, geo_a, geo_b, votes)
-            preferred = best.orientation >= MIN_ORIENTATION and best.fit <= min(chosen_fits)
+            best = _score(start, za, zb, geo_a, geo_b, votes, dz)
+            preferred = (best.orientation >= MIN_ORIENTATION
+                         and best.fit * best.descriptors <= min(chosen_fits))
             oracle.append((error(best), preferred))
         print(f"{a}->{b} | " + " | ".join(cells)
               + f" | {oracle[-1][0]:.1f}, {'yes' if preferred else 'no'}", flush=True)
@@ -162,7 +175,7 @@ def main() -> None:
               f"median {np.median(v[:, 2]):.1f} s")
     o = np.array(oracle)
     print(f"  oracle (ZoomOut from the ground truth): mean error {o[:, 0].mean():.1f}; "
-          f"preferred over every search's choice by fit and orientation on "
+          f"preferred over every search's choice by correspond's rule on "
           f"{int(o[:, 1].sum())} of {len(o)} pairs")
 
 

@@ -13,17 +13,23 @@ no landmarks and no correspondence given:
    dropped until 8 are kept; those are refined by closest points
    (:func:`rmvm.matching.refine_rotation`), screened again, and the 3 that fit the
    spectra best go on (duplicates dropped; up to 6 in all).
+   Two more start from descriptors (:func:`rmvm.fmaps.descriptor_map`): the linear map
+   that carries the two meshes' wave kernel signatures across and commutes with their
+   Laplacians, without and with the orientation-preserving operators of Ren et al.
+   (2018), which a reflection negates.
 3. **ZoomOut** (Melzi et al., "ZoomOut: spectral upsampling for efficient shape
    correspondence", 2019) of each candidate to all ``n_eigs`` columns on the stored
    farthest-point samples (:func:`rmvm.matching.upsample_map`).
-4. **Choice by orientation.** Intrinsic quantities cannot tell a map from its composition
-   with a reflection: a body and its mirror image have the same spectra, and the low
-   eigenvectors of a human barely tell front from back, so candidates that mirror
-   left/right or front/back fit the spectra about as well as the right one. Each
+4. **Choice by orientation and descriptors.** Intrinsic quantities cannot tell a map from
+   its composition with a reflection: a body and its mirror image have the same spectra,
+   and the low eigenvectors of a human barely tell front from back, so candidates that
+   mirror left/right or front/back fit the spectra about as well as the right one. Each
    candidate's map is scored by :func:`orientation_score` (the sign of its local Jacobian
    against the outward normals, which a reflection reverses); among the candidates that
-   preserve orientation (score at least ``min_orientation``) the one whose ZoomOut map
-   fits the spectra best is kept (the one of highest score when none does).
+   preserve orientation (score at least ``min_orientation``) the one of least *fit* (how
+   well the ZoomOut map carries the eigenvectors) times *descriptor residual* (how far it
+   moves the wave kernel signatures, which differ between a body's front and back) is
+   kept (the one of highest score when none preserves orientation).
 5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
    linear memory).
 
@@ -54,7 +60,8 @@ from typing import Literal, NamedTuple
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from rmvm.geometry import vertex_normals
+from rmvm.fmaps import OPERATOR_STRIDE, descriptor_map, orientation_operators, pair_descriptors
+from rmvm.geometry import outward_normals
 from rmvm.matching import (
     Embedding,
     RefinedMatcher,
@@ -65,6 +72,7 @@ from rmvm.matching import (
     sign_candidates,
     upsample_map,
 )
+from rmvm.matching.linalg import procrustes
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import MeshLike, as_mesh
 from rmvm.spectrum import Spectrum, compute_spectrum, normalized_vertices
@@ -214,8 +222,11 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
                 _fit(za, zb, rot, mp))
 
     with threadpool_limits(limits=1, user_api="blas"):
-        scored = [_score(rot, za, zb, ga, gb, votes)
-                  for rot in _candidates(sa, sb, p, screen, sign)]
+        wa, wb = pair_descriptors(sa, sb)
+        starts = _candidates(sa, sb, p, screen, sign)
+        starts += _descriptor_starts(sa, sb, (va, ma.faces), (vb, mb.faces), (wa, wb), p, sign)
+        dz = (wa[za.vertices], wb[zb.vertices])
+        scored = [_score(rot, za, zb, ga, gb, votes, dz) for rot in starts]
         chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
         mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
@@ -226,7 +237,8 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
                  ma.n_vertices, mb.n_vertices, len(scored), seconds, final)
     return Correspondence(
         mapping, big.T, final, chosen.fit, sa, sb, seconds,
-        {"candidates": [{"orientation": c.orientation, "fit": c.fit, "chosen": c is chosen}
+        {"candidates": [{"orientation": c.orientation, "fit": c.fit,
+                         "descriptors": c.descriptors, "chosen": c is chosen}
                         for c in scored]})
 
 
@@ -234,25 +246,47 @@ class _Candidate(NamedTuple):
     orientation: float
     fit: float
     map: np.ndarray
+    descriptors: float = 1.0
 
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
-    """The best-fitting candidate whose orientation score, times ``sign`` (+1 preserve, -1
-    reverse, 0 ignore), is at least ``min_orientation``; the one of highest signed score
-    when none is."""
+    """Among the candidates whose orientation score, times ``sign`` (+1 preserve, -1
+    reverse, 0 ignore), is at least ``min_orientation``, the one of least ``fit *
+    descriptors``; the one of highest signed score when none is."""
     admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
-    return (min(admissible, key=lambda c: c.fit) if admissible
+    return (min(admissible, key=lambda c: c.fit * c.descriptors) if admissible
             else max(scored, key=lambda c: sign * c.orientation))
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
-           votes: np.ndarray) -> _Candidate:
-    """ZoomOut from ``rot``, the fit of its last map and the orientation of its votes
-    (``ga``, ``gb``: the samples' positions and normals)."""
+           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray]) -> _Candidate:
+    """ZoomOut from ``rot``, the fit of its last map, the orientation of its votes (``ga``,
+    ``gb``: the samples' positions and normals) and how far it moves the samples'
+    ``descriptors`` (mass-weighted mean squared difference across the map)."""
     big, mp = upsample_map(za, zb, rot)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
-    return _Candidate(score, _fit(za, zb, big, mp), big)
+    moved = descriptors[0] - descriptors[1][mp]
+    return _Candidate(score, _fit(za, zb, big, mp), big,
+                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)))
+
+
+def _descriptor_starts(sa: Spectrum, sb: Spectrum, mesh_a: tuple[np.ndarray, np.ndarray],
+                       mesh_b: tuple[np.ndarray, np.ndarray],
+                       descriptors: tuple[np.ndarray, np.ndarray], p: int, sign: float
+                       ) -> list[np.ndarray]:
+    """Rotations (``p x p``) of the descriptor maps (:func:`rmvm.fmaps.descriptor_map`):
+    one without the orientation term and, unless ``sign`` is 0, one with it, whose
+    operators are negated for an orientation-reversing map (``sign`` -1). ``mesh_a``,
+    ``mesh_b``: unit-area vertices and faces."""
+    wa, wb = descriptors
+    out = [procrustes(descriptor_map(sa, sb, wa, wb, p))]
+    if sign:
+        ops = [orientation_operators(v, np.asarray(f, dtype=np.int64), s.eigenvectors[:, :p],
+                                     w[:, ::OPERATOR_STRIDE])
+               for (v, f), s, w in ((mesh_a, sa, wa), (mesh_b, sb, wb))]
+        out.append(procrustes(descriptor_map(sa, sb, wa, wb, p, (ops[0], sign * ops[1]))))
+    return out
 
 
 def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> float:
@@ -350,37 +384,6 @@ def sample_embedding(spectrum: Spectrum, n_samples: int | None = None) -> Embedd
     idx = np.asarray(spectrum.order[:n_samples], dtype=np.int64)
     w = spectrum.mass[idx]
     return Embedding(spectrum.eigenvectors[idx], w / w.sum(), np.arange(idx.size), idx)
-
-
-# ----------------------------------------------------------------------------- geometry
-
-
-def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit face and vertex normals, pointing outwards.
-
-    Face normals follow the winding ``(v1 - v0) x (v2 - v0)``, vertex normals are the
-    area-weighted means of the incident faces' (:func:`rmvm.geometry.vertex_normals`);
-    both are negated when the signed volume about the area-weighted centroid is negative
-    (inward winding), so that meshes of either winding give outward normals.
-
-    Parameters
-    ----------
-    vertices : numpy.ndarray, shape (n_vertices, 3)
-    faces : numpy.ndarray, shape (n_faces, 3), int64
-
-    Returns
-    -------
-    face_normals : numpy.ndarray, shape (n_faces, 3)
-    vertex_normals : numpy.ndarray, shape (n_vertices, 3)
-    """
-    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
-    cross = np.cross(v1 - v0, v2 - v0)
-    twice_area = np.linalg.norm(cross, axis=1)
-    centre = (twice_area[:, None] * (v0 + v1 + v2) / 3).sum(0) / max(twice_area.sum(), 1e-300)
-    volume = float(np.einsum("ij,ij->", v0 - centre, np.cross(v1 - centre, v2 - centre)))
-    outward = -1.0 if volume < 0 else 1.0
-    fn = outward * cross / np.maximum(twice_area, 1e-300)[:, None]
-    return fn, outward * vertex_normals(vertices, faces)
 
 
 # ----------------------------------------------------------------------------- diagnostics

@@ -52,6 +52,34 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.divide(vn, norm, out=np.zeros_like(vn), where=norm > 0)
 
 
+def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit face and vertex normals, pointing outwards.
+
+    Face normals follow the winding ``(v1 - v0) x (v2 - v0)``, vertex normals are the
+    area-weighted means of the incident faces' (:func:`vertex_normals`);
+    both are negated when the signed volume about the area-weighted centroid is negative
+    (inward winding), so that meshes of either winding give outward normals.
+
+    Parameters
+    ----------
+    vertices : numpy.ndarray, shape (n_vertices, 3)
+    faces : numpy.ndarray, shape (n_faces, 3), int64
+
+    Returns
+    -------
+    face_normals : numpy.ndarray, shape (n_faces, 3)
+    vertex_normals : numpy.ndarray, shape (n_vertices, 3)
+    """
+    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
+    cross = np.cross(v1 - v0, v2 - v0)
+    twice_area = np.linalg.norm(cross, axis=1)
+    centre = (twice_area[:, None] * (v0 + v1 + v2) / 3).sum(0) / max(twice_area.sum(), 1e-300)
+    volume = float(np.einsum("ij,ij->", v0 - centre, np.cross(v1 - centre, v2 - centre)))
+    outward = -1.0 if volume < 0 else 1.0
+    fn = outward * cross / np.maximum(twice_area, 1e-300)[:, None]
+    return fn, outward * vertex_normals(vertices, faces)
+
+
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """Undirected edges of a triangle mesh, each once, as sorted index pairs.
 
