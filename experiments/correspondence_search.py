@@ -6,7 +6,8 @@ the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) o
 
 - ``chosen``: the map the search's candidates give under ``correspond``'s own rule
   (``rmvm.correspondence._choose``: among the orientation-preserving ZoomOut maps, the
-  one of least fit times descriptor residual; before 2026-12-22, of least fit);
+  one of least ``_badness``, fit times the root of the descriptor residual; before
+  2026-12-22, of least fit);
 - ``best``: the best candidate by ground truth (what a perfect choice would give);
 - ``oracle``: ZoomOut started from the ground-truth map (its rotation on the first 20
   eigenvectors), to see whether ``correspond``'s criteria would prefer the right map if
@@ -48,6 +49,7 @@ from rmvm.correspondence import (
     VOTE_NEIGHBOURS,
     ZOOMOUT_SAMPLES,
     Search,
+    _badness,
     _candidates,
     _choose,
     _descriptor_starts,
@@ -154,7 +156,7 @@ def main() -> None:
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]
                 rows[search].append((error(chosen), min(errors), seconds))
-                chosen_fits.append(chosen.fit * chosen.descriptors)
+                chosen_fits.append(_badness(chosen))
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
             # ZoomOut from the ground truth: each A sample's true partner's nearest B sample
             _, near = cKDTree(va[rows_a]).query(va[za.vertices])
@@ -163,7 +165,7 @@ def main() -> None:
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
             best = _score(start, za, zb, geo_a, geo_b, votes, dz)
             preferred = (best.orientation >= MIN_ORIENTATION
-                         and best.fit * best.descriptors <= min(chosen_fits))
+                         and _badness(best) <= min(chosen_fits))
             oracle.append((error(best), preferred))
         print(f"{a}->{b} | " + " | ".join(cells)
               + f" | {oracle[-1][0]:.1f}, {'yes' if preferred else 'no'}", flush=True)

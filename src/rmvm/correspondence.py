@@ -27,9 +27,10 @@ no landmarks and no correspondence given:
    candidate's map is scored by :func:`orientation_score` (the sign of its local Jacobian
    against the outward normals, which a reflection reverses); among the candidates that
    preserve orientation (score at least ``min_orientation``) the one of least *fit* (how
-   well the ZoomOut map carries the eigenvectors) times *descriptor residual* (how far it
-   moves the wave kernel signatures, which differ between a body's front and back) is
-   kept (the one of highest score when none preserves orientation).
+   well the ZoomOut map carries the eigenvectors) times the square root of its
+   *descriptor residual* (how far it moves the wave kernel signatures, which differ
+   between a body's front and back) is kept (the one of highest score when none
+   preserves orientation).
 5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
    linear memory).
 
@@ -251,11 +252,18 @@ class _Candidate(NamedTuple):
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
     """Among the candidates whose orientation score, times ``sign`` (+1 preserve, -1
-    reverse, 0 ignore), is at least ``min_orientation``, the one of least ``fit *
-    descriptors``; the one of highest signed score when none is."""
+    reverse, 0 ignore), is at least ``min_orientation``, the one of least
+    :func:`_badness`; the one of highest signed score when none is."""
     admissible = [c for c in scored if sign * c.orientation >= min_orientation or not sign]
-    return (min(admissible, key=lambda c: c.fit * c.descriptors) if admissible
+    return (min(admissible, key=_badness) if admissible
             else max(scored, key=lambda c: sign * c.orientation))
+
+
+def _badness(candidate: _Candidate) -> float:
+    """``fit * sqrt(descriptors)``: the descriptor residual at half the weight of the fit
+    (on the every-10th pairs of faust_5k and tosca_5k, exponents 0.25-0.5 chose best;
+    experiments/RESULTS.md, "Correspondence: descriptor starts")."""
+    return candidate.fit * float(np.sqrt(candidate.descriptors))
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
