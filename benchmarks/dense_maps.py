@@ -45,19 +45,10 @@ COLLECTIONS = ("faust_5k", "tosca_5k")
 N_EIGS = 60
 
 
-def row_errors(mapping: np.ndarray, query_rows: np.ndarray, target_rows: np.ndarray,
-               graph) -> np.ndarray:
-    """Geodesic error of every ground-truth row whose two vertices exist (unit-area target)."""
-    ok = (query_rows >= 0) & (target_rows >= 0)
-    pred, true = mapping[query_rows[ok]], target_rows[ok]
-    uniq, inv = np.unique(true, return_inverse=True)
-    err = np.empty(true.size)
-    for start in range(0, uniq.size, 512):
-        chunk = uniq[start:start + 512]
-        dist = dijkstra(graph, directed=False, indices=chunk)
-        sel = (inv >= start) & (inv < start + chunk.size)
-        err[sel] = dist[inv[sel] - start, pred[sel]]
-    return err
+def target_distances(graph) -> np.ndarray:
+    """Edge-graph geodesic distances between all vertices of a target (float32, ``n x n``):
+    computed once per target mesh and shared by every pair, method and mirror test."""
+    return dijkstra(graph, directed=False).astype(np.float32)
 
 
 def main() -> None:
@@ -94,9 +85,14 @@ def main() -> None:
 
         stats: dict[str, list[tuple[float, float, float, float, float]]] = {
             "previous": [], "correspond": []}
-        for a, b in pairs:
+        dist_of: tuple[str, np.ndarray] | None = None
+        # Pairs by target, so that each target's distance matrix is computed once.
+        for a, b in sorted(pairs, key=lambda pair: pair[1]):
             ma, sa, ta, ga, _ = get(a)
             mb, sb, tb, gb, graph = get(b)
+            if dist_of is None or dist_of[0] != b:
+                dist_of = (b, target_distances(graph))
+            dist = dist_of[1]
             t0 = time.perf_counter()
             ids, mapped, _ = match_vertices(matcher, sa, sb, dense=True, upsample=True,
                                             n_eigs=20)
@@ -110,9 +106,10 @@ def main() -> None:
                 keep = (ga.rows >= 0) & (gb.rows >= 0)
                 if sym is not None:
                     keep &= sym >= 0
-                err = row_errors(mapping, ga.rows[keep], gb.rows[keep], graph)
-                mirror = (float(np.mean(row_errors(mapping, ga.rows[keep], sym[keep], graph)
-                                        < err)) if sym is not None else float("nan"))
+                pred = mapping[ga.rows[keep]]
+                err = dist[gb.rows[keep], pred].astype(np.float64)
+                mirror = (float(np.mean(dist[sym[keep], pred] < err)) if sym is not None
+                          else float("nan"))
                 stats[method].append((100 * err.mean(), 100 * np.median(err),
                                       float(np.mean(err <= 0.05)), mirror, sec))
             print(f"  {name} {a}->{b}: previous {stats['previous'][-1][0]:.1f}, "
