@@ -104,6 +104,11 @@ def main() -> None:
     ap.add_argument("--dataset", default="faust_5k")
     ap.add_argument("--every", type=int, default=10)
     ap.add_argument("--searches", default="6/4,6/4+8/6")
+    ap.add_argument("--exponents", default="",
+                    help="also choose by fit * descriptors**g for these g (e.g. 0,0.5,1)")
+    ap.add_argument("--samples", type=int, default=ZOOMOUT_SAMPLES,
+                    help="farthest-point samples of ZoomOut")
+    ap.add_argument("--zoomout-step", type=int, default=1, help="ZoomOut columns per step")
     args = ap.parse_args()
     folder = args.data / args.dataset
     pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
@@ -120,6 +125,9 @@ def main() -> None:
         return cache[stem]
 
     rows: dict[str, list[tuple[float, float, float]]] = {s: [] for s in searches}
+    exponents = [float(g) for g in args.exponents.split(",") if g]
+    by_rule: dict[tuple[str, float], list[float]] = {
+        (s, g): [] for s in searches for g in exponents}
     oracle: list[tuple[float, bool]] = []
     print("pair | " + " | ".join(f"{s} chosen / best (s)" for s in searches)
           + " | oracle error, preferred by correspond's rule")
@@ -128,7 +136,7 @@ def main() -> None:
         mb, sb, gb, graph = get(b)
         va, na = _unit_geometry(ma)
         vb, nb = _unit_geometry(mb)
-        za, zb = sample_embedding(sa, ZOOMOUT_SAMPLES), sample_embedding(sb, ZOOMOUT_SAMPLES)
+        za, zb = sample_embedding(sa, args.samples), sample_embedding(sb, args.samples)
         geo_a, geo_b = (va[za.vertices], na[za.vertices]), (vb[zb.vertices], nb[zb.vertices])
         votes = np.arange(300)
         wa, wb = pair_descriptors(sa, sb)
@@ -150,11 +158,17 @@ def main() -> None:
             chosen_fits = []
             for search in searches:
                 t0 = time.perf_counter()
-                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz)
+                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step)
                           for r in rotations(sa, sb, search, samples)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]
+                kept = [i for i, c in enumerate(scored) if c.orientation >= MIN_ORIENTATION]
+                for g in exponents:
+                    i = (min(kept, key=lambda i: scored[i].fit * scored[i].descriptors ** g)
+                         if kept else max(range(len(scored)),
+                                          key=lambda i: scored[i].orientation))
+                    by_rule[search, g].append(errors[i])
                 rows[search].append((error(chosen), min(errors), seconds))
                 chosen_fits.append(_badness(chosen))
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
@@ -175,6 +189,10 @@ def main() -> None:
         print(f"  {search}: mean error chosen {v[:, 0].mean():.1f}, best candidate "
               f"{v[:, 1].mean():.1f}; pairs above 20: {int((v[:, 0] > 20).sum())}; "
               f"median {np.median(v[:, 2]):.1f} s")
+    for (search, g), values in by_rule.items():
+        v = np.array(values)
+        print(f"  {search}, choice by fit * descriptors^{g:g}: mean error {v.mean():.2f}, "
+              f"pairs above 10: {int((v > 10).sum())}")
     o = np.array(oracle)
     print(f"  oracle (ZoomOut from the ground truth): mean error {o[:, 0].mean():.1f}; "
           f"preferred over every search's choice by correspond's rule on "

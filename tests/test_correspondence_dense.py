@@ -51,12 +51,11 @@ def test_a_body_maps_onto_its_mirror_image_by_the_reflection_not_the_identity(bo
     # same place (the body's left/right partner); the identity reverses orientation.
     kept = correspond(body, mirror)
     assert kept.orientation > 0.3
-    assert _median_distance(mv[kept.map], v, body) < 0.06  # measured 0.039
+    assert _median_distance(mv[kept.map], v, body) < 0.04  # measured 0.026 (0.039 before c54c8a6)
     assert _median_distance(mv, v, body) > 0.1  # what the identity would give
-    # Away from the plane of symmetry few vertices are their own partner (some limbs keep
-    # the identity: the map is not clean everywhere).
+    # Away from the plane of symmetry almost no vertex is its own partner.
     side = np.abs(v[:, 0]) > 0.05 * np.sqrt(body.vertex_areas().sum())
-    assert np.mean(kept.map[side] == np.flatnonzero(side)) < 0.25  # measured 0.13 (identity: 1)
+    assert np.mean(kept.map[side] == np.flatnonzero(side)) < 0.05  # measured 0.009 (identity: 1)
     flipped = correspond(body, mirror, orientation="reverse",
                          spectra=(kept.source_spectrum, kept.target_spectrum))
     assert flipped.orientation < -0.5

@@ -172,6 +172,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in
     "cache parallel",
     "batch damage",
     "stats matching signatures",
+    "fmaps",
     "pooling correspondence",
     "model",
     "classifier",

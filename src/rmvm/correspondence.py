@@ -268,11 +268,13 @@ def _badness(candidate: _Candidate) -> float:
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
-           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray]) -> _Candidate:
-    """ZoomOut from ``rot``, the fit of its last map, the orientation of its votes (``ga``,
-    ``gb``: the samples' positions and normals) and how far it moves the samples'
-    ``descriptors`` (mass-weighted mean squared difference across the map)."""
-    big, mp = upsample_map(za, zb, rot)
+           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray], step: int = 1
+           ) -> _Candidate:
+    """ZoomOut from ``rot`` (``step`` columns at a time), the fit of its last map, the
+    orientation of its votes (``ga``, ``gb``: the samples' positions and normals) and how
+    far it moves the samples' ``descriptors`` (mass-weighted mean squared difference
+    across the map)."""
+    big, mp = upsample_map(za, zb, rot, step=step)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     moved = descriptors[0] - descriptors[1][mp]
     return _Candidate(score, _fit(za, zb, big, mp), big,
