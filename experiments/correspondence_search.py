@@ -25,7 +25,8 @@ samples), until ``T`` distinct ones are kept; those are refined, dropped again w
 reversing, and only the ``Z`` of lowest fit on the first ``ALIGN_EIGS`` eigenvectors go
 on to ZoomOut (the costly step, 0.1-0.2 s a candidate). ``fmap`` is the two descriptor
 starts of ``correspond`` (``rmvm.fmaps.descriptor_map`` without and with the orientation
-operators).
+operators); ``back`` is ``correspond``'s whole candidate search from the target onto the
+source, each rotation transposed.
 
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
     python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
@@ -46,18 +47,18 @@ from threadpoolctl import threadpool_limits
 from rmvm.correspondence import (
     ALIGN_EIGS,
     MIN_ORIENTATION,
-    VOTE_NEIGHBOURS,
     ZOOMOUT_SAMPLES,
     Search,
     _badness,
     _candidates,
     _choose,
     _descriptor_starts,
-    _fit,
     _is_new,
     _score,
+    _screen,
+    _Side,
+    _starts,
     _unit_geometry,
-    orientation_score,
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
@@ -70,25 +71,23 @@ from rmvm.spectrum import compute_spectrum
 HERE = Path(__file__).resolve().parent
 
 
-def rotations(sa, sb, search: str, samples: tuple) -> list[np.ndarray]:
-    """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z``, ``fmap`` or
-    ``A+B``); ``samples``: ``(za, zb, geo_a, geo_b, votes, meshes, descriptors)``."""
-    za, zb, geo_a, geo_b, votes, meshes, descriptors = samples
+def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
+    """Distinct candidate rotations of a search (``S/N``, ``S/N:T:Z``, ``fmap``, ``back``
+    or ``A+B``)."""
     p = ALIGN_EIGS
-
-    def screen(rot: np.ndarray) -> tuple[float, float]:
-        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
-        return (orientation_score(*geo_a, *geo_b, mp, votes, neighbours=VOTE_NEIGHBOURS),
-                _fit(za, zb, rot, mp))
-
+    sa, sb = side_a.spectrum, side_b.spectrum
     out: list[np.ndarray] = []
     for part in search.split("+"):
         if part == "fmap":
-            found = _descriptor_starts(sa, sb, *meshes, descriptors, p, 1.0)
+            found = _descriptor_starts(sa, sb, (side_a.vertices, side_a.faces),
+                                       (side_b.vertices, side_b.faces),
+                                       (side_a.descriptors, side_b.descriptors), p, 1.0)
+        elif part == "back":  # correspond's candidates from the target, turned around
+            found = [rot.T for rot in _starts(side_b, side_a, p, 1.0)]
         else:
             sign_part, *counts = part.split(":")
             n_eigs, n_search = (int(x) for x in sign_part.split("/"))
-            found = _candidates(sa, sb, p, screen if counts else None,
+            found = _candidates(sa, sb, p, _screen(side_a, side_b, p) if counts else None,
                                 searches=(Search(n_eigs, n_search,
                                                  *(int(x) for x in counts)),))
         for rot in found:
@@ -103,6 +102,7 @@ def main() -> None:
         os.environ.get("RMVM_DATA", HERE.parents[1] / "shared" / "data")))
     ap.add_argument("--dataset", default="faust_5k")
     ap.add_argument("--every", type=int, default=10)
+    ap.add_argument("--offset", type=int, default=0, help="start at this line")
     ap.add_argument("--searches", default="6/4,6/4+8/6")
     ap.add_argument("--exponents", default="",
                     help="also choose by fit * descriptors**g for these g (e.g. 0,0.5,1)")
@@ -112,7 +112,7 @@ def main() -> None:
     args = ap.parse_args()
     folder = args.data / args.dataset
     pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
-             if ln.strip()][::args.every]
+             if ln.strip()][args.offset::args.every]
     searches = args.searches.split(",")
     cache: dict[str, tuple] = {}
 
@@ -141,7 +141,8 @@ def main() -> None:
         votes = np.arange(300)
         wa, wb = pair_descriptors(sa, sb)
         dz = (wa[za.vertices], wb[zb.vertices])
-        samples = (za, zb, geo_a, geo_b, votes, ((va, ma.faces), (vb, mb.faces)), (wa, wb))
+        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, geo_a, wa)
+        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, geo_b, wb)
         keep = (ga.rows >= 0) & (gb.rows >= 0)
 
         # geodesic distances from every ground-truth target vertex, once per pair
@@ -159,7 +160,7 @@ def main() -> None:
             for search in searches:
                 t0 = time.perf_counter()
                 scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step)
-                          for r in rotations(sa, sb, search, samples)]
+                          for r in rotations(search, side_a, side_b)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
                 errors = [error(c) for c in scored]

@@ -215,17 +215,11 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     # One BLAS thread: the search is hundreds of small SVDs and products, which threads
     # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
     # 14 s), and results must not depend on the machine's thread count.
-    p = align_eigs
-
-    def screen(rot: np.ndarray) -> tuple[float, float]:
-        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
-        return (orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS),
-                _fit(za, zb, rot, mp))
-
     with threadpool_limits(limits=1, user_api="blas"):
         wa, wb = pair_descriptors(sa, sb)
-        starts = _candidates(sa, sb, p, screen, sign)
-        starts += _descriptor_starts(sa, sb, (va, ma.faces), (vb, mb.faces), (wa, wb), p, sign)
+        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, ga, wa)
+        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, gb, wb)
+        starts = _starts(side_a, side_b, align_eigs, sign)
         dz = (wa[za.vertices], wb[zb.vertices])
         scored = [_score(rot, za, zb, ga, gb, votes, dz) for rot in starts]
         chosen = _choose(scored, sign, min_orientation)
@@ -279,6 +273,46 @@ def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
     moved = descriptors[0] - descriptors[1][mp]
     return _Candidate(score, _fit(za, zb, big, mp), big,
                       float(za.mass @ np.einsum("ij,ij->i", moved, moved)))
+
+
+class _Side(NamedTuple):
+    """One mesh of a pair as the candidate search sees it: its spectrum, unit-area
+    vertices and faces, ZoomOut samples, the samples' positions and normals, and its
+    wave kernel signatures (:func:`rmvm.fmaps.pair_descriptors`)."""
+
+    spectrum: Spectrum
+    vertices: np.ndarray
+    faces: np.ndarray
+    samples: Embedding
+    geometry: tuple[np.ndarray, np.ndarray]
+    descriptors: np.ndarray
+
+
+def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, float]]:
+    """The screen of :func:`_candidates`: a rotation's ``(orientation, fit)`` on the samples
+    of the map it induces on the first ``p`` columns."""
+    za, zb = a.samples, b.samples
+    votes = np.arange(min(300, za.n_points), dtype=np.int64)
+
+    def screen(rot: np.ndarray) -> tuple[float, float]:
+        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
+        return (orientation_score(*a.geometry, *b.geometry, mp, votes,
+                                  neighbours=VOTE_NEIGHBOURS),
+                _fit(za, zb, rot, mp))
+
+    return screen
+
+
+def _starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
+    """The candidate rotations (``p x p``) from ``a`` onto ``b``: the screened sign searches
+    (:func:`_candidates`) and the descriptor starts (:func:`_descriptor_starts`)."""
+    found = _candidates(a.spectrum, b.spectrum, p, _screen(a, b, p), sign)
+    for rot in _descriptor_starts(a.spectrum, b.spectrum, (a.vertices, a.faces),
+                                  (b.vertices, b.faces), (a.descriptors, b.descriptors), p,
+                                  sign):
+        if _is_new(rot, found):
+            found.append(rot)
+    return found
 
 
 def _descriptor_starts(sa: Spectrum, sb: Spectrum, mesh_a: tuple[np.ndarray, np.ndarray],
