@@ -19,7 +19,7 @@ Seconds per pair include both spectra for ``correspond`` (each mesh's 60-eigenpa
 spectrum is timed once and counted twice per pair, as a user running
 ``rmvm correspond A B`` pays them); ``previous`` is timed from the same spectra.
 
-    python benchmarks/dense_maps.py --every 10 --out benchmarks/results/dense_maps.md
+    python benchmarks/dense_maps.py --every 1 --out benchmarks/results/dense_maps.md
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="write the record here")
     args = ap.parse_args()
     lines = [header("dense maps"),
-             f"Pairs: every {args.every}th line of each collection's `test_pairs.txt`; "
+             f"Pairs: {'every' if args.every == 1 else f'every {args.every}th'} line of "
+             "each collection's `test_pairs.txt`; "
              "errors x100 in units of sqrt(target area), over the 5,000 ground-truth rows "
              "of each pair.\n\n",
              "| collection | method | pairs | mean error | median error | within 0.05 | "
