@@ -25,8 +25,10 @@ samples), until ``T`` distinct ones are kept; those are refined, dropped again w
 reversing, and only the ``Z`` of lowest fit on the first ``ALIGN_EIGS`` eigenvectors go
 on to ZoomOut (the costly step, 0.1-0.2 s a candidate). ``fmap`` is the two descriptor
 starts of ``correspond`` (``rmvm.fmaps.descriptor_map`` without and with the orientation
-operators); ``back`` is ``correspond``'s whole candidate search from the target onto the
-source, each rotation transposed.
+operators); ``fmap:K:OW:LW`` is one descriptor map of size ``K`` with orientation weight
+``OW`` and Laplacian weight ``LW`` (``correspond``'s second is ``fmap:20:1:0.01``);
+``back`` is ``correspond``'s whole candidate search from the target onto the source, each
+rotation transposed.
 
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
     python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
@@ -62,7 +64,12 @@ from rmvm.correspondence import (
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.fmaps import pair_descriptors
+from rmvm.fmaps import (
+    OPERATOR_STRIDE,
+    descriptor_map,
+    orientation_operators,
+    pair_descriptors,
+)
 from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
@@ -82,6 +89,15 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
             found = _descriptor_starts(sa, sb, (side_a.vertices, side_a.faces),
                                        (side_b.vertices, side_b.faces),
                                        (side_a.descriptors, side_b.descriptors), p, 1.0)
+        elif part.startswith("fmap:"):  # fmap:K:OW:LW, one descriptor map of size K
+            k, weight, lap = (float(x) for x in part.split(":")[1:])
+            ops = tuple(orientation_operators(side.vertices, side.faces,
+                                              side.spectrum.eigenvectors[:, :int(k)],
+                                              side.descriptors[:, ::OPERATOR_STRIDE])
+                        for side in (side_a, side_b))
+            found = [procrustes(descriptor_map(sa, sb, side_a.descriptors, side_b.descriptors,
+                                               int(k), ops, laplacian_weight=lap,
+                                               orientation_weight=weight))]
         elif part == "back":  # correspond's candidates from the target, turned around
             found = [rot.T for rot in _starts(side_b, side_a, p, 1.0)]
         else:
@@ -91,7 +107,7 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
                                 searches=(Search(n_eigs, n_search,
                                                  *(int(x) for x in counts)),))
         for rot in found:
-            if _is_new(rot, out):
+            if _is_new(rot, [other for other in out if other.shape == rot.shape]):
                 out.append(rot)
     return out
 
