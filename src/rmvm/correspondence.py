@@ -256,7 +256,8 @@ def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _C
 def _badness(candidate: _Candidate) -> float:
     """``fit * sqrt(descriptors)``: the descriptor residual at half the weight of the fit
     (on the every-10th pairs of faust_5k and tosca_5k, exponents 0.25-0.5 chose best;
-    experiments/RESULTS.md, "Correspondence: descriptor starts")."""
+    experiments/RESULTS.md, "Correspondence: descriptor starts and the choice by
+    descriptors")."""
     return candidate.fit * float(np.sqrt(candidate.descriptors))
 
 
