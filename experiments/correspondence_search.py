@@ -56,6 +56,7 @@ from rmvm.correspondence import (
     _choose,
     _descriptor_starts,
     _is_new,
+    _operators,
     _score,
     _screen,
     _Side,
@@ -64,12 +65,7 @@ from rmvm.correspondence import (
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.fmaps import (
-    OPERATOR_STRIDE,
-    descriptor_map,
-    orientation_operators,
-    pair_descriptors,
-)
+from rmvm.fmaps import descriptor_map, pair_descriptors
 from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
@@ -86,18 +82,14 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
     out: list[np.ndarray] = []
     for part in search.split("+"):
         if part == "fmap":
-            found = _descriptor_starts(sa, sb, (side_a.vertices, side_a.faces),
-                                       (side_b.vertices, side_b.faces),
-                                       (side_a.descriptors, side_b.descriptors), p, 1.0)
+            found = _descriptor_starts(side_a, side_b, p, 1.0)
         elif part.startswith("fmap:"):  # fmap:K:OW:LW, one descriptor map of size K
-            k, weight, lap = (float(x) for x in part.split(":")[1:])
-            ops = tuple(orientation_operators(side.vertices, side.faces,
-                                              side.spectrum.eigenvectors[:, :int(k)],
-                                              side.descriptors[:, ::OPERATOR_STRIDE])
-                        for side in (side_a, side_b))
+            size, weight, lap = part.split(":")[1:]
+            k = int(size)
             found = [procrustes(descriptor_map(sa, sb, side_a.descriptors, side_b.descriptors,
-                                               int(k), ops, laplacian_weight=lap,
-                                               orientation_weight=weight))]
+                                               k, (_operators(side_a, k), _operators(side_b, k)),
+                                               laplacian_weight=float(lap),
+                                               orientation_weight=float(weight)))]
         elif part == "back":  # correspond's candidates from the target, turned around
             found = [rot.T for rot in _starts(side_b, side_a, p, 1.0)]
         else:
@@ -172,7 +164,7 @@ def main() -> None:
 
         cells = []
         with threadpool_limits(limits=1, user_api="blas"):
-            chosen_fits = []
+            chosen_scores = []
             for search in searches:
                 t0 = time.perf_counter()
                 scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step)
@@ -187,7 +179,7 @@ def main() -> None:
                                           key=lambda i: scored[i].orientation))
                     by_rule[search, g].append(errors[i])
                 rows[search].append((error(chosen), min(errors), seconds))
-                chosen_fits.append(_badness(chosen))
+                chosen_scores.append(_badness(chosen))
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
             # ZoomOut from the ground truth: each A sample's true partner's nearest B sample
             _, near = cKDTree(va[rows_a]).query(va[za.vertices])
@@ -196,7 +188,7 @@ def main() -> None:
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
             best = _score(start, za, zb, geo_a, geo_b, votes, dz)
             preferred = (best.orientation >= MIN_ORIENTATION
-                         and _badness(best) <= min(chosen_fits))
+                         and _badness(best) <= min(chosen_scores))
             oracle.append((error(best), preferred))
         print(f"{a}->{b} | " + " | ".join(cells)
               + f" | {oracle[-1][0]:.1f}, {'yes' if preferred else 'no'}", flush=True)

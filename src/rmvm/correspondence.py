@@ -241,7 +241,7 @@ class _Candidate(NamedTuple):
     orientation: float
     fit: float
     map: np.ndarray
-    descriptors: float = 1.0
+    descriptors: float
 
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
@@ -308,29 +308,28 @@ def _starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
     """The candidate rotations (``p x p``) from ``a`` onto ``b``: the screened sign searches
     (:func:`_candidates`) and the descriptor starts (:func:`_descriptor_starts`)."""
     found = _candidates(a.spectrum, b.spectrum, p, _screen(a, b, p), sign)
-    for rot in _descriptor_starts(a.spectrum, b.spectrum, (a.vertices, a.faces),
-                                  (b.vertices, b.faces), (a.descriptors, b.descriptors), p,
-                                  sign):
+    for rot in _descriptor_starts(a, b, p, sign):
         if _is_new(rot, found):
             found.append(rot)
     return found
 
 
-def _descriptor_starts(sa: Spectrum, sb: Spectrum, mesh_a: tuple[np.ndarray, np.ndarray],
-                       mesh_b: tuple[np.ndarray, np.ndarray],
-                       descriptors: tuple[np.ndarray, np.ndarray], p: int, sign: float
-                       ) -> list[np.ndarray]:
-    """Rotations (``p x p``) of the descriptor maps (:func:`rmvm.fmaps.descriptor_map`):
-    one without the orientation term and, unless ``sign`` is 0, one with it, whose
-    operators are negated for an orientation-reversing map (``sign`` -1). ``mesh_a``,
-    ``mesh_b``: unit-area vertices and faces."""
-    wa, wb = descriptors
+def _operators(side: _Side, k: int) -> np.ndarray:
+    """:func:`rmvm.fmaps.orientation_operators` of every ``OPERATOR_STRIDE``-th descriptor
+    of ``side`` on its first ``k`` eigenvectors, shape ``(n_operators, k, k)``."""
+    return orientation_operators(side.vertices, side.faces, side.spectrum.eigenvectors[:, :k],
+                                 side.descriptors[:, ::OPERATOR_STRIDE])
+
+
+def _descriptor_starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
+    """Rotations (``p x p``) of the descriptor maps (:func:`rmvm.fmaps.descriptor_map`)
+    from ``a`` onto ``b``: one without the orientation term and, unless ``sign`` is 0, one
+    with it, whose operators are negated for an orientation-reversing map (``sign`` -1)."""
+    sa, sb, wa, wb = a.spectrum, b.spectrum, a.descriptors, b.descriptors
     out = [procrustes(descriptor_map(sa, sb, wa, wb, p))]
     if sign:
-        ops = [orientation_operators(v, np.asarray(f, dtype=np.int64), s.eigenvectors[:, :p],
-                                     w[:, ::OPERATOR_STRIDE])
-               for (v, f), s, w in ((mesh_a, sa, wa), (mesh_b, sb, wb))]
-        out.append(procrustes(descriptor_map(sa, sb, wa, wb, p, (ops[0], sign * ops[1]))))
+        ops = (_operators(a, p), sign * _operators(b, p))
+        out.append(procrustes(descriptor_map(sa, sb, wa, wb, p, ops)))
     return out
 
 

@@ -120,8 +120,10 @@ def orientation_operators(vertices: np.ndarray, faces: np.ndarray, basis: np.nda
     numpy.ndarray, shape (n_descriptors, k, k)
     """
     fn, _ = outward_normals(vertices, faces)
-    turned = np.cross(fn[:, :, None], face_gradients(vertices, faces, descriptors), axis=1)
-    along = np.einsum("tcd,tcj->tdj", turned, face_gradients(vertices, faces, basis))
+    grads = face_gradients(vertices, faces, np.hstack([descriptors, basis]))
+    n_desc = descriptors.shape[1]
+    turned = np.cross(fn[:, :, None], grads[:, :, :n_desc], axis=1)
+    along = np.einsum("tcd,tcj->tdj", turned, grads[:, :, n_desc:])
     mean = basis[faces].mean(axis=1)
     return np.einsum("ti,t,tdj->dij", mean, face_areas(vertices, faces), along)
 
