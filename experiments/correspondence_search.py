@@ -23,10 +23,12 @@ the patterns in order of their coarse objective, each grown to ``ALIGN_EIGS`` co
 dropped when the grown map already reverses orientation (score below 0 on the
 samples), until ``T`` distinct ones are kept; those are refined, dropped again when
 reversing, and only the ``Z`` of lowest fit on the first ``ALIGN_EIGS`` eigenvectors go
-on to ZoomOut (the costly step, 0.1-0.2 s a candidate). ``fmap`` is the two descriptor
-starts of ``correspond`` (``rmvm.fmaps.descriptor_map`` without and with the orientation
-operators); ``fmap:K:OW:LW`` is one descriptor map of size ``K`` with orientation weight
-``OW`` and Laplacian weight ``LW`` (``correspond``'s second is ``fmap:20:1:0.01``);
+on to ZoomOut (the costly step, 0.1-0.2 s a candidate). ``fmap`` is the descriptor
+starts of ``correspond`` (``rmvm.correspondence.DESCRIPTOR_STARTS``: maps of
+``rmvm.fmaps.descriptor_map`` without and with the orientation operators);
+``fmap:K:OW:LW`` is one descriptor map of size ``K`` with orientation weight ``OW`` and
+Laplacian weight ``LW`` (``correspond``'s were ``fmap:20:0:0.01+fmap:20:1:0.01`` until
+the three of weight 10 on 20, 30 and 40 eigenvectors joined them);
 ``back`` is ``correspond``'s whole candidate search from the target onto the source, each
 rotation transposed.
 
@@ -50,13 +52,13 @@ from rmvm.correspondence import (
     ALIGN_EIGS,
     MIN_ORIENTATION,
     ZOOMOUT_SAMPLES,
+    DescriptorStart,
     Search,
     _badness,
     _candidates,
     _choose,
     _descriptor_starts,
     _is_new,
-    _operators,
     _score,
     _screen,
     _Side,
@@ -65,7 +67,7 @@ from rmvm.correspondence import (
     sample_embedding,
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
-from rmvm.fmaps import descriptor_map, pair_descriptors
+from rmvm.fmaps import pair_descriptors
 from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
@@ -85,11 +87,8 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
             found = _descriptor_starts(side_a, side_b, p, 1.0)
         elif part.startswith("fmap:"):  # fmap:K:OW:LW, one descriptor map of size K
             size, weight, lap = part.split(":")[1:]
-            k = int(size)
-            found = [procrustes(descriptor_map(sa, sb, side_a.descriptors, side_b.descriptors,
-                                               k, (_operators(side_a, k), _operators(side_b, k)),
-                                               laplacian_weight=float(lap),
-                                               orientation_weight=float(weight)))]
+            found = _descriptor_starts(side_a, side_b, p, 1.0, (
+                DescriptorStart(int(size), float(weight), float(lap)),))
         elif part == "back":  # correspond's candidates from the target, turned around
             found = [rot.T for rot in _starts(side_b, side_a, p, 1.0)]
         else:

@@ -88,3 +88,36 @@ def test_operators_of_the_wrong_size_are_refused(shape: tuple[Mesh, Spectrum]) -
     ops = np.zeros((2, K + 1, K + 1))
     with pytest.raises(ValueError, match="operators must be"):
         descriptor_map(spec, spec, wa, wb, K, (ops, ops))
+
+
+def test_the_map_minimises_the_energy_written_out_term_by_term(
+        shape: tuple[Mesh, Spectrum]) -> None:
+    # The normal equations are assembled in closed form; the map must be the least-squares
+    # solution of the energy in the docstring, which is checked by its gradient vanishing
+    # (evaluated term by term, no Kronecker products) and by random perturbations raising it.
+    _, spec = shape
+    rng = np.random.default_rng(5)
+    wa, wb = pair_descriptors(spec, spec)
+    wb = wb + 0.1 * rng.standard_normal(wb.shape)
+    x, y = rng.standard_normal((2, 3, K, K))
+    mu, lam = 0.7, 0.05
+    r = descriptor_map(spec, spec, wa, wb, K, (x, y), laplacian_weight=lam,
+                       orientation_weight=mu)
+    phi = spec.eigenvectors[:, :K]
+    a, b = phi.T @ (spec.mass[:, None] * wa), phi.T @ (spec.mass[:, None] * wb)
+    ev = spec.eigenvalues[:K] / spec.eigenvalues[:K].max()
+
+    def energy(m: np.ndarray) -> float:
+        lap = m * ev[None, :] - ev[:, None] * m
+        ops = sum(np.sum((m @ yd - xd @ m) ** 2) for xd, yd in zip(x, y, strict=True))
+        return float(np.sum((m @ b - a) ** 2) + lam * np.sum(lap**2) + mu * ops)
+
+    grad = 2 * (r @ b - a) @ b.T
+    lap = r * ev[None, :] - ev[:, None] * r
+    grad += 2 * lam * (lap * ev[None, :] - ev[:, None] * lap)
+    for xd, yd in zip(x, y, strict=True):
+        res = r @ yd - xd @ r
+        grad += 2 * mu * (res @ yd.T - xd.T @ res)
+    assert np.abs(grad).max() < 1e-8 * max(1.0, np.abs(a @ b.T).max())
+    base = energy(r)
+    assert all(energy(r + 1e-3 * rng.standard_normal(r.shape)) > base for _ in range(5))

@@ -110,6 +110,24 @@ class Search(NamedTuple):
 SEARCHES = (Search(6, 4), Search(8, 6))
 
 
+class DescriptorStart(NamedTuple):
+    """One descriptor start of the candidate alignments: the map of
+    :func:`rmvm.fmaps.descriptor_map` on ``size`` eigenvectors (None: ``align_eigs``), with
+    these weights (``orientation_weight`` 0: no orientation operators)."""
+
+    size: int | None
+    orientation_weight: float
+    laplacian_weight: float = 1e-2
+
+
+#: The descriptor starts of :func:`correspond`: without and with the orientation term on
+#: ``align_eigs`` eigenvectors, and the orientation term at ten times the weight on 20, 30
+#: and 40 (experiments/RESULTS.md, "Correspondence: more descriptor starts").
+DESCRIPTOR_STARTS = (DescriptorStart(None, 0.0), DescriptorStart(None, 1.0),
+                     DescriptorStart(20, 10.0), DescriptorStart(30, 10.0),
+                     DescriptorStart(40, 10.0))
+
+
 @dataclass(frozen=True, eq=False)
 class Correspondence:
     """A dense vertex map from a source mesh to a target mesh.
@@ -305,8 +323,9 @@ def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, f
 
 
 def _starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
-    """The candidate rotations (``p x p``) from ``a`` onto ``b``: the screened sign searches
-    (:func:`_candidates`) and the descriptor starts (:func:`_descriptor_starts`)."""
+    """The candidate rotations from ``a`` onto ``b``: the screened sign searches
+    (:func:`_candidates`, ``p x p``) and the descriptor starts
+    (:func:`_descriptor_starts`, some on more eigenvectors)."""
     found = _candidates(a.spectrum, b.spectrum, p, _screen(a, b, p), sign)
     for rot in _descriptor_starts(a, b, p, sign):
         if _is_new(rot, found):
@@ -316,20 +335,36 @@ def _starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
 
 def _operators(side: _Side, k: int) -> np.ndarray:
     """:func:`rmvm.fmaps.orientation_operators` of every ``OPERATOR_STRIDE``-th descriptor
-    of ``side`` on its first ``k`` eigenvectors, shape ``(n_operators, k, k)``."""
+    of ``side`` on its first ``k`` eigenvectors, shape ``(n_operators, k, k)``; those on
+    fewer eigenvectors are its leading blocks ``[:, :j, :j]``."""
     return orientation_operators(side.vertices, side.faces, side.spectrum.eigenvectors[:, :k],
                                  side.descriptors[:, ::OPERATOR_STRIDE])
 
 
-def _descriptor_starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
-    """Rotations (``p x p``) of the descriptor maps (:func:`rmvm.fmaps.descriptor_map`)
-    from ``a`` onto ``b``: one without the orientation term and, unless ``sign`` is 0, one
-    with it, whose operators are negated for an orientation-reversing map (``sign`` -1)."""
+def _descriptor_starts(a: _Side, b: _Side, p: int, sign: float,
+                       starts: tuple[DescriptorStart, ...] = DESCRIPTOR_STARTS
+                       ) -> list[np.ndarray]:
+    """Rotations of the descriptor maps (:func:`rmvm.fmaps.descriptor_map`) from ``a``
+    onto ``b``, one per entry of ``starts`` (``size`` None: ``p``; sizes are capped at the
+    spectra's eigenpairs), each ``size x size``. The operators of ``b`` are multiplied by
+    ``sign`` (negated for an orientation-reversing map); with ``sign`` 0 the starts with an
+    orientation term are left out."""
     sa, sb, wa, wb = a.spectrum, b.spectrum, a.descriptors, b.descriptors
-    out = [procrustes(descriptor_map(sa, sb, wa, wb, p))]
-    if sign:
-        ops = (_operators(a, p), sign * _operators(b, p))
-        out.append(procrustes(descriptor_map(sa, sb, wa, wb, p, ops)))
+    most = min(sa.n_eigs, sb.n_eigs)
+    sizes = [min(most, s.size or p) for s in starts]
+    oriented = [k for k, s in zip(sizes, starts, strict=True) if s.orientation_weight > 0]
+    ops = ((_operators(a, max(oriented)), sign * _operators(b, max(oriented)))
+           if oriented and sign else None)
+    out = []
+    for k, start in zip(sizes, starts, strict=True):
+        blocks = None
+        if start.orientation_weight > 0:
+            if ops is None:
+                continue
+            blocks = (ops[0][:, :k, :k], ops[1][:, :k, :k])
+        out.append(procrustes(descriptor_map(
+            sa, sb, wa, wb, k, blocks, laplacian_weight=start.laplacian_weight,
+            orientation_weight=start.orientation_weight)))
     return out
 
 
@@ -408,7 +443,8 @@ def _search_views(sa: Spectrum, sb: Spectrum, p: int
 
 def _is_new(rot: np.ndarray, seen: list[np.ndarray]) -> bool:
     """Whether ``rot`` differs from every rotation of ``seen`` (by more than 1e-6)."""
-    return not any(np.abs(rot - other).max() < 1e-6 for other in seen)
+    return not any(other.shape == rot.shape and np.abs(rot - other).max() < 1e-6
+                   for other in seen)
 
 
 def _unit_geometry(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:

@@ -124,8 +124,10 @@ def orientation_operators(vertices: np.ndarray, faces: np.ndarray, basis: np.nda
     n_desc = descriptors.shape[1]
     turned = np.cross(fn[:, :, None], grads[:, :, :n_desc], axis=1)
     along = np.einsum("tcd,tcj->tdj", turned, grads[:, :, n_desc:])
-    mean = basis[faces].mean(axis=1)
-    return np.einsum("ti,t,tdj->dij", mean, face_areas(vertices, faces), along)
+    weighted = basis[faces].mean(axis=1) * face_areas(vertices, faces)[:, None]
+    # sum over faces as one matrix product: (k, n_faces) @ (n_faces, n_desc * k)
+    out = (weighted.T @ along.reshape(along.shape[0], -1)).reshape(basis.shape[1], n_desc, -1)
+    return np.ascontiguousarray(out.transpose(1, 0, 2))
 
 
 def descriptor_map(source: Spectrum, target: Spectrum, source_descriptors: np.ndarray,
@@ -172,9 +174,19 @@ def descriptor_map(source: Spectrum, target: Spectrum, source_descriptors: np.nd
     scale = max(float(ls.max()), float(lt.max()))
     normal += laplacian_weight * np.diag((((lt[None, :] - ls[:, None]) / scale) ** 2).ravel())
     if operators is not None and orientation_weight > 0:
-        for x, y in zip(*operators, strict=True):
-            if x.shape != (k, k) or y.shape != (k, k):
-                raise ValueError(f"operators must be {k} x {k}, got {x.shape} and {y.shape}")
-            t = np.kron(eye, y.T) - np.kron(x, eye)
-            normal += orientation_weight * (t.T @ t)
+        xs, ys = operators
+        if xs.shape[1:] != (k, k) or ys.shape[1:] != (k, k) or len(xs) != len(ys):
+            raise ValueError(f"operators must be two stacks of as many {k} x {k} matrices, "
+                             f"got {xs.shape} and {ys.shape}")
+        # With T_d = I kron Y_d^T - X_d kron I, sum_d T_d^T T_d is, in closed form,
+        # I kron sum Y Y^T + sum X^T X kron I - sum (X kron Y + X^T kron Y^T): k^4 work
+        # an operator instead of the k^6 of forming T_d^T T_d.
+        term = np.kron(eye, np.einsum("dij,dkj->ik", ys, ys))
+        term += np.kron(np.einsum("dji,djk->ik", xs, xs), eye)
+        # sum_d X_d kron Y_d, entry (i*k + a, j*k + b) = sum_d X_d[i, j] Y_d[a, b], as one
+        # product of the flattened stacks.
+        cross = (xs.reshape(len(xs), -1).T @ ys.reshape(len(ys), -1))
+        cross = cross.reshape(k, k, k, k).transpose(0, 2, 1, 3).reshape(k * k, k * k)
+        term -= cross + cross.T
+        normal += orientation_weight * term
     return np.linalg.solve(normal, rhs).reshape(k, k)
