@@ -39,6 +39,7 @@ rotation transposed.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
@@ -103,6 +104,19 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
     return out
 
 
+def _extra(big: np.ndarray, za, zb, dz) -> dict[str, float]:
+    """Scores of a candidate's map ``big`` that the choice does not use (yet): the share of
+    target samples it reaches, the descriptor residual of its transpose's map back, and
+    the cycle error (mean squared spectral distance from a sample to its image's image)."""
+    fwd = point_map(za.values @ big, zb.values)
+    back = point_map(zb.values @ big.T, za.values)
+    moved = dz[1] - dz[0][back]
+    cycle = za.values - za.values[back[fwd]]
+    return {"coverage": len(np.unique(fwd)) / zb.n_points,
+            "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved)),
+            "cycle": float(za.mass @ np.einsum("ij,ij->i", cycle, cycle))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path(
@@ -116,11 +130,17 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=ZOOMOUT_SAMPLES,
                     help="farthest-point samples of ZoomOut")
     ap.add_argument("--zoomout-step", type=int, default=1, help="ZoomOut columns per step")
+    ap.add_argument("--precision", choices=("single", "double"), default="single",
+                    help="of ZoomOut's nearest-neighbour searches (correspond: single)")
+    ap.add_argument("--dump", type=Path, help="write every candidate's scores and error "
+                    "here, one JSON line a pair and search (for trying other choice rules)")
     args = ap.parse_args()
+    dump = args.dump.open("w") if args.dump else None
     folder = args.data / args.dataset
     pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
              if ln.strip()][args.offset::args.every]
     searches = args.searches.split(",")
+    dtype = np.float32 if args.precision == "single" else np.float64
     cache: dict[str, tuple] = {}
 
     def get(stem: str) -> tuple:
@@ -166,7 +186,8 @@ def main() -> None:
             chosen_scores = []
             for search in searches:
                 t0 = time.perf_counter()
-                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step)
+                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step,
+                                 dtype)
                           for r in rotations(search, side_a, side_b)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
@@ -177,6 +198,12 @@ def main() -> None:
                          if kept else max(range(len(scored)),
                                           key=lambda i: scored[i].orientation))
                     by_rule[search, g].append(errors[i])
+                if dump is not None:
+                    dump.write(json.dumps({"pair": f"{a}->{b}", "search": search, "candidates": [
+                        dict(zip(("orientation", "fit", "descriptors"), c[:2] + c[3:],
+                                 strict=True)) | _extra(c.map, za, zb, dz) | {"error": e}
+                        for c, e in zip(scored, errors, strict=True)]}) + "\n")
+                    dump.flush()
                 rows[search].append((error(chosen), min(errors), seconds))
                 chosen_scores.append(_badness(chosen))
                 cells.append(f"{rows[search][-1][0]:.1f} / {min(errors):.1f} ({seconds:.1f})")
@@ -185,7 +212,7 @@ def main() -> None:
             _, truth = cKDTree(vb[zb.vertices]).query(vb[rows_b[near]])
             p = ALIGN_EIGS
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
-            best = _score(start, za, zb, geo_a, geo_b, votes, dz)
+            best = _score(start, za, zb, geo_a, geo_b, votes, dz, dtype=dtype)
             preferred = (best.orientation >= MIN_ORIENTATION
                          and _badness(best) <= min(chosen_scores))
             oracle.append((error(best), preferred))

@@ -93,6 +93,12 @@ ZOOMOUT_SAMPLES = 1000
 VOTE_NEIGHBOURS = 20
 #: Least orientation score of a candidate that counts as orientation-preserving.
 MIN_ORIENTATION = 0.3
+#: Precision of ZoomOut's nearest-neighbour searches on the samples
+#: (:func:`rmvm.matching.point_map`): single precision halves their time and leaves the
+#: maps' errors as they were (experiments/RESULTS.md, "Correspondence: more descriptor
+#: starts"). The final map of every vertex is searched in double precision, where
+#: neighbouring vertices' distances differ by less than single precision resolves.
+ZOOMOUT_DTYPE: type[np.floating] = np.float32
 
 
 class Search(NamedTuple):
@@ -281,13 +287,13 @@ def _badness(candidate: _Candidate) -> float:
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
-           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray], step: int = 1
-           ) -> _Candidate:
-    """ZoomOut from ``rot`` (``step`` columns at a time), the fit of its last map, the
-    orientation of its votes (``ga``, ``gb``: the samples' positions and normals) and how
-    far it moves the samples' ``descriptors`` (mass-weighted mean squared difference
-    across the map)."""
-    big, mp = upsample_map(za, zb, rot, step=step)
+           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray], step: int = 1,
+           dtype: type[np.floating] = ZOOMOUT_DTYPE) -> _Candidate:
+    """ZoomOut from ``rot`` (``step`` columns at a time, nearest neighbours in ``dtype``),
+    the fit of its last map, the orientation of its votes (``ga``, ``gb``: the samples'
+    positions and normals) and how far it moves the samples' ``descriptors``
+    (mass-weighted mean squared difference across the map)."""
+    big, mp = upsample_map(za, zb, rot, step=step, dtype=dtype)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     moved = descriptors[0] - descriptors[1][mp]
     return _Candidate(score, _fit(za, zb, big, mp), big,

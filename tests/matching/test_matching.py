@@ -123,6 +123,14 @@ def test_point_map_is_the_exact_nearest_row():
     d = ((fq[:, None, :] - ft[None, :, :]) ** 2).sum(axis=2)
     np.testing.assert_array_equal(point_map(fq, ft), d.argmin(axis=1))
     np.testing.assert_array_equal(point_map(ft[::-1], ft), np.arange(300)[::-1])
+    # Single precision finds the same rows except where two distances tie to ~1e-6.
+    single = point_map(fq, ft, dtype=np.float32)
+    gap = np.sort(d, axis=1)[:, 1] - d.min(axis=1)
+    clear = gap > 1e-4 * d.min(axis=1).clip(1.0)
+    assert clear.mean() > 0.95
+    np.testing.assert_array_equal(single[clear], d.argmin(axis=1)[clear])
+    np.testing.assert_array_equal(point_map(ft[::-1], ft, dtype=np.float32),
+                                  np.arange(300)[::-1])
     with pytest.raises(ValueError, match="same p"):
         point_map(fq, ft[:, :3])
     with pytest.raises(ValueError, match="at least one"):

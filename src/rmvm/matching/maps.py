@@ -11,7 +11,8 @@ from rmvm.matching.linalg import procrustes
 _NN_BLOCK = 256
 
 
-def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
+def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.float64
+              ) -> np.ndarray:
     """Nearest row of ``ft`` for every row of ``fq`` (Euclidean), exact, in linear memory.
 
     Brute force in blocks of :data:`_NN_BLOCK` rows (BLAS products): in ``p = 20``
@@ -23,14 +24,18 @@ def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
     fq : numpy.ndarray, shape (m, p)
         Query points (e.g. query eigenvector values already rotated, ``F_* R``).
     ft : numpy.ndarray, shape (n, p)
+    dtype : numpy.float64 or numpy.float32
+        Precision of the distances. Single precision halves the time of the products;
+        distances closer than about ``1e-7`` of the rows' squared norms may then be
+        ordered either way.
 
     Returns
     -------
     numpy.ndarray, shape (m,), int64
         Row of ``ft`` nearest to each row of ``fq``.
     """
-    fq = np.asarray(fq, dtype=np.float64)
-    ft = np.asarray(ft, dtype=np.float64)
+    fq = np.asarray(fq, dtype=dtype)
+    ft = np.asarray(ft, dtype=dtype)
     if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
         raise ValueError(f"point_map needs two (rows, p) arrays with the same p; got "
                          f"{fq.shape} and {ft.shape}")
@@ -42,7 +47,7 @@ def point_map(fq: np.ndarray, ft: np.ndarray) -> np.ndarray:
     # glibc's threshold), whose page faults slow ``refined`` matching down in a process
     # that had not allocated much before (benchmarks/speed-2026-12-13.md, "Summary", whole
     # evaluation).
-    buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]))
+    buffer = np.empty((min(_NN_BLOCK, fq.shape[0]), ft.shape[0]), dtype=fq.dtype)
     for start in range(0, fq.shape[0], _NN_BLOCK):
         rows = fq[start:start + _NN_BLOCK]
         block = np.matmul(rows, ft.T, out=buffer[: rows.shape[0]])
@@ -93,7 +98,8 @@ def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *
 
 
 def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
-                 step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                 step: int = 1, dtype: type[np.floating] = np.float64
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Spectral upsampling of the map a rotation induces (ZoomOut, Melzi et al. 2019).
 
     Starting from the nearest-neighbour map at ``rotation`` on the first ``k = p`` columns,
@@ -114,6 +120,9 @@ def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
         The matching's rotation on the first ``p`` columns (``W = X_* R X_0^T``).
     step : int
         Columns added per step.
+    dtype : numpy.float64 or numpy.float32
+        Precision of the nearest-neighbour searches (:func:`point_map`); the maps ``C``
+        are solved in double precision.
 
     Returns
     -------
@@ -130,10 +139,10 @@ def upsample_map(query: Embedding, target: Embedding, rotation: np.ndarray, *,
     if step < 1:
         raise ValueError(f"step must be at least 1, got {step}")
     fq, ft, w = query.values, target.values, query.mass
-    mapping = point_map(fq[:, :p] @ rot, ft[:, :p])
+    mapping = point_map(fq[:, :p] @ rot, ft[:, :p], dtype=dtype)
     k = p
     while k < big:
         k = min(big, k + step)
         rot = procrustes(fq[:, :k].T @ (w[:, None] * ft[mapping, :k]))
-        mapping = point_map(fq[:, :k] @ rot, ft[:, :k])
+        mapping = point_map(fq[:, :k] @ rot, ft[:, :k], dtype=dtype)
     return rot, mapping
