@@ -105,16 +105,13 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
 
 
 def _extra(big: np.ndarray, za, zb, dz) -> dict[str, float]:
-    """Scores of a candidate's map ``big`` that the choice does not use (yet): the share of
-    target samples it reaches, the descriptor residual of its transpose's map back, and
-    the cycle error (mean squared spectral distance from a sample to its image's image)."""
+    """Scores of a candidate's map ``big`` that the choice does not use: the share of
+    target samples it reaches and the descriptor residual of its transpose's map back."""
     fwd = point_map(za.values @ big, zb.values)
     back = point_map(zb.values @ big.T, za.values)
     moved = dz[1] - dz[0][back]
-    cycle = za.values - za.values[back[fwd]]
     return {"coverage": len(np.unique(fwd)) / zb.n_points,
-            "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved)),
-            "cycle": float(za.mass @ np.einsum("ij,ij->i", cycle, cycle))}
+            "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved))}
 
 
 def main() -> None:
@@ -200,8 +197,9 @@ def main() -> None:
                     by_rule[search, g].append(errors[i])
                 if dump is not None:
                     dump.write(json.dumps({"pair": f"{a}->{b}", "search": search, "candidates": [
-                        dict(zip(("orientation", "fit", "descriptors"), c[:2] + c[3:],
-                                 strict=True)) | _extra(c.map, za, zb, dz) | {"error": e}
+                        {"orientation": c.orientation, "fit": c.fit, "cycle": c.cycle,
+                         "descriptors": c.descriptors} | _extra(c.map, za, zb, dz)
+                        | {"error": e}
                         for c, e in zip(scored, errors, strict=True)]}) + "\n")
                     dump.flush()
                 rows[search].append((error(chosen), min(errors), seconds))

@@ -20,17 +20,17 @@ no landmarks and no correspondence given:
 3. **ZoomOut** (Melzi et al., "ZoomOut: spectral upsampling for efficient shape
    correspondence", 2019) of each candidate to all ``n_eigs`` columns on the stored
    farthest-point samples (:func:`rmvm.matching.upsample_map`).
-4. **Choice by orientation and descriptors.** Intrinsic quantities cannot tell a map from
+4. **Choice by orientation and cycle.** Intrinsic quantities cannot tell a map from
    its composition with a reflection: a body and its mirror image have the same spectra,
    and the low eigenvectors of a human barely tell front from back, so candidates that
    mirror left/right or front/back fit the spectra about as well as the right one. Each
    candidate's map is scored by :func:`orientation_score` (the sign of its local Jacobian
    against the outward normals, which a reflection reverses); among the candidates that
    preserve orientation (score at least ``min_orientation``) the one of least *fit* (how
-   well the ZoomOut map carries the eigenvectors) times the square root of its
-   *descriptor residual* (how far it moves the wave kernel signatures, which differ
-   between a body's front and back) is kept (the one of highest score when none
-   preserves orientation).
+   well the ZoomOut map carries the eigenvectors) times its *cycle error* (how far a
+   sample lands from itself when mapped to the target and back by the same orthogonal
+   map: a map caught between two basins, such as one with a limb mirrored, is far from a
+   bijection) is kept (the one of highest score when none preserves orientation).
 5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
    linear memory).
 
@@ -54,9 +54,11 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from functools import partial
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -76,6 +78,7 @@ from rmvm.matching import (
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import MeshLike, as_mesh
+from rmvm.parallel import available_cores
 from rmvm.spectrum import Spectrum, compute_spectrum, normalized_vertices
 
 __all__ = ["Correspondence", "correspond", "orientation_score", "outward_normals",
@@ -93,12 +96,13 @@ ZOOMOUT_SAMPLES = 1000
 VOTE_NEIGHBOURS = 20
 #: Least orientation score of a candidate that counts as orientation-preserving.
 MIN_ORIENTATION = 0.3
-#: Precision of ZoomOut's nearest-neighbour searches on the samples
-#: (:func:`rmvm.matching.point_map`): single precision halves their time and leaves the
-#: maps' errors as they were (experiments/RESULTS.md, "Correspondence: more descriptor
-#: starts"). The final map of every vertex is searched in double precision, where
+#: Precision of the nearest-neighbour searches (:func:`rmvm.matching.point_map`) of
+#: ZoomOut on the samples, of the closest-point refinement and of the screen of the
+#: candidate search: single precision halves their time and leaves the maps' errors as
+#: they were (experiments/RESULTS.md, "Correspondence: more descriptor starts and the
+#: cycle error"). The final map of every vertex is searched in double precision, where
 #: neighbouring vertices' distances differ by less than single precision resolves.
-ZOOMOUT_DTYPE: type[np.floating] = np.float32
+SEARCH_DTYPE: type[np.floating] = np.float32
 
 
 class Search(NamedTuple):
@@ -132,6 +136,13 @@ class DescriptorStart(NamedTuple):
 DESCRIPTOR_STARTS = (DescriptorStart(None, 0.0), DescriptorStart(None, 1.0),
                      DescriptorStart(20, 10.0), DescriptorStart(30, 10.0),
                      DescriptorStart(40, 10.0))
+
+#: The matchers of the candidate search and their views of both spectra
+#: (:func:`_search_views`).
+_Views = tuple[SampledMatcher, RefinedMatcher, tuple[Embedding, Embedding],
+               tuple[Embedding, Embedding]]
+#: ``map`` or an executor's ``map``: how :func:`correspond` runs its independent jobs.
+MapFunction = Callable[..., Iterator[Any]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,7 +186,8 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
                align_eigs: int = ALIGN_EIGS,
                orientation: Literal["preserve", "reverse", "ignore"] = "preserve",
                min_orientation: float = MIN_ORIENTATION,
-               spectra: tuple[Spectrum, Spectrum] | None = None) -> Correspondence:
+               spectra: tuple[Spectrum, Spectrum] | None = None,
+               workers: int | None = None) -> Correspondence:
     """Map every vertex of ``source`` to a vertex of ``target`` (see the module docstring).
 
     Parameters
@@ -197,6 +209,10 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     spectra : (Spectrum, Spectrum), optional
         Spectra of the two meshes, computed by :func:`rmvm.spectrum.compute_spectrum` with
         at least ``n_eigs`` eigenpairs (e.g. from a cache); computed when omitted.
+    workers : int, optional
+        Threads of the candidate search (three jobs) and of ZoomOut (one job a candidate);
+        default: the cores this process may use (:func:`rmvm.parallel.available_cores`).
+        The result does not depend on it.
 
     Returns
     -------
@@ -205,8 +221,8 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     Raises
     ------
     ValueError
-        For ``align_eigs`` outside ``[2, n_eigs]``, an unknown ``orientation`` or spectra
-        that do not fit the meshes.
+        For ``align_eigs`` outside ``[2, n_eigs]``, an unknown ``orientation``, spectra
+        that do not fit the meshes or fewer than one worker.
     rmvm.MeshError, rmvm.SpectrumError
         For meshes that cannot be read, repaired or solved.
     """
@@ -217,6 +233,9 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     if orientation not in signs:
         raise ValueError(f"orientation must be 'preserve', 'reverse' or 'ignore', got "
                          f"{orientation!r}")
+    workers = available_cores() if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
     ma, mb = as_mesh(source), as_mesh(target)
     if spectra is None:
         sa, sb = compute_spectrum(ma, n_eigs=n_eigs), compute_spectrum(mb, n_eigs=n_eigs)
@@ -238,17 +257,26 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     sign = signs[orientation]
     # One BLAS thread: the search is hundreds of small SVDs and products, which threads
     # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
-    # 14 s), and results must not depend on the machine's thread count.
-    with threadpool_limits(limits=1, user_api="blas"):
+    # 14 s), and results must not depend on the machine's thread count. Independent jobs
+    # (the searches, the candidates' ZoomOut) run on ``workers`` threads instead: the
+    # products, SVDs and assignments release the GIL.
+    with threadpool_limits(limits=1, user_api="blas"), \
+            ThreadPoolExecutor(workers, thread_name_prefix="rmvm-correspond") as pool:
+        map_ = pool.map if workers > 1 else map
         wa, wb = pair_descriptors(sa, sb)
         side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, ga, wa)
         side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, gb, wb)
-        starts = _starts(side_a, side_b, align_eigs, sign)
+        starts = _starts(side_a, side_b, align_eigs, sign, map_)
         dz = (wa[za.vertices], wb[zb.vertices])
-        scored = [_score(rot, za, zb, ga, gb, votes, dz) for rot in starts]
+        scored = list(map_(partial(_score, za=za, zb=zb, ga=ga, gb=gb, votes=votes,
+                                   descriptors=dz), starts))
         chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
-        mapping = point_map(sa.eigenvectors @ big, sb.eigenvectors)
+        # the vertex map, in double precision, one block of source rows a worker
+        moved = sa.eigenvectors @ big
+        blocks = np.array_split(np.arange(moved.shape[0]), workers)
+        mapping = np.concatenate(list(map_(lambda rows: point_map(moved[rows], sb.eigenvectors),
+                                           blocks)))
     final = orientation_score(va, na, vb, nb, mapping,
                               np.asarray(sa.order[:300], dtype=np.int64))
     seconds = time.perf_counter() - t0
@@ -256,7 +284,7 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
                  ma.n_vertices, mb.n_vertices, len(scored), seconds, final)
     return Correspondence(
         mapping, big.T, final, chosen.fit, sa, sb, seconds,
-        {"candidates": [{"orientation": c.orientation, "fit": c.fit,
+        {"candidates": [{"orientation": c.orientation, "fit": c.fit, "cycle": c.cycle,
                          "descriptors": c.descriptors, "chosen": c is chosen}
                         for c in scored]})
 
@@ -266,6 +294,7 @@ class _Candidate(NamedTuple):
     fit: float
     map: np.ndarray
     descriptors: float
+    cycle: float
 
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
@@ -278,26 +307,32 @@ def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _C
 
 
 def _badness(candidate: _Candidate) -> float:
-    """``fit * sqrt(descriptors)``: the descriptor residual at half the weight of the fit
-    (on the every-10th pairs of faust_5k and tosca_5k, exponents 0.25-0.5 chose best;
-    experiments/RESULTS.md, "Correspondence: descriptor starts and the choice by
-    descriptors")."""
-    return candidate.fit * float(np.sqrt(candidate.descriptors))
+    """``fit * cycle``. On the every-10th pairs of faust_5k and tosca_5k (both offsets),
+    it chose better than ``fit * sqrt(descriptors)`` (the rule before it), and adding
+    the descriptor residual or the share of target samples reached to it did not help
+    (experiments/RESULTS.md, "Correspondence: more descriptor starts and the cycle
+    error")."""
+    return candidate.fit * candidate.cycle
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
            votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray], step: int = 1,
-           dtype: type[np.floating] = ZOOMOUT_DTYPE) -> _Candidate:
+           dtype: type[np.floating] = SEARCH_DTYPE) -> _Candidate:
     """ZoomOut from ``rot`` (``step`` columns at a time, nearest neighbours in ``dtype``),
     the fit of its last map, the orientation of its votes (``ga``, ``gb``: the samples'
-    positions and normals) and how far it moves the samples' ``descriptors``
-    (mass-weighted mean squared difference across the map)."""
+    positions and normals), how far it moves the samples' ``descriptors``
+    (mass-weighted mean squared difference across the map) and its cycle error: the
+    mass-weighted mean squared distance, in ``za``'s embedding, from each sample to its
+    image's nearest sample under the transposed map (target back to source)."""
     big, mp = upsample_map(za, zb, rot, step=step, dtype=dtype)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     moved = descriptors[0] - descriptors[1][mp]
+    back = point_map(zb.values @ big.T, za.values, dtype=dtype)
+    cycle = za.values - za.values[back[mp]]
     return _Candidate(score, _fit(za, zb, big, mp), big,
-                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)))
+                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)),
+                      float(za.mass @ np.einsum("ij,ij->i", cycle, cycle)))
 
 
 class _Side(NamedTuple):
@@ -320,7 +355,7 @@ def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, f
     votes = np.arange(min(300, za.n_points), dtype=np.int64)
 
     def screen(rot: np.ndarray) -> tuple[float, float]:
-        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p])
+        mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p], dtype=SEARCH_DTYPE)
         return (orientation_score(*a.geometry, *b.geometry, mp, votes,
                                   neighbours=VOTE_NEIGHBOURS),
                 _fit(za, zb, rot, mp))
@@ -328,15 +363,15 @@ def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, f
     return screen
 
 
-def _starts(a: _Side, b: _Side, p: int, sign: float) -> list[np.ndarray]:
-    """The candidate rotations from ``a`` onto ``b``: the screened sign searches
-    (:func:`_candidates`, ``p x p``) and the descriptor starts
-    (:func:`_descriptor_starts`, some on more eigenvectors)."""
-    found = _candidates(a.spectrum, b.spectrum, p, _screen(a, b, p), sign)
-    for rot in _descriptor_starts(a, b, p, sign):
-        if _is_new(rot, found):
-            found.append(rot)
-    return found
+def _starts(a: _Side, b: _Side, p: int, sign: float, map_: MapFunction = map
+            ) -> list[np.ndarray]:
+    """The candidate rotations from ``a`` onto ``b``, in order: the screened sign searches
+    (:func:`_search`, ``p x p``) and the descriptor starts (:func:`_descriptor_starts`,
+    some on more eigenvectors), each once; the three jobs are run by ``map_``."""
+    views, screen = _search_views(a.spectrum, b.spectrum, p), _screen(a, b, p)
+    jobs = [partial(_search, views, search, screen, sign) for search in SEARCHES]
+    jobs.append(partial(_descriptor_starts, a, b, p, sign))
+    return _merge(map_(_call, jobs))
 
 
 def _operators(side: _Side, k: int) -> np.ndarray:
@@ -384,12 +419,22 @@ def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> 
 
 def _candidates(sa: Spectrum, sb: Spectrum, p: int,
                 screen: Callable[[np.ndarray], tuple[float, float]] | None = None,
-                sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES
-                ) -> list[np.ndarray]:
-    """Distinct refined rotations (``p x p``) of the sign searches ``searches``, in order.
+                sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES,
+                map_: MapFunction = map) -> list[np.ndarray]:
+    """Distinct refined rotations (``p x p``) of the sign searches ``searches``, in order
+    (:func:`_search`, one call of ``map_`` over the searches)."""
+    views = _search_views(sa, sb, p)
+    return _merge(map_(_call, [partial(_search, views, search, screen, sign)
+                               for search in searches]))
+
+
+def _search(views: _Views, search: Search,
+            screen: Callable[[np.ndarray], tuple[float, float]] | None, sign: float
+            ) -> list[np.ndarray]:
+    """Distinct refined rotations (``p x p``) of one sign search.
 
     ``screen(rot) -> (orientation, fit)`` scores a rotation's point map on the samples
-    (:func:`orientation_score`, :func:`_fit`); with it, each search is *screened*: its
+    (:func:`orientation_score`, :func:`_fit`); with it, the search is *screened*: its
     patterns, in order of their coarse objective, are grown to ``p`` columns and dropped
     when ``sign * orientation < 0`` (of the wrong orientation already), until ``keep`` of
     them are kept; those are refined, dropped again when of the wrong orientation, and
@@ -397,47 +442,53 @@ def _candidates(sa: Spectrum, sb: Spectrum, p: int,
     the wrong orientation). Without it, every pattern's refined rotation is returned, best
     coarse objective first.
     """
-    sampled, refined, (qa, qb), (ra, rb) = _search_views(sa, sb, p)
+    sampled, refined, (qa, qb), (ra, rb) = views
+    starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=search.n_eigs,
+                                    n_search=search.n_search), key=lambda c: -c[0])
+    found: list[np.ndarray] = []
+    if screen is None:
+        for _, start in starts:
+            rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+            rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter, dtype=SEARCH_DTYPE)
+            if _is_new(rot, found):
+                found.append(rot)
+        return found
+    kept: list[np.ndarray] = []
+    for _, start in starts:
+        rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
+        if _is_new(rot, kept) and sign * screen(rot)[0] >= 0:
+            kept.append(rot)
+            if len(kept) == search.keep:
+                break
+    fitted: list[tuple[float, np.ndarray]] = []
+    for rot in kept:
+        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter, dtype=SEARCH_DTYPE)
+        if _is_new(rot, [seen for _, seen in fitted]):
+            orientation, fit = screen(rot)
+            if sign * orientation >= 0:
+                fitted.append((fit, rot))
+    if not fitted:  # every start is of the wrong orientation: keep the best one
+        rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
+        fitted.append((0.0, refine_rotation(ra, rb, rot, max_iter=refined.refine_iter,
+                                                    dtype=SEARCH_DTYPE)))
+    return [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:search.zoom]]
+
+
+def _call(job: Callable[[], list[np.ndarray]]) -> list[np.ndarray]:
+    return job()
+
+
+def _merge(groups: Iterable[list[np.ndarray]]) -> list[np.ndarray]:
+    """The rotations of ``groups``, in order, each once (:func:`_is_new`)."""
     out: list[np.ndarray] = []
-    for search in searches:
-        starts = sorted(sign_candidates(qa, qb, sampled.assign, n_eigs=search.n_eigs,
-                                        n_search=search.n_search), key=lambda c: -c[0])
-        found: list[np.ndarray] = []
-        if screen is None:
-            for _, start in starts:
-                rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
-                rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-                if _is_new(rot, found):
-                    found.append(rot)
-        else:
-            kept: list[np.ndarray] = []
-            for _, start in starts:
-                rot, _, _ = extend_rotation(qa, qb, sampled.assign, start)
-                if _is_new(rot, kept) and sign * screen(rot)[0] >= 0:
-                    kept.append(rot)
-                    if len(kept) == search.keep:
-                        break
-            fitted: list[tuple[float, np.ndarray]] = []
-            for rot in kept:
-                rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter)
-                if _is_new(rot, [seen for _, seen in fitted]):
-                    orientation, fit = screen(rot)
-                    if sign * orientation >= 0:
-                        fitted.append((fit, rot))
-            if not fitted:  # every start is of the wrong orientation: keep the best one
-                rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
-                fitted.append((0.0, refine_rotation(ra, rb, rot,
-                                                    max_iter=refined.refine_iter)))
-            found = [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:search.zoom]]
-        for rot in found:
+    for group in groups:
+        for rot in group:
             if _is_new(rot, out):
                 out.append(rot)
     return out
 
 
-def _search_views(sa: Spectrum, sb: Spectrum, p: int
-                  ) -> tuple[SampledMatcher, RefinedMatcher, tuple[Embedding, Embedding],
-                             tuple[Embedding, Embedding]]:
+def _search_views(sa: Spectrum, sb: Spectrum, p: int) -> _Views:
     """The two matchers of the candidate search and their views of the first ``p``
     eigenvectors of both spectra: ``(sampled, refined, (coarse a, b), (refined a, b))``."""
     ea = Embedding(sa.eigenvectors[:, :p], sa.mass, sa.order)

@@ -58,7 +58,8 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
 
 
 def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *,
-                    max_iter: int = 10) -> np.ndarray:
+                    max_iter: int = 10, dtype: type[np.floating] = np.float64
+                    ) -> np.ndarray:
     """Iterative closest points in the spectral embedding, both directions.
 
     Each iteration maps every query row to its nearest target row and every target row to
@@ -76,6 +77,8 @@ def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *
     rotation : numpy.ndarray, shape (p, p)
         Start, in the convention ``W = X_* R X_0^T``.
     max_iter : int
+    dtype : numpy.float64 or numpy.float32
+        Precision of the nearest-neighbour searches (:func:`point_map`).
 
     Returns
     -------
@@ -87,8 +90,8 @@ def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *
     xq, xt = query.stiefel(), target.stiefel()
     for _ in range(max_iter):
         moved = fq @ rot
-        to_target = point_map(moved, ft)
-        to_query = point_map(ft, moved)
+        to_target = point_map(moved, ft, dtype=dtype)
+        to_query = point_map(ft, moved, dtype=dtype)
         new = procrustes(xq.T @ xt[to_target] + xq[to_query].T @ xt)
         done = bool(np.abs(new - rot).max() < 1e-10)
         rot = new
