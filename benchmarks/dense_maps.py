@@ -13,7 +13,11 @@ to the true one) and the median seconds per pair. Methods:
   (``rmvm.evaluation.correspondence.match_vertices(..., dense=True, upsample=True)``), the
   map issue 15 measured;
 - ``correspond``: ``rmvm.correspond`` with its defaults (60 eigenpairs, orientation
-  preserved).
+  preserved, threads on every core);
+- ``correspond, held out``: the same maps, on the pairs whose line number (from 0) does
+  not end in 0 or 5: the choice rule and the descriptor starts of ``correspond`` were
+  chosen on the other pairs (``experiments/correspondence_search.py --every 10`` with
+  ``--offset 0`` and ``--offset 5``).
 
 Seconds per pair include both spectra for ``correspond`` (each mesh's 60-eigenpair
 spectrum is timed once and counted twice per pair, as a user running
@@ -69,8 +73,9 @@ def main() -> None:
     matcher = make_matcher("refined")
     for name in COLLECTIONS:
         folder = args.data / name
-        pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
-                 if ln.strip()][::args.every]
+        lines_of = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
+                    if ln.strip()]
+        pairs = [(i, *pair) for i, pair in enumerate(lines_of)][::args.every]
         meshes: dict[str, tuple] = {}
 
         def get(stem: str, folder: Path = folder, meshes: dict = meshes) -> tuple:
@@ -85,10 +90,10 @@ def main() -> None:
             return meshes[stem]
 
         stats: dict[str, list[tuple[float, float, float, float, float]]] = {
-            "previous": [], "correspond": []}
+            "previous": [], "correspond": [], "correspond, held out": []}
         dist_of: tuple[str, np.ndarray] | None = None
         # Pairs by target, so that each target's distance matrix is computed once.
-        for a, b in sorted(pairs, key=lambda pair: pair[1]):
+        for number, a, b in sorted(pairs, key=lambda pair: pair[2]):
             ma, sa, ta, ga, _ = get(a)
             mb, sb, tb, gb, graph = get(b)
             if dist_of is None or dist_of[0] != b:
@@ -101,8 +106,11 @@ def main() -> None:
             prev_map[ids] = mapped
             t_prev = time.perf_counter() - t0
             result = correspond(ma, mb, spectra=(sa, sb))
-            for method, mapping, sec in (("previous", prev_map, t_prev),
-                                         ("correspond", result.map, result.seconds + ta + tb)):
+            runs = [("previous", prev_map, t_prev),
+                    ("correspond", result.map, result.seconds + ta + tb)]
+            if number % 10 not in (0, 5):
+                runs.append(("correspond, held out", result.map, result.seconds + ta + tb))
+            for method, mapping, sec in runs:
                 sym = gb.sym_rows
                 keep = (ga.rows >= 0) & (gb.rows >= 0)
                 if sym is not None:
@@ -117,6 +125,8 @@ def main() -> None:
                   f"correspond {stats['correspond'][-1][0]:.1f} "
                   f"(orientation {result.orientation:+.2f})", file=sys.stderr, flush=True)
         for method, rows in stats.items():
+            if not rows:  # no held-out pair (--every 10 or 5)
+                continue
             v = np.array(rows)
             line = (f"| {name} | {method} | {len(rows)} | {v[:, 0].mean():.1f} | "
                     f"{np.median(v[:, 1]):.1f} | {100 * v[:, 2].mean():.0f} % | "
