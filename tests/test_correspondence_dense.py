@@ -111,6 +111,20 @@ def test_bad_arguments_are_refused(body: Mesh) -> None:
     small = compute_spectrum(body, n_eigs=10)
     with pytest.raises(ValueError, match="eigenpairs"):
         correspond(body, body, spectra=(small, small))
+    with pytest.raises(ValueError, match="workers"):
+        correspond(body, body, workers=0)
+
+
+def test_the_map_does_not_depend_on_the_number_of_threads(body: Mesh) -> None:
+    # A posed copy of another subject's mesh would cost a second spectrum; the mirror
+    # image exercises every job (both sign searches, the descriptor maps, ZoomOut).
+    spectra = (compute_spectrum(body, n_eigs=30), compute_spectrum(_mirror(body), n_eigs=30))
+    one = correspond(body, _mirror(body), n_eigs=30, spectra=spectra, workers=1,
+                     orientation="reverse")
+    three = correspond(body, _mirror(body), n_eigs=30, spectra=spectra, workers=3,
+                       orientation="reverse")
+    np.testing.assert_array_equal(one.map, three.map)
+    assert one.info["candidates"] == three.info["candidates"]
 
 
 def test_the_map_of_a_mesh_onto_itself_is_the_identity(body: Mesh) -> None:

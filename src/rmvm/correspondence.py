@@ -132,7 +132,8 @@ class DescriptorStart(NamedTuple):
 
 #: The descriptor starts of :func:`correspond`: without and with the orientation term on
 #: ``align_eigs`` eigenvectors, and the orientation term at ten times the weight on 20, 30
-#: and 40 (experiments/RESULTS.md, "Correspondence: more descriptor starts").
+#: and 40 (experiments/RESULTS.md, "Correspondence: more descriptor starts and the cycle
+#: error").
 DESCRIPTOR_STARTS = (DescriptorStart(None, 0.0), DescriptorStart(None, 1.0),
                      DescriptorStart(20, 10.0), DescriptorStart(30, 10.0),
                      DescriptorStart(40, 10.0))
@@ -142,7 +143,7 @@ DESCRIPTOR_STARTS = (DescriptorStart(None, 0.0), DescriptorStart(None, 1.0),
 _Views = tuple[SampledMatcher, RefinedMatcher, tuple[Embedding, Embedding],
                tuple[Embedding, Embedding]]
 #: ``map`` or an executor's ``map``: how :func:`correspond` runs its independent jobs.
-MapFunction = Callable[..., Iterator[Any]]
+_Map = Callable[..., Iterator[Any]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -363,7 +364,7 @@ def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, f
     return screen
 
 
-def _starts(a: _Side, b: _Side, p: int, sign: float, map_: MapFunction = map
+def _starts(a: _Side, b: _Side, p: int, sign: float, map_: _Map = map
             ) -> list[np.ndarray]:
     """The candidate rotations from ``a`` onto ``b``, in order: the screened sign searches
     (:func:`_search`, ``p x p``) and the descriptor starts (:func:`_descriptor_starts`,
@@ -420,7 +421,7 @@ def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> 
 def _candidates(sa: Spectrum, sb: Spectrum, p: int,
                 screen: Callable[[np.ndarray], tuple[float, float]] | None = None,
                 sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES,
-                map_: MapFunction = map) -> list[np.ndarray]:
+                map_: _Map = map) -> list[np.ndarray]:
     """Distinct refined rotations (``p x p``) of the sign searches ``searches``, in order
     (:func:`_search`, one call of ``map_`` over the searches)."""
     views = _search_views(sa, sb, p)
@@ -469,12 +470,13 @@ def _search(views: _Views, search: Search,
                 fitted.append((fit, rot))
     if not fitted:  # every start is of the wrong orientation: keep the best one
         rot, _, _ = extend_rotation(qa, qb, sampled.assign, starts[0][1])
-        fitted.append((0.0, refine_rotation(ra, rb, rot, max_iter=refined.refine_iter,
-                                                    dtype=SEARCH_DTYPE)))
+        rot = refine_rotation(ra, rb, rot, max_iter=refined.refine_iter, dtype=SEARCH_DTYPE)
+        fitted.append((0.0, rot))
     return [rot for _, rot in sorted(fitted, key=lambda c: c[0])[:search.zoom]]
 
 
 def _call(job: Callable[[], list[np.ndarray]]) -> list[np.ndarray]:
+    """Run a job of :func:`_starts` (for an executor's ``map``)."""
     return job()
 
 
