@@ -129,10 +129,17 @@ def main() -> None:
     ap.add_argument("--zoomout-step", type=int, default=1, help="ZoomOut columns per step")
     ap.add_argument("--precision", choices=("single", "double"), default="single",
                     help="of ZoomOut's nearest-neighbour searches (correspond: single)")
+    ap.add_argument("--by-target", action="store_true", help="pairs in order of their "
+                    "target, each target's all-pairs geodesic distances computed once")
+    ap.add_argument("--resume", action="store_true",
+                    help="skip the pairs already in --dump and append the others")
     ap.add_argument("--dump", type=Path, help="write every candidate's scores and error "
                     "here, one JSON line a pair and search (for trying other choice rules)")
     args = ap.parse_args()
-    dump = args.dump.open("w") if args.dump else None
+    done: set[str] = set()
+    if args.resume and args.dump and args.dump.exists():
+        done = {json.loads(line)["pair"] for line in args.dump.read_text().splitlines()}
+    dump = args.dump.open("a" if args.resume else "w") if args.dump else None
     folder = args.data / args.dataset
     pairs = [ln.split() for ln in (folder / "test_pairs.txt").read_text().splitlines()
              if ln.strip()][args.offset::args.every]
@@ -155,6 +162,10 @@ def main() -> None:
     oracle: list[tuple[float, bool]] = []
     print("pair | " + " | ".join(f"{s} chosen / best (s)" for s in searches)
           + " | oracle error, preferred by correspond's rule")
+    last_target: list = [None, None]
+    if args.by_target:
+        pairs.sort(key=lambda pair: pair[1])
+    pairs = [pair for pair in pairs if f"{pair[0]}->{pair[1]}" not in done]
     for a, b in pairs:
         ma, sa, ga, _ = get(a)
         mb, sb, gb, graph = get(b)
@@ -169,14 +180,20 @@ def main() -> None:
         side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, geo_b, wb)
         keep = (ga.rows >= 0) & (gb.rows >= 0)
 
-        # geodesic distances from every ground-truth target vertex, once per pair
+        # geodesic distances from every ground-truth target vertex: once per pair, or all
+        # pairs of vertices once per target with --by-target
         rows_a, rows_b = ga.rows[keep], gb.rows[keep]
-        uniq, inv = np.unique(rows_b, return_inverse=True)
-        dist = dijkstra(graph, directed=False, indices=uniq)
+        if args.by_target:
+            if last_target[0] != b:
+                last_target[:] = [b, dijkstra(graph, directed=False).astype(np.float32)]
+            inv, dist = rows_b, last_target[1]
+        else:
+            uniq, inv = np.unique(rows_b, return_inverse=True)
+            dist = dijkstra(graph, directed=False, indices=uniq)
 
         def error(candidate, sa=sa, sb=sb, rows_a=rows_a, inv=inv, dist=dist) -> float:
             mapping = point_map(sa.eigenvectors @ candidate.map, sb.eigenvectors)
-            return 100 * float(dist[inv, mapping[rows_a]].mean())
+            return 100 * float(dist[inv, mapping[rows_a]].astype(np.float64).mean())
 
         cells = []
         with threadpool_limits(limits=1, user_api="blas"):

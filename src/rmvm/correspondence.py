@@ -20,17 +20,17 @@ no landmarks and no correspondence given:
 3. **ZoomOut** (Melzi et al., "ZoomOut: spectral upsampling for efficient shape
    correspondence", 2019) of each candidate to all ``n_eigs`` columns on the stored
    farthest-point samples (:func:`rmvm.matching.upsample_map`).
-4. **Choice by orientation and cycle.** Intrinsic quantities cannot tell a map from
+4. **Choice by orientation and descriptors.** Intrinsic quantities cannot tell a map from
    its composition with a reflection: a body and its mirror image have the same spectra,
    and the low eigenvectors of a human barely tell front from back, so candidates that
    mirror left/right or front/back fit the spectra about as well as the right one. Each
    candidate's map is scored by :func:`orientation_score` (the sign of its local Jacobian
    against the outward normals, which a reflection reverses); among the candidates that
    preserve orientation (score at least ``min_orientation``) the one of least *fit* (how
-   well the ZoomOut map carries the eigenvectors) times its *cycle error* (how far a
-   sample lands from itself when mapped to the target and back by the same orthogonal
-   map: a map caught between two basins, such as one with a limb mirrored, is far from a
-   bijection) is kept (the one of highest score when none preserves orientation).
+   well the ZoomOut map carries the eigenvectors) times the square root of its
+   *descriptor residual* (how far it moves the wave kernel signatures, which differ
+   between a body's front and back) is kept (the one of highest score when none
+   preserves orientation).
 5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
    linear memory).
 
@@ -169,8 +169,9 @@ class Correspondence:
     seconds : float
         Wall time of :func:`correspond`, spectra included.
     info : dict
-        ``candidates``: per candidate alignment, its ``orientation`` and ``fit`` (the
-        chosen one is ``chosen``).
+        ``candidates``: per candidate alignment, its ``orientation``, ``fit``,
+        ``descriptors`` (residual) and ``cycle`` (error of the map there and back, a
+        diagnostic the choice does not use); the chosen one is ``chosen``.
     """
 
     map: np.ndarray
@@ -308,12 +309,14 @@ def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _C
 
 
 def _badness(candidate: _Candidate) -> float:
-    """``fit * cycle``. On the every-10th pairs of faust_5k and tosca_5k (both offsets),
-    it chose better than ``fit * sqrt(descriptors)`` (the rule before it), and adding
-    the descriptor residual or the share of target samples reached to it did not help
-    (experiments/RESULTS.md, "Correspondence: more descriptor starts and the cycle
-    error")."""
-    return candidate.fit * candidate.cycle
+    """``fit * sqrt(descriptors)``: the descriptor residual at half the weight of the fit
+    (on the every-10th pairs of faust_5k and tosca_5k, exponents 0.25-0.5 chose best;
+    experiments/RESULTS.md, "Correspondence: descriptor starts and the choice by
+    descriptors"). On every pair of both collections, no product of powers of fit,
+    descriptor residual, cycle error, coverage and orientation chose better on the pairs
+    it was not fitted on (same file, "Correspondence: more descriptor starts and the
+    cycle error")."""
+    return candidate.fit * float(np.sqrt(candidate.descriptors))
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
