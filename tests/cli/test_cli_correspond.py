@@ -44,6 +44,17 @@ def test_map_file_ply_pair_and_json(capsys, tmp_path: Path) -> None:
     assert not list((tmp_path / "out").glob("*.tmp"))
 
 
+def test_the_map_does_not_depend_on_jobs(tmp_path: Path) -> None:
+    a, b = _meshes(tmp_path)
+    maps = []
+    for jobs in ("1", "2"):
+        path = tmp_path / f"map{jobs}.txt"
+        assert main(["correspond", str(a), str(b), "-o", str(path), "--jobs", jobs,
+                     "--no-progress", "--n-eigs", "30"]) == 0
+        maps.append(np.loadtxt(path, dtype=np.int64))
+    np.testing.assert_array_equal(maps[0], maps[1])
+
+
 def test_an_unreadable_mesh_is_one_line_exit_1(capsys, tmp_path: Path) -> None:
     a, _ = _meshes(tmp_path)
     bad = tmp_path / "bad.off"

@@ -13,6 +13,7 @@ from rmvm.cli._common import (
     UsageError,
     check_output,
     int_at_least,
+    non_negative_int,
     out,
     out_json,
     output_args,
@@ -45,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--orientation", choices=ORIENTATIONS, default="preserve",
                    help="preserve (default): no mirror maps; reverse: map onto the mirror "
                         "image (left onto right); ignore: the best intrinsic fit")
+    p.add_argument("--jobs", type=non_negative_int, default=None, metavar="N",
+                   help="threads of the candidate search and ZoomOut (default: one per core "
+                        "available; 0: the same); the map does not depend on it")
     p.add_argument("--ply", type=Path, default=None, metavar="DIR",
                    help="write DIR/source.ply and DIR/target.ply coloured so that "
                         "corresponding vertices share a colour")
@@ -64,7 +68,8 @@ def cmd_correspond(args: argparse.Namespace) -> int:
     from rmvm.mesh_io import load_mesh
 
     source, target = load_mesh(args.source), load_mesh(args.target)
-    result = correspond(source, target, n_eigs=args.n_eigs, orientation=args.orientation)
+    result = correspond(source, target, n_eigs=args.n_eigs, orientation=args.orientation,
+                        workers=args.jobs or None)
     if args.output is not None:
         write_map(args.output, result.map)
     ply = write_ply_pair(args.ply, source, target, result.map) if args.ply else []
