@@ -52,6 +52,7 @@ from threadpoolctl import threadpool_limits
 from rmvm.correspondence import (
     ALIGN_EIGS,
     MIN_ORIENTATION,
+    N_VOTES,
     ZOOMOUT_SAMPLES,
     DescriptorStart,
     Search,
@@ -106,12 +107,16 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
 
 def _extra(big: np.ndarray, za, zb, dz) -> dict[str, float]:
     """Scores of a candidate's map ``big`` that the choice does not use: the share of
-    target samples it reaches and the descriptor residual of its transpose's map back."""
+    target samples it reaches, the descriptor residual of its transpose's map back, and
+    the cycle error (the mass-weighted mean squared distance, in ``za``'s embedding, from
+    each sample to its image's nearest sample under the transposed map)."""
     fwd = point_map(za.values @ big, zb.values)
     back = point_map(zb.values @ big.T, za.values)
     moved = dz[1] - dz[0][back]
+    cycle = za.values - za.values[back[fwd]]
     return {"coverage": len(np.unique(fwd)) / zb.n_points,
-            "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved))}
+            "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved)),
+            "cycle": float(za.mass @ np.einsum("ij,ij->i", cycle, cycle))}
 
 
 def main() -> None:
@@ -173,7 +178,7 @@ def main() -> None:
         vb, nb = _unit_geometry(mb)
         za, zb = sample_embedding(sa, args.samples), sample_embedding(sb, args.samples)
         geo_a, geo_b = (va[za.vertices], na[za.vertices]), (vb[zb.vertices], nb[zb.vertices])
-        votes = np.arange(300)
+        votes = np.arange(N_VOTES)
         wa, wb = pair_descriptors(sa, sb)
         dz = (wa[za.vertices], wb[zb.vertices])
         side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, geo_a, wa)
@@ -214,7 +219,7 @@ def main() -> None:
                     by_rule[search, g].append(errors[i])
                 if dump is not None:
                     dump.write(json.dumps({"pair": f"{a}->{b}", "search": search, "candidates": [
-                        {"orientation": c.orientation, "fit": c.fit, "cycle": c.cycle,
+                        {"orientation": c.orientation, "fit": c.fit,
                          "descriptors": c.descriptors} | _extra(c.map, za, zb, dz)
                         | {"error": e}
                         for c, e in zip(scored, errors, strict=True)]}) + "\n")

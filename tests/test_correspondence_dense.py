@@ -116,8 +116,8 @@ def test_bad_arguments_are_refused(body: Mesh) -> None:
 
 
 def test_the_map_does_not_depend_on_the_number_of_threads(body: Mesh) -> None:
-    # A posed copy of another subject's mesh would cost a second spectrum; the mirror
-    # image exercises every job (both sign searches, the descriptor maps, ZoomOut).
+    # The mirror image, asked for the reversing map, runs every job: both sign searches,
+    # the descriptor maps with negated operators, ZoomOut and the blocks of the vertex map.
     spectra = (compute_spectrum(body, n_eigs=30), compute_spectrum(_mirror(body), n_eigs=30))
     one = correspond(body, _mirror(body), n_eigs=30, spectra=spectra, workers=1,
                      orientation="reverse")

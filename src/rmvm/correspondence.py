@@ -92,6 +92,8 @@ N_EIGS = 60
 ALIGN_EIGS = 20
 #: Farthest-point samples ZoomOut iterates on (and that vote on the orientation).
 ZOOMOUT_SAMPLES = 1000
+#: Farthest-point samples that vote on a map's orientation (:func:`orientation_score`).
+N_VOTES = 300
 #: Neighbours of each vote of :func:`orientation_score` among the samples.
 VOTE_NEIGHBOURS = 20
 #: Least orientation score of a candidate that counts as orientation-preserving.
@@ -158,9 +160,9 @@ class Correspondence:
         The final ZoomOut map ``C`` (source coefficients to target coefficients, constant
         left out; see the module docstring).
     orientation : float
-        :func:`orientation_score` of ``map`` on 300 farthest-point source vertices, in
-        ``[-1, 1]``: near ``+1`` when the map preserves orientation, near ``-1`` for a
-        mirror map.
+        :func:`orientation_score` of ``map`` on :data:`N_VOTES` farthest-point source
+        vertices, in ``[-1, 1]``: near ``+1`` when the map preserves orientation, near
+        ``-1`` for a mirror map.
     fit : float
         Mass-weighted mean squared distance between the samples' transferred and matched
         eigenvector rows at the end of ZoomOut (lower is better; about 2-5 for two poses
@@ -169,9 +171,8 @@ class Correspondence:
     seconds : float
         Wall time of :func:`correspond`, spectra included.
     info : dict
-        ``candidates``: per candidate alignment, its ``orientation``, ``fit``,
-        ``descriptors`` (residual) and ``cycle`` (error of the map there and back, a
-        diagnostic the choice does not use); the chosen one is ``chosen``.
+        ``candidates``: per candidate alignment, its ``orientation``, ``fit`` and
+        ``descriptors`` (residual); the chosen one is ``chosen``.
     """
 
     map: np.ndarray
@@ -255,7 +256,7 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     # Positions and normals of the samples, which vote on each candidate's orientation.
     ga = (va[za.vertices], na[za.vertices])
     gb = (vb[zb.vertices], nb[zb.vertices])
-    votes = np.arange(min(300, za.n_points), dtype=np.int64)
+    votes = np.arange(min(N_VOTES, za.n_points), dtype=np.int64)
     sign = signs[orientation]
     # One BLAS thread: the search is hundreds of small SVDs and products, which threads
     # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
@@ -275,18 +276,16 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
         chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
         # the vertex map, in double precision, one block of source rows a worker
-        moved = sa.eigenvectors @ big
-        blocks = np.array_split(np.arange(moved.shape[0]), workers)
-        mapping = np.concatenate(list(map_(lambda rows: point_map(moved[rows], sb.eigenvectors),
-                                           blocks)))
+        blocks = np.array_split(sa.eigenvectors @ big, workers)
+        mapping = np.concatenate(list(map_(partial(point_map, ft=sb.eigenvectors), blocks)))
     final = orientation_score(va, na, vb, nb, mapping,
-                              np.asarray(sa.order[:300], dtype=np.int64))
+                              np.asarray(sa.order[:N_VOTES], dtype=np.int64))
     seconds = time.perf_counter() - t0
     logger.debug("correspond: %d -> %d vertices, %d candidates, %.2f s, orientation %+.2f",
                  ma.n_vertices, mb.n_vertices, len(scored), seconds, final)
     return Correspondence(
         mapping, big.T, final, chosen.fit, sa, sb, seconds,
-        {"candidates": [{"orientation": c.orientation, "fit": c.fit, "cycle": c.cycle,
+        {"candidates": [{"orientation": c.orientation, "fit": c.fit,
                          "descriptors": c.descriptors, "chosen": c is chosen}
                         for c in scored]})
 
@@ -296,7 +295,6 @@ class _Candidate(NamedTuple):
     fit: float
     map: np.ndarray
     descriptors: float
-    cycle: float
 
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
@@ -325,18 +323,13 @@ def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            dtype: type[np.floating] = SEARCH_DTYPE) -> _Candidate:
     """ZoomOut from ``rot`` (``step`` columns at a time, nearest neighbours in ``dtype``),
     the fit of its last map, the orientation of its votes (``ga``, ``gb``: the samples'
-    positions and normals), how far it moves the samples' ``descriptors``
-    (mass-weighted mean squared difference across the map) and its cycle error: the
-    mass-weighted mean squared distance, in ``za``'s embedding, from each sample to its
-    image's nearest sample under the transposed map (target back to source)."""
+    positions and normals) and how far it moves the samples' ``descriptors``
+    (mass-weighted mean squared difference across the map)."""
     big, mp = upsample_map(za, zb, rot, step=step, dtype=dtype)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     moved = descriptors[0] - descriptors[1][mp]
-    back = point_map(zb.values @ big.T, za.values, dtype=dtype)
-    cycle = za.values - za.values[back[mp]]
     return _Candidate(score, _fit(za, zb, big, mp), big,
-                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)),
-                      float(za.mass @ np.einsum("ij,ij->i", cycle, cycle)))
+                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)))
 
 
 class _Side(NamedTuple):
@@ -356,7 +349,7 @@ def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, f
     """The screen of :func:`_candidates`: a rotation's ``(orientation, fit)`` on the samples
     of the map it induces on the first ``p`` columns."""
     za, zb = a.samples, b.samples
-    votes = np.arange(min(300, za.n_points), dtype=np.int64)
+    votes = np.arange(min(N_VOTES, za.n_points), dtype=np.int64)
 
     def screen(rot: np.ndarray) -> tuple[float, float]:
         mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p], dtype=SEARCH_DTYPE)
@@ -423,13 +416,12 @@ def _fit(za: Embedding, zb: Embedding, rot: np.ndarray, mapping: np.ndarray) -> 
 
 def _candidates(sa: Spectrum, sb: Spectrum, p: int,
                 screen: Callable[[np.ndarray], tuple[float, float]] | None = None,
-                sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES,
-                map_: _Map = map) -> list[np.ndarray]:
+                sign: float = 1.0, searches: tuple[Search, ...] = SEARCHES
+                ) -> list[np.ndarray]:
     """Distinct refined rotations (``p x p``) of the sign searches ``searches``, in order
-    (:func:`_search`, one call of ``map_`` over the searches)."""
+    (:func:`_search`)."""
     views = _search_views(sa, sb, p)
-    return _merge(map_(_call, [partial(_search, views, search, screen, sign)
-                               for search in searches]))
+    return _merge(_search(views, search, screen, sign) for search in searches)
 
 
 def _search(views: _Views, search: Search,
