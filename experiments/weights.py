@@ -33,10 +33,16 @@ import numpy as np
 
 from rmvm.batch import compute_spectra
 from rmvm.cache import SpectrumCache
-from rmvm.classifier import RMVMClassifier
+from rmvm.classifier import RMVMClassifier, log_posteriors
+from rmvm.damage import damage_profiles
 from rmvm.datasets import load_dataset
 from rmvm.evaluation.metrics import average_precision
 from rmvm.evaluation.protocol import few_shot_split, kfold_splits
+from rmvm.stats import clean_mahalanobis2
+from rmvm.weighting import choose_vector_weight
+
+#: The row of the weight chosen per split (``--auto``).
+AUTO = float("nan")
 
 
 def main() -> None:
@@ -53,16 +59,44 @@ def main() -> None:
     parser.add_argument("--n-eigs", type=int, default=20)
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--cache", type=Path, default=None)
+    parser.add_argument("--dump", type=Path, default=None,
+                        help="save every split's terms here (.npz: E, V, the test meshes' "
+                             "class indices, the squared Mahalanobis distance of each test "
+                             "mesh to each class under the clean covariance)")
+    parser.add_argument("--auto", action="store_true",
+                        help="also the weight rmvm.weighting.choose_vector_weight picks on "
+                             "each split's training meshes (row 'auto')")
+    parser.add_argument("--preset", choices=("default",), default=None,
+                        help="the default classifier with its damage profiles (every option "
+                             "above but --dataset, --train-per-class, --folds, --repeats, "
+                             "--seed, --weights, --jobs and --cache is then ignored); mAP "
+                             "ranks by log-posterior, as rmvm evaluate does")
     args = parser.parse_args()
 
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-weights-")))
-    batch = compute_spectra(dataset.paths, laplacian=args.laplacian, n_eigs=args.n_eigs,
-                            cache=cache, n_jobs=args.jobs)
+    if args.preset:
+        make = lambda: RMVMClassifier(n_jobs=args.jobs)  # noqa: E731
+        settings = make().spectrum_settings()
+        batch = compute_spectra(dataset.paths, settings, cache=cache, n_jobs=args.jobs)
+    else:
+        make = lambda: RMVMClassifier(  # noqa: E731
+            laplacian=args.laplacian, n_eigs=args.n_eigs, eigen_model=args.eigen_model,
+            gamma_model=args.gamma_model, n_jobs=args.jobs)
+        batch = compute_spectra(dataset.paths, laplacian=args.laplacian, n_eigs=args.n_eigs,
+                                cache=cache, n_jobs=args.jobs)
     ok = batch.ok
     spectra = [batch.spectra[i] for i in ok]
     labels = np.asarray([dataset.labels[i] for i in ok])
+    profiles: list = [None] * len(spectra)
+    if args.preset:
+        profiles = damage_profiles([dataset.paths[i] for i in ok], settings,
+                                   make().damage_settings(), cache=cache, n_jobs=args.jobs)
     weights = [float(w) for w in args.weights.split(",")]
+    if args.auto:
+        weights.append(AUTO)
+    chosen: list[float] = []
+    dumped: list[dict] = []
     maps: dict[float, list[float]] = {w: [] for w in weights}
     accs: dict[float, list[float]] = {w: [] for w in weights}
     for r in range(args.repeats):
@@ -75,17 +109,35 @@ def main() -> None:
         for train, test in splits:
             if test.size == 0:
                 continue
-            clf = RMVMClassifier(laplacian=args.laplacian, n_eigs=args.n_eigs,
-                                 eigen_model=args.eigen_model, gamma_model=args.gamma_model,
-                                 n_jobs=args.jobs)
-            clf.fit([spectra[i] for i in train], labels[train])
+            clf = make()
+            fit_args = {"damage": [profiles[i] for i in train]} if args.preset else {}
+            clf.fit([spectra[i] for i in train], labels[train], **fit_args)
             probe = [spectra[i] for i in test]
             e = clf.set_params(terms="eigenvalues").decision_function(probe)
             v = clf.set_params(terms="eigenvectors").decision_function(probe)
             truth = labels[test]
             tested += test.size
+            if args.dump:
+                lam = np.stack([s.eigenvalues for s in probe])
+                dumped.append({"E": e, "V": v, "truth": np.searchsorted(clf.classes_, truth),
+                               "test": test, "repeat": r,
+                               "M2": np.stack([clean_mahalanobis2(m.eigen, lam)
+                                               for m in clf.models_], axis=1)})
+            if args.auto:
+                members = [[spectra[i] for i in train if labels[i] == c] for c in clf.classes_]
+                dist = _distances(clf)
+                for power in (1.0, 0.5):
+                    choice = choose_vector_weight(clf.models_, members, dist, clf.log_prior_,
+                                                  loo_power=power)
+                    print(f"  auto (loo_power {power:g}): {choice.weight:g} "
+                          f"({choice.n_matched} matchings; "
+                          f"{np.array2string(choice.objective, precision=3)})", flush=True)
+                choice = choose_vector_weight(clf.models_, members, dist, clf.log_prior_)
+                chosen.append(choice.weight)
             for w in weights:
-                s = e + w * v
+                s = e + (chosen[-1] if w is AUTO else w) * v
+                if args.preset:
+                    s = log_posteriors(s, clf.log_prior_)
                 correct[w] += int(np.sum(clf.classes_[np.argmax(s, axis=1)] == truth))
                 for c, label in enumerate(clf.classes_):
                     positive = truth == label
@@ -94,14 +146,39 @@ def main() -> None:
         for w in weights:
             maps[w].append(100.0 * float(np.mean(aps[w])))
             accs[w].append(100.0 * correct[w] / tested)
-        print(f"repeat {r}: " + "  ".join(f"w={w:g} {maps[w][-1]:.2f}/{accs[w][-1]:.1f}"
+        print(f"repeat {r}: " + "  ".join(f"w={_name(w)} {maps[w][-1]:.2f}/{accs[w][-1]:.1f}"
                                          for w in weights), flush=True)
+    if args.dump:
+        np.savez(args.dump, classes=np.unique(labels), n_splits=len(dumped),
+                 **{f"{k}{j}": d[k] for j, d in enumerate(dumped) for k in d})
     print(f"# python {' '.join(sys.argv)}")
     print("| weight of the Gamma term | mAP | accuracy |")
     print("|---|---|---|")
+    if chosen:
+        print(f"# auto: weights chosen {sorted(chosen)}")
     for w in weights:
-        print(f"| {w:g} | {np.mean(maps[w]):.2f} ± {np.std(maps[w]):.2f} | "
+        print(f"| {_name(w)} | {np.mean(maps[w]):.2f} ± {np.std(maps[w]):.2f} | "
               f"{np.mean(accs[w]):.2f} ± {np.std(accs[w]):.2f} |")
+
+
+def _distances(clf: RMVMClassifier):
+    """The distance function of choose_vector_weight, serial."""
+    matcher = clf.matcher()
+    memo: dict[tuple[int, int], float] = {}
+
+    def one(sp, j):
+        key = (id(sp), j)
+        if key not in memo:
+            memo[key] = clf.models_[j].distance(sp, matcher)
+        return memo[key]
+
+    def run(pairs):
+        return [[one(sp, j) for j in js] for sp, js in pairs]
+    return run
+
+
+def _name(w: float) -> str:
+    return "auto" if w is AUTO else f"{w:g}"
 
 
 if __name__ == "__main__":

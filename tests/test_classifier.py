@@ -6,6 +6,7 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
 from rmvm.classifier import RMVMClassifier
+from rmvm.weighting import VECTOR_WEIGHT_GRID
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,9 @@ def test_terms_are_separate(synthetic_spectra):
     parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, terms=c, cascade=None)
              .fit(spectra, labels).decision_function(spectra[:2])
              for c in ("both", "eigenvalues", "eigenvectors")}
-    w = RMVMClassifier().vector_weight  # the Gamma term's weight in the full score
+    w = RMVMClassifier(n_eigs=10, n_samples=120, cascade=None).fit(
+        spectra, labels).vector_weight_  # the Gamma term's weight in the full score
+    assert w in VECTOR_WEIGHT_GRID
     np.testing.assert_allclose(parts["both"], parts["eigenvalues"] + w * parts["eigenvectors"],
                                rtol=1e-10)
 
@@ -238,8 +241,9 @@ def test_spectrum_settings_of_the_parameters():
     ({"refine_iter": -1}, "refine_iter must be non-negative"),
     ({"shrinkage": 1.5}, r"shrinkage must be in \[0, 1\]"),
     ({"shrinkage": float("nan")}, r"shrinkage must be in \[0, 1\]"),
-    ({"vector_weight": -1.0}, "vector_weight must be a finite number >= 0"),
-    ({"vector_weight": float("inf")}, "vector_weight must be a finite number >= 0"),
+    ({"vector_weight": -1.0}, "vector_weight must be .auto. or a finite number >= 0"),
+    ({"vector_weight": "heavy"}, "vector_weight must be .auto. or a finite number >= 0"),
+    ({"vector_weight": float("inf")}, "vector_weight must be .auto. or a finite number >= 0"),
 ])
 def test_check_params_refuses_bad_values_before_any_work(params, match):
     clf = RMVMClassifier(**params)

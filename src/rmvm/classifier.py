@@ -43,6 +43,7 @@ from rmvm.stats import (
     damage_responsibility,
     fit_mixture_lognormal,
 )
+from rmvm.weighting import WeightChoice, choose_vector_weight
 
 logger = logging.getLogger(__name__)
 
@@ -159,10 +160,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         ``"pooled"`` (default): one Gamma fitted to the squared distances of all classes'
         training meshes (each to its own centroid), shared by the classes; ``"class"``: a
         Gamma per class (the paper's), which three training meshes cannot pin down.
-    vector_weight : float
+    vector_weight : float or "auto"
         Weight (finite, ``>= 0``) of the eigenvector (Gamma) term against the eigenvalue
-        term in the score (1: the paper's plain sum; default 0.5;
-        :meth:`rmvm.model.ClassModel.score`).
+        term in the score (1: the paper's plain sum; :meth:`rmvm.model.ClassModel.score`);
+        ``"auto"`` (default): chosen from the training meshes by calibrating the
+        eigenvector term alone (:func:`rmvm.weighting.choose_vector_weight`: small where
+        the classes are one object in many poses, large where they are categories of
+        different objects). The weight used is :attr:`vector_weight_`.
     damage_copies : int
         Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
         32; :class:`rmvm.damage.DamageSettings`).
@@ -204,6 +208,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         <rmvm.spectrum.SpectrumSettings.as_dict>` of :meth:`spectrum_settings`);
         ``predict`` refuses other settings.
     log_prior_ : numpy.ndarray, shape (n_classes,)
+    vector_weight_ : float
+        The weight of the eigenvector term in the score: ``vector_weight``, or the one
+        chosen when it is ``"auto"`` (1.0 with ``terms`` other than ``"both"``, which use
+        one term).
+    weight_choice_ : rmvm.weighting.WeightChoice or None
+        How ``"auto"`` chose it (``None`` when ``vector_weight`` is a number; in a loaded
+        model, only the chosen weight).
     """
 
     def __init__(
@@ -227,7 +238,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         shrinkage: float | None = None,
         pooling: float | None = None,
         gamma_model: str = "pooled",
-        vector_weight: float = 0.5,
+        vector_weight: float | str = "auto",
         damage_copies: int = 32,
         damage_vertices: int = 0,
         damage_bandwidth: float = 4.0,
@@ -371,7 +382,47 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             self.log_prior_ = np.log(counts / counts.sum())
         else:
             self.log_prior_ = np.full(len(self.classes_), -np.log(len(self.classes_)))
+        self.weight_choice_: WeightChoice | None = None
+        if self.vector_weight == "auto" and self.terms == "both":
+            by_class = [[s for s, lab in zip(spectra, labels, strict=True) if lab == c]
+                        for c in self.classes_]
+            self.weight_choice_ = choose_vector_weight(self.models_, by_class,
+                                                       self._distances, self.log_prior_)
         return self
+
+    @property
+    def vector_weight_(self) -> float:
+        """The weight of the eigenvector term in the score (see the class docstring).
+
+        ``vector_weight`` when it is a number (also when set after fitting, as ``terms``
+        may be); the weight chosen at fitting when it is ``"auto"``; 1.0 with ``terms``
+        other than ``"both"``, which use one term.
+        """
+        if self.terms != "both":
+            return 1.0
+        if self.vector_weight != "auto":
+            return float(self.vector_weight)
+        choice = getattr(self, "weight_choice_", None)
+        if choice is None:
+            raise ValueError("vector_weight='auto' is chosen when fitting with "
+                             "terms='both': fit again")
+        return float(choice.weight)
+
+    def _distances(self, pairs: list[tuple[Spectrum, list[int]]]) -> list[list[float]]:
+        """Squared distances of each spectrum to some class centroids, on the backend
+        (the ``distances`` of :func:`rmvm.weighting.choose_vector_weight`)."""
+        params = self._matcher_params()
+        with self._backend() as backend:
+            workers = backend.workers
+            blocks = chunks(len(pairs), 4 * workers if workers > 1 else 1)
+            models = backend.share(self.models_) if len(blocks) > 1 else self.models_
+            parts = backend.map(
+                _distance_task,
+                [([pairs[i] for i in block], models, params, self.correspondence)
+                 for block in blocks],
+                desc="weight", unit="block",
+            )
+        return [d for part in parts for d in part]
 
     def _warn_one_mesh_per_class(self) -> None:
         """The warning of a fit whose classes all have one training mesh: what bounds the
@@ -406,8 +457,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             ``gamma_model``, ``eigen_model`` or ``matching``; ``n_eigs < 1``; a parameter
             the matching strategy refuses (``n_samples < 2``, ``n_refine < n_samples``,
             ``refine_iter < 0``); ``shrinkage`` outside ``[0, 1]``, ``pooling`` outside
-            ``(0, 1]``; ``vector_weight``
-            negative or not finite; ``damage_copies < 1``, ``damage_vertices`` neither 0
+            ``(0, 1]``; ``vector_weight`` neither ``"auto"`` nor a finite number
+            ``>= 0``; ``damage_copies < 1``, ``damage_vertices`` neither 0
             nor at least 100, ``damage_bandwidth < 1``, ``damage_weight`` outside
             ``[0, 1]``; ``cascade`` neither ``None`` nor a number in ``(0, 1]``.
         """
@@ -430,8 +481,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         if self.pooling is not None and not (_in_unit_interval(self.pooling)
                                              and self.pooling > 0):
             raise ValueError(f"pooling must be in (0, 1], got {self.pooling!r}")
-        if not _finite_non_negative(self.vector_weight):
-            raise ValueError(f"vector_weight must be a finite number >= 0, "
+        if self.vector_weight != "auto" and not (
+                isinstance(self.vector_weight, int | float)
+                and _finite_non_negative(float(self.vector_weight))):
+            raise ValueError(f"vector_weight must be 'auto' or a finite number >= 0, "
                              f"got {self.vector_weight!r}")
         try:
             self.damage_settings()
@@ -482,7 +535,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
         Per mesh: the eigenvalue term of every class (no matching); an upper bound ``B_c``
         of each class's joint score ``log p(M | S_c) + log prior_c``: the eigenvalue term
-        plus ``vector_weight`` times the largest value the Gamma log-density can take
+        plus :attr:`vector_weight_` times the largest value the Gamma log-density can take
         (:meth:`rmvm.stats.GammaFit.max_logpdf`), plus a margin of
         ``_BOUND_MARGIN * (1 + |B_c|)`` against rounding; then the full score (matching
         included) of the classes in decreasing ``B_c``, stopping when the next bound is
@@ -517,7 +570,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             parts = backend.map(
                 _cascade_task,
                 [([spectra[i] for i in block], models, params, self.correspondence,
-                  float(self.vector_weight), self.log_prior_, tol) for block in blocks],
+                  float(self.vector_weight_), self.log_prior_, tol) for block in blocks],
                 desc="score", unit="block",
             )
         if not parts:
@@ -727,7 +780,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             parts = backend.map(
                 _score_task,
                 [([spectra[i] for i in block], models, params, self.terms,
-                  self.correspondence, float(self.vector_weight)) for block in blocks],
+                  self.correspondence, float(self.vector_weight_)) for block in blocks],
                 desc="score", unit="block",
             )
         if not parts:
@@ -900,6 +953,15 @@ def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_param
                                         correspondence=correspondence,
                                         vector_weight=vector_weight)
     return out
+
+
+def _distance_task(pairs: list[tuple[Spectrum, list[int]]], models: list[ClassModel],
+                   matcher_params: dict, correspondence: bool) -> list[list[float]]:
+    """Task: ``d^2`` of each spectrum to the centroids of the listed models."""
+    matcher = make_matcher(**matcher_params)
+    with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
+        return [[models[j].distance(spec, matcher, correspondence=correspondence)
+                 for j in js] for spec, js in pairs]
 
 
 def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,

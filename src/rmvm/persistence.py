@@ -31,6 +31,7 @@ from rmvm.stats import (
     MixtureLogNormalFit,
     PooledLogNormalFit,
 )
+from rmvm.weighting import WeightChoice
 
 logger = logging.getLogger(__name__)
 
@@ -39,7 +40,8 @@ FORMAT_NAME = "rmvm-model"
 #: (0.x keeps no readers of older layouts: refit the model). 5: per-class ``vertices``
 #: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
 #: 7: parameter ``fill_holes`` (a version-6 file's spectra were computed without it).
-FORMAT_VERSION = 7
+#: 8: ``vector_weight`` may be ``"auto"``; the weight used (``vector_weight_``) is stored.
+FORMAT_VERSION = 8
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -90,6 +92,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
                    and not (k in ("laplacian_params", "max_vertices") and v is None)},
         "spectrum_settings": classifier.spectrum_settings_,
         "log_prior": [float(v) for v in classifier.log_prior_], "classes": classes,
+        "vector_weight": float(classifier.vector_weight_),
     }
     return write_npz_atomic(path, arrays, meta)
 
@@ -124,6 +127,9 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
         clf.classes_ = np.array([m.label for m in models])
         clf.spectrum_settings_ = dict(meta["spectrum_settings"])
         clf.log_prior_ = np.asarray(meta["log_prior"], dtype=np.float64)
+        weight = float(meta["vector_weight"])
+        clf.weight_choice_ = (WeightChoice(weight, (weight,), np.zeros(0), 0, 0)
+                              if clf.vector_weight == "auto" and clf.terms == "both" else None)
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{where}: model file is incomplete or inconsistent ({exc})") from None
     if len(clf.log_prior_) != len(models) or not models:

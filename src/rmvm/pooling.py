@@ -109,14 +109,18 @@ def loo_log_posterior(groups: Sequence[np.ndarray], pooled: np.ndarray,
     mus, scatters, counts = _class_scatters(logs)
     covs = class_covariances(scatters, counts, pooled, pooling)
     total = float(np.sum(counts))
+    # Every training mesh under every class's full fit: one call per class (densities of
+    # lambda; the Jacobian is the same for every class and cancels).
+    every = np.concatenate([np.atleast_2d(lam) for lam in groups])
+    full = np.stack([_kernel_logpdf(every, mus[k][None, :], covs[k])
+                     for k in range(len(logs))], axis=1)  # (N, n_classes)
+    starts = np.cumsum([0] + [len(g) for g in logs])
     out: list[float] = []
     for c, (lam, g) in enumerate(zip(groups, logs, strict=True)):
         n = len(g)
         if n < 2:
             continue
-        # densities of lambda (the Jacobian is the same for every class: it cancels)
-        others = np.stack([_kernel_logpdf(lam, mus[k][None, :], covs[k])
-                           for k in range(len(logs))], axis=1)
+        others = full[starts[c]:starts[c] + n]
         for i in range(n):
             r = g[i] - mus[c]
             mu = (n * mus[c] - g[i]) / (n - 1)

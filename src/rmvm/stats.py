@@ -7,6 +7,7 @@ score of docs/method.md §4.7 is a plain sum. The paper's equations 11, 13 and 1
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -408,6 +409,16 @@ class DamageMixtureFit:
         """Standard deviations of the clean part ``sqrt(diag(cov))``, shape (p,)."""
         return np.sqrt(np.diag(self.cov))
 
+    @functools.cached_property
+    def _damaged(self) -> _Kernels:
+        """The damaged part's kernels, whitened on first use (not pickled: see
+        :meth:`__getstate__`)."""
+        return _Kernels(self.mu[None, :] + self.displacements, self.bandwidth**2 * self.cov)
+
+    def __getstate__(self) -> dict:
+        # The whitened kernels are as large as the displacements: a worker rebuilds them.
+        return {k: v for k, v in self.__dict__.items() if k != "_damaged"}
+
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
         """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
 
@@ -439,8 +450,7 @@ class DamageMixtureFit:
         clean = _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
         if not len(self.displacements) or self.weight == 0:
             return clean, np.full_like(clean, -np.inf)
-        damaged = np.log(self.weight) + _kernel_logpdf(
-            eigenvalues, self.mu[None, :] + self.displacements, self.bandwidth**2 * self.cov)
+        damaged = np.log(self.weight) + self._damaged.logpdf(eigenvalues)
         if self.weight == 1:
             return np.full_like(damaged, -np.inf), damaged
         return np.log1p(-self.weight) + clean, damaged
@@ -599,21 +609,37 @@ def _kernel_logpdf(eigenvalues: np.ndarray, centres: np.ndarray, cov: np.ndarray
     -------
     float or numpy.ndarray, shape (n_meshes,)
     """
-    lam = np.asarray(eigenvalues, dtype=np.float64)
-    p = centres.shape[1]
-    if lam.shape[-1] != p:
-        raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
-    loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
-    chol = np.linalg.cholesky(cov)
-    wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
-    wc = scipy.linalg.solve_triangular(chol, centres.T, lower=True).T  # (m, p)
-    d2 = np.empty((wx.shape[0], wc.shape[0]))
-    for start in range(0, wc.shape[0], _CENTRE_BLOCK):
-        diff = wx[:, None, :] - wc[None, start:start + _CENTRE_BLOCK, :]
-        d2[:, start:start + _CENTRE_BLOCK] = np.einsum("ijk,ijk->ij", diff, diff)
-    out = (scipy.special.logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0])
-           - np.log(np.diag(chol)).sum() - 0.5 * p * np.log(2 * np.pi) - loglam.sum(axis=1))
-    return out if lam.ndim == 2 else out[0]
+    return _Kernels(centres, cov).logpdf(eigenvalues)
+
+
+class _Kernels:
+    """The mixture of :func:`_kernel_logpdf` with its centres whitened once.
+
+    A model that scores many meshes against many centres (the damaged part of
+    :class:`DamageMixtureFit`) keeps one, so that each score whitens only the mesh; the
+    values are those of :func:`_kernel_logpdf`, to the bit.
+    """
+
+    def __init__(self, centres: np.ndarray, cov: np.ndarray) -> None:
+        self.p = centres.shape[1]
+        self.chol = np.linalg.cholesky(cov)
+        self.wc = scipy.linalg.solve_triangular(self.chol, centres.T, lower=True).T  # (m, p)
+
+    def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
+        lam = np.asarray(eigenvalues, dtype=np.float64)
+        p, chol, wc = self.p, self.chol, self.wc
+        if lam.shape[-1] != p:
+            raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
+        loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
+        wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
+        d2 = np.empty((wx.shape[0], wc.shape[0]))
+        for start in range(0, wc.shape[0], _CENTRE_BLOCK):
+            diff = wx[:, None, :] - wc[None, start:start + _CENTRE_BLOCK, :]
+            d2[:, start:start + _CENTRE_BLOCK] = np.einsum("ijk,ijk->ij", diff, diff)
+        out = (scipy.special.logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0])
+               - np.log(np.diag(chol)).sum() - 0.5 * p * np.log(2 * np.pi)
+               - loglam.sum(axis=1))
+        return out if lam.ndim == 2 else out[0]
 
 
 def fit_mixture_lognormal(groups: Sequence[np.ndarray],

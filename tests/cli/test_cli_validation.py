@@ -112,6 +112,7 @@ BAD = [
     (_fit("--eigen-model", "mixture", "--pooling", "0.5"), "--pooling"),
     (_fit("--vector-weight", "-1"), "--vector-weight"),
     (_fit("--vector-weight", "inf"), "--vector-weight"),
+    (_fit("--vector-weight", "heavy"), "--vector-weight"),
     (_fit("--n-samples", "1"), "--n-samples"),
     (_fit("--n-samples", "500", "--n-refine", "400"), "--n-refine"),
     (_fit("--n-samples", "2000"), "--n-refine"),  # the default 1000 is then too small
@@ -247,6 +248,8 @@ GOOD = [
     (["predict", MODEL, M, "--dask-local", "1"], {"dask_local": 1}),
     (_fit("--shrinkage", "0", "--vector-weight", "0"), {"shrinkage": 0.0}),
     (_fit("--shrinkage", "1"), {"shrinkage": 1.0}),
+    (_fit("--vector-weight", "auto"), {"vector_weight": "auto"}),
+    (_fit("--vector-weight", "2"), {"vector_weight": 2.0}),
     (_fit("--pooling", "1"), {"pooling": 1.0}),
     (_fit("--damage-vertices", "1000", "--damage-copies", "8"),
      {"damage_vertices": 1000, "damage_copies": 8}),

@@ -15,6 +15,7 @@ from rmvm.matching import (
     initial_signs,
     make_matcher,
     matcher_params,
+    mutual_point_maps,
     point_map,
     procrustes,
     refine_rotation,
@@ -135,6 +136,30 @@ def test_point_map_is_the_exact_nearest_row():
         point_map(fq, ft[:, :3])
     with pytest.raises(ValueError, match="at least one"):
         point_map(fq, ft[:0])
+
+
+def test_mutual_point_maps_are_both_nearest_row_maps():
+    rng = np.random.default_rng(6)
+    fq, ft = rng.standard_normal((700, 8)), rng.standard_normal((300, 8))  # > two blocks
+    d = ((fq[:, None, :] - ft[None, :, :]) ** 2).sum(axis=2)
+    to_target, to_query = mutual_point_maps(fq, ft)
+    np.testing.assert_array_equal(to_target, d.argmin(axis=1))
+    np.testing.assert_array_equal(to_query, d.argmin(axis=0))
+    np.testing.assert_array_equal(to_target, point_map(fq, ft))
+    np.testing.assert_array_equal(to_query, point_map(ft, fq))
+    # Ties go to the lowest index in both directions, across blocks too: every query row
+    # is repeated 300 rows later, in another block.
+    twice = np.concatenate([fq[:300], fq[:300]])
+    to_target, to_query = mutual_point_maps(twice, ft)
+    np.testing.assert_array_equal(to_target[:300], to_target[300:])
+    assert to_query.max() < 300
+    np.testing.assert_array_equal(to_query, point_map(ft, twice))
+    single = mutual_point_maps(fq, ft, dtype=np.float32)
+    assert np.mean(single[0] == d.argmin(axis=1)) > 0.95
+    with pytest.raises(ValueError, match="same p"):
+        mutual_point_maps(fq, ft[:, :3])
+    with pytest.raises(ValueError, match="at least one"):
+        mutual_point_maps(fq[:0], ft)
 
 
 def test_distance_is_positive_for_a_different_shape(pair):

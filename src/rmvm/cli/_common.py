@@ -130,6 +130,16 @@ def positive_float(text: str) -> float:
     return value
 
 
+def _weight(text: str) -> float | str:
+    """``--vector-weight``: ``auto`` or a number (the classifier checks its range)."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 'auto' or a number, got {text!r}") from None
+
+
 def fraction(text: str) -> float:
     """An argparse ``type``: a number in ``(0, 1]``."""
     try:
@@ -279,10 +289,11 @@ def model_args(p: argparse.ArgumentParser) -> None:
                    help="Gamma of the squared distances: per class (the paper's) or one "
                    "fitted to all classes' distances (preset default: "
                    "%(preset_default)s)")
-    g.add_argument("--vector-weight", type=float, default=None,
+    g.add_argument("--vector-weight", type=_weight, default=None, metavar="W",
                    help="weight >= 0 of the eigenvector (Gamma) term against the eigenvalue "
-                   "term (1: the paper's plain sum; preset default: "
-                   "%(preset_default)g)")
+                   "term (1: the paper's plain sum), or 'auto': chosen from the training "
+                   "meshes by calibrating the eigenvector term (preset default: "
+                   "%(preset_default)s)")
     g.add_argument("--shrinkage", type=float,
                    help="pooled covariance shrinkage in [0, 1] (--eigen-model damage, "
                    "pooled or mixture; default: Ledoit-Wolf)")

@@ -74,7 +74,7 @@ from rmvm.matching.linalg import (
     procrustes,
     weighted_quantiles,
 )
-from rmvm.matching.maps import point_map, refine_rotation, upsample_map
+from rmvm.matching.maps import mutual_point_maps, point_map, refine_rotation, upsample_map
 from rmvm.matching.refined import RefinedMatcher
 from rmvm.matching.sampled import SampledMatcher
 
@@ -84,7 +84,7 @@ __all__ = [
     "align_identity", "alternate", "correspondence_free_start", "extend_rotation",
     "fit_centroid_by_matching", "initial_signs", "make_matcher", "matched_distance",
     "matcher_params", "orthonormalize",
-    "point_map", "polar", "procrustes", "refine_rotation", "sign_candidates",
+    "mutual_point_maps", "point_map", "polar", "procrustes", "refine_rotation", "sign_candidates",
     "upsample_map", "weighted_quantiles",
 ]
 

@@ -282,6 +282,7 @@ def sign_candidates(query: Embedding, target: Embedding, assign: Assign, *,
     ct = target.order[:COARSE_POINTS]
     signs, confidence = initial_signs(query, target, confidence=True)
     doubtful = np.argsort(confidence[:k0])[: min(n_search, k0)]
+    aq, at = fq[cq, :k0], ft[ct, :k0]  # the coarse points, gathered once
     out = []
     for pattern in range(2 ** doubtful.size):
         trial = signs[:k0].copy()
@@ -290,9 +291,9 @@ def sign_candidates(query: Embedding, target: Embedding, assign: Assign, *,
                 trial[col] = -trial[col]
         rot = np.diag(trial)
         for _ in range(3):
-            r, c = assign(affinity(fq[cq, :k0] @ rot, ft[ct, :k0]))
-            rot = procrustes(fq[cq[r], :k0].T @ ft[ct[c], :k0])
-        out.append((float(affinity(fq[cq[r], :k0] @ rot, ft[ct[c], :k0]).trace()), rot))
+            r, c = assign(affinity(aq @ rot, at))
+            rot = procrustes(aq[r].T @ at[c])
+        out.append((float(affinity(aq[r] @ rot, at[c]).trace()), rot))
     return out
 
 

@@ -57,18 +57,76 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
     return out
 
 
+def mutual_point_maps(fq: np.ndarray, ft: np.ndarray, *,
+                      dtype: type[np.floating] = np.float64) -> tuple[np.ndarray, np.ndarray]:
+    """``point_map(fq, ft)`` and ``point_map(ft, fq)`` from one product, in linear memory.
+
+    Both directions need the same inner products ``fq @ ft.T``; each block of
+    :data:`_NN_BLOCK` query rows gives its rows' nearest target rows and updates a running
+    nearest query row of every target row (ties to the lowest index, as
+    :func:`point_map`). The distances are those of :func:`point_map` in each direction,
+    so the maps agree with it except where two distances tie to rounding.
+
+    Parameters
+    ----------
+    fq : numpy.ndarray, shape (m, p)
+    ft : numpy.ndarray, shape (n, p)
+    dtype : numpy.float64 or numpy.float32
+        As :func:`point_map`.
+
+    Returns
+    -------
+    to_target : numpy.ndarray, shape (m,), int64
+        Row of ``ft`` nearest to each row of ``fq``.
+    to_query : numpy.ndarray, shape (n,), int64
+        Row of ``fq`` nearest to each row of ``ft``.
+    """
+    fq = np.asarray(fq, dtype=dtype)
+    ft = np.asarray(ft, dtype=dtype)
+    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
+        raise ValueError(f"mutual_point_maps needs two (rows, p) arrays with the same p; got "
+                         f"{fq.shape} and {ft.shape}")
+    if fq.shape[0] == 0 or ft.shape[0] == 0:
+        raise ValueError("mutual_point_maps needs at least one row on each side")
+    m, n = fq.shape[0], ft.shape[0]
+    norms_t = np.einsum("ij,ij->i", ft, ft)
+    norms_q = np.einsum("ij,ij->i", fq, fq)
+    to_target = np.empty(m, dtype=np.int64)
+    to_query = np.zeros(n, dtype=np.int64)
+    best = np.full(n, np.inf, dtype=fq.dtype)
+    columns = np.arange(n)
+    size = min(_NN_BLOCK, m)
+    products = np.empty((size, n), dtype=fq.dtype)  # one buffer each: see point_map
+    scratch = np.empty((size, n), dtype=fq.dtype)
+    for start in range(0, m, _NN_BLOCK):
+        rows = fq[start:start + _NN_BLOCK]
+        k = rows.shape[0]
+        block = np.matmul(rows, ft.T, out=products[:k])
+        block *= -2.0
+        # Target rows' nearest query row: norms of the query rows, minimum over the block.
+        dist = np.add(block, norms_q[start:start + k, None], out=scratch[:k])
+        arg = dist.argmin(axis=0)
+        value = dist[arg, columns]
+        better = value < best  # strictly: an earlier block keeps a tie
+        best[better] = value[better]
+        to_query[better] = arg[better] + start
+        block += norms_t[None, :]
+        to_target[start:start + k] = block.argmin(axis=1)
+    return to_target, to_query
+
+
 def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *,
                     max_iter: int = 10, dtype: type[np.floating] = np.float64
                     ) -> np.ndarray:
     """Iterative closest points in the spectral embedding, both directions.
 
     Each iteration maps every query row to its nearest target row and every target row to
-    its nearest query row at the current rotation (:func:`point_map` on ``F_* R`` and
-    ``F_0``), then solves Procrustes on the union of the two pair sets in Stiefel rows:
-    ``R = polar(X_*[i]^T X_0[j] + ...)``. It stops when the rotation stops changing
-    (``1e-10``) or after ``max_iter`` iterations. Using both directions keeps one side
-    from collapsing onto a few points of the other (a one-sided closest-point map is not a
-    bijection).
+    its nearest query row at the current rotation (:func:`mutual_point_maps` of ``F_* R``
+    and ``F_0``: both directions from one product), then solves Procrustes on the union of
+    the two pair sets in Stiefel rows: ``R = polar(X_*[i]^T X_0[j] + ...)``. It stops when
+    the rotation stops changing (``1e-10``) or after ``max_iter`` iterations. Using both
+    directions keeps one side from collapsing onto a few points of the other (a one-sided
+    closest-point map is not a bijection).
 
     Parameters
     ----------
@@ -89,9 +147,7 @@ def refine_rotation(query: Embedding, target: Embedding, rotation: np.ndarray, *
     fq, ft = query.values, target.values
     xq, xt = query.stiefel(), target.stiefel()
     for _ in range(max_iter):
-        moved = fq @ rot
-        to_target = point_map(moved, ft, dtype=dtype)
-        to_query = point_map(ft, moved, dtype=dtype)
+        to_target, to_query = mutual_point_maps(fq @ rot, ft, dtype=dtype)
         new = procrustes(xq.T @ xt[to_target] + xq[to_query].T @ xt)
         done = bool(np.abs(new - rot).max() < 1e-10)
         rot = new
