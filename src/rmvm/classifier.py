@@ -15,6 +15,7 @@ import dataclasses
 import json
 import logging
 import math
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -482,7 +483,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                                              and self.pooling > 0):
             raise ValueError(f"pooling must be in (0, 1], got {self.pooling!r}")
         if self.vector_weight != "auto" and not (
-                isinstance(self.vector_weight, int | float)
+                isinstance(self.vector_weight, numbers.Real)
                 and _finite_non_negative(float(self.vector_weight))):
             raise ValueError(f"vector_weight must be 'auto' or a finite number >= 0, "
                              f"got {self.vector_weight!r}")

@@ -12,24 +12,29 @@ eigenvector term").
 
 :func:`choose_vector_weight` measures that on the training meshes: it calibrates the
 eigenvector term alone, as a temperature. A few training meshes of each class (at most
-:data:`HELD_OUT_PER_CLASS`, evenly spaced in fitting order) are scored by the eigenvector
-term against their own class and the :data:`NEIGHBOURS` other classes whose eigenvalue
-models give them the highest density (the classes the eigenvector term has to tell apart
-from the mesh's own: where the eigenvalues decide, it does not matter). The weight of
-:data:`VECTOR_WEIGHT_GRID` that gives the highest mean log-posterior of the own class under
-``softmax(w V)`` is chosen.
+:data:`HELD_OUT_PER_CLASS`, evenly spaced in fitting order, the reference mesh excepted)
+are scored by the eigenvector term against their own class and the :data:`NEIGHBOURS`
+other classes whose eigenvalue models give them the highest density (the classes the
+eigenvector term has to tell apart from the mesh's own: where the eigenvalues decide, it
+does not matter). The weight of :data:`VECTOR_WEIGHT_GRID` that gives the highest mean
+log-posterior of the own class under ``softmax(w V)`` is chosen.
 
 - Against the other classes, ``V`` is the Gamma log-density of the mesh's distance to their
   centroids, matched as a test mesh is.
-- Against its own class, the mesh's training distance is scaled by ``(n / (n - 1))^2``: left
-  out of a mean of ``n`` points, a point's residual is ``n / (n - 1)`` times its residual to
-  the mean of all ``n`` (exact for a Euclidean mean; the centroid is not refitted, which
-  would cost a class fit per mesh).
+- Against its own class, the mesh's training distance (to a centroid it helped make) is
+  scaled up to stand for the distance it would have if left out, without refitting the
+  centroid (a class fit per mesh): by ``(n / (n - 1)) ** 0.75`` for a class of ``n``. For a
+  Euclidean mean the factor would be ``(n / (n - 1)) ** 2``; measured by refitting without
+  the mesh (``experiments/RESULTS.md``), they grow far less: by a median 1.32 (mean 1.39)
+  at ``n = 3`` and 1.08 (mean 1.15) at ``n = 9``, which the power 0.75 follows (1.36 and
+  1.09).
+  The reference mesh, whose rows the centroid lives on, is never held out: its training
+  distance is 5 to 20 times below its held-out one.
 
 The eigenvalue term is not tempered: it is a density of its own fitted on the same meshes,
 and its leave-one-out over poses of the training objects is nearly always right, so it
 cannot say how it fares on objects the class has not seen (which is where the weight
-matters: the leave-one-out of the whole score chose the old constant on every split of the
+matters: a leave-one-out of the whole score chose 0.25 or 0.5 on every split of the
 category benchmark, ``experiments/RESULTS.md``).
 """
 
@@ -170,8 +175,9 @@ def choose_vector_weight(models: Sequence[ClassModel], members: Sequence[Sequenc
     per_class, neighbours : int
         As :func:`weight_queries`.
     loo_power : float
-        The own-class distance is scaled by ``(n / (n - 1)) ** loo_power`` (2: the
-        leave-one-out residual of a Euclidean mean; 0: the training distance as it is).
+        The own-class distance is scaled by ``(n / (n - 1)) ** loo_power`` (module
+        docstring; 2: the leave-one-out residual of a Euclidean mean; 0: the training
+        distance as it is).
 
     Returns
     -------
