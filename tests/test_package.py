@@ -175,6 +175,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(frozenset(layer.split()) for layer in
     "fmaps",
     "pooling correspondence",
     "model",
+    "weighting",
     "classifier",
     "presets persistence explanation",
     "diagnosis datasets synthetic",

@@ -183,10 +183,13 @@ def test_classifier_ships_each_spectrum_and_model_once(synthetic_spectra, backen
     serial = RMVMClassifier(**params).fit(spectra, labels)
     expected = serial.decision_function(spectra)
     clf = RMVMClassifier(**params, backend=backend).fit(spectra, labels)
-    assert sum(scattered) == len(spectra)  # the training spectra, once
+    # the training spectra, once, and the models, once: the weight of the eigenvector
+    # term is chosen by matching training meshes to the models (vector_weight="auto")
+    assert sum(scattered) == len(spectra) + len(clf.models_)
+    assert clf.vector_weight_ == serial.vector_weight_
     got = clf.decision_function(spectra)
     np.testing.assert_array_equal(expected, got)
-    assert sum(scattered) == len(spectra) + len(clf.models_)  # + the models, once
+    assert sum(scattered) == len(spectra) + len(clf.models_)  # not again
     np.testing.assert_array_equal(expected, clf.decision_function(spectra))  # again
     assert sum(scattered) == len(spectra) + len(clf.models_)  # nothing shipped again
     for a, b in zip(serial.models_, clf.models_, strict=True):

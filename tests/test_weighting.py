@@ -12,6 +12,7 @@ from rmvm.persistence import load_model, save_model
 from rmvm.stats import GammaFit, PooledLogNormalFit
 from rmvm.weighting import (
     FALLBACK_WEIGHT,
+    HELD_OUT_PER_CLASS,
     TIE,
     VECTOR_WEIGHT_GRID,
     choose_vector_weight,
@@ -73,11 +74,12 @@ def test_queries_leave_out_the_reference_mesh_and_pick_the_nearest_classes():
 
 def test_an_eigenvector_term_that_separates_the_classes_gets_weight():
     models, members = _classes([4, 4, 4])
-    # own class: 1.0 * 4/3 (the leave-one-out scaling), near the Gamma's mode 0.75; the
-    # other classes sit far out in its tail: every larger weight does better, and the
-    # smallest that is within TIE of the best is kept
+    # own class: 1.0 * (4/3)^0.75 (the leave-one-out scaling), near the Gamma's mode
+    # 0.75; the other classes sit far out in its tail: every larger weight does better,
+    # and the smallest that is within TIE of the best is kept
     choice = choose_vector_weight(models, members, _distances(8.0), _log_prior(models))
-    assert choice.n_held_out == 9 and choice.n_matched == 18
+    assert choice.n_held_out == 3 * HELD_OUT_PER_CLASS
+    assert choice.n_matched == 3 * HELD_OUT_PER_CLASS * 2  # two other classes
     assert np.all(np.diff(choice.objective) >= 0) and choice.objective[0] == -np.log(3.0)
     ties = [w for w, o in zip(choice.grid, choice.objective, strict=True)
             if o >= choice.objective.max() - TIE]
@@ -94,7 +96,8 @@ def test_the_objective_is_the_held_out_log_posterior_of_the_weighted_term():
         return [[0.9 if (s.i % 2 == 0 and n == 0) else 3.0 for n, _ in enumerate(js)]
                 for s, js in pairs]
     grid = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
-    choice = choose_vector_weight(models, members, run, _log_prior(models), grid=grid)
+    choice = choose_vector_weight(models, members, run, _log_prior(models), grid=grid,
+                                  loo_power=1.0)  # the own class at 1.0 * 4/3
     queries = weight_queries(models, members, _log_prior(models))
     v = np.array([[gamma.logpdf(4.0 / 3.0)]
                   + [gamma.logpdf(0.9 if (i % 2 == 0 and n == 0) else 3.0)

@@ -413,14 +413,17 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         """Squared distances of each spectrum to some class centroids, on the backend
         (the ``distances`` of :func:`rmvm.weighting.choose_vector_weight`)."""
         params = self._matcher_params()
+        spectra, targets = [s for s, _ in pairs], [js for _, js in pairs]
         with self._backend() as backend:
             workers = backend.workers
             blocks = chunks(len(pairs), 4 * workers if workers > 1 else 1)
-            models = backend.share(self.models_) if len(blocks) > 1 else self.models_
+            models = self.models_
+            if len(blocks) > 1:  # on Dask: the training spectra were shipped for the fit
+                spectra, models = backend.share(spectra), backend.share(models)
             parts = backend.map(
                 _distance_task,
-                [([pairs[i] for i in block], models, params, self.correspondence)
-                 for block in blocks],
+                [([spectra[i] for i in block], [targets[i] for i in block], models, params,
+                  self.correspondence) for block in blocks],
                 desc="weight", unit="block",
             )
         return [d for part in parts for d in part]
@@ -956,13 +959,14 @@ def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_param
     return out
 
 
-def _distance_task(pairs: list[tuple[Spectrum, list[int]]], models: list[ClassModel],
-                   matcher_params: dict, correspondence: bool) -> list[list[float]]:
-    """Task: ``d^2`` of each spectrum to the centroids of the listed models."""
+def _distance_task(spectra: list[Spectrum], targets: list[list[int]],
+                   models: list[ClassModel], matcher_params: dict,
+                   correspondence: bool) -> list[list[float]]:
+    """Task: ``d^2`` of each spectrum to the centroids of its listed models."""
     matcher = make_matcher(**matcher_params)
     with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
         return [[models[j].distance(spec, matcher, correspondence=correspondence)
-                 for j in js] for spec, js in pairs]
+                 for j in js] for spec, js in zip(spectra, targets, strict=True)]
 
 
 def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
