@@ -34,11 +34,7 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
     numpy.ndarray, shape (m,), int64
         Row of ``ft`` nearest to each row of ``fq``.
     """
-    fq = np.asarray(fq, dtype=dtype)
-    ft = np.asarray(ft, dtype=dtype)
-    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
-        raise ValueError(f"point_map needs two (rows, p) arrays with the same p; got "
-                         f"{fq.shape} and {ft.shape}")
+    fq, ft = _point_sets("point_map", fq, ft, dtype)
     if ft.shape[0] == 0:
         raise ValueError("point_map needs at least one target row")
     norms = np.einsum("ij,ij->i", ft, ft)
@@ -55,6 +51,17 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
         block += norms[None, :]
         out[start:start + _NN_BLOCK] = block.argmin(axis=1)
     return out
+
+
+def _point_sets(caller: str, fq: np.ndarray, ft: np.ndarray, dtype: type[np.floating]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Both point sets in ``dtype``, checked to be ``(rows, p)`` arrays of one ``p``."""
+    fq = np.asarray(fq, dtype=dtype)
+    ft = np.asarray(ft, dtype=dtype)
+    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
+        raise ValueError(f"{caller} needs two (rows, p) arrays with the same p; got "
+                         f"{fq.shape} and {ft.shape}")
+    return fq, ft
 
 
 def mutual_point_maps(fq: np.ndarray, ft: np.ndarray, *,
@@ -81,11 +88,7 @@ def mutual_point_maps(fq: np.ndarray, ft: np.ndarray, *,
     to_query : numpy.ndarray, shape (n,), int64
         Row of ``fq`` nearest to each row of ``ft``.
     """
-    fq = np.asarray(fq, dtype=dtype)
-    ft = np.asarray(ft, dtype=dtype)
-    if fq.ndim != 2 or ft.ndim != 2 or fq.shape[1] != ft.shape[1]:
-        raise ValueError(f"mutual_point_maps needs two (rows, p) arrays with the same p; got "
-                         f"{fq.shape} and {ft.shape}")
+    fq, ft = _point_sets("mutual_point_maps", fq, ft, dtype)
     if fq.shape[0] == 0 or ft.shape[0] == 0:
         raise ValueError("mutual_point_maps needs at least one row on each side")
     m, n = fq.shape[0], ft.shape[0]
