@@ -11,7 +11,10 @@ query, as the protocol computes it) and accuracy per weight, mean ± std over re
         --train-per-class 3 --repeats 10 --eigen-model pooled
 
 Use it to choose a default; it is not a test set result (the weight is chosen on the
-same meshes it is reported on).
+same meshes it is reported on). ``--preset default --auto`` also reports the weight that
+``rmvm.weighting.choose_vector_weight`` (the default's ``vector_weight="auto"``) picks on
+each split's training meshes: ``experiments/RESULTS.md``, "Categories: the weight of the
+eigenvector term".
 
 Decision it supports: the default preset's ``vector_weight = 0.5`` with the pooled Gamma
 (``gamma_model="pooled"``, :data:`rmvm.presets.PRESETS`): weights 0.25-0.5 scored best with
@@ -76,7 +79,8 @@ def main() -> None:
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-weights-")))
     if args.preset:
-        make = lambda: RMVMClassifier(n_jobs=args.jobs)  # noqa: E731
+        # the weight does not change either term; a number skips the fit's own choice
+        make = lambda: RMVMClassifier(n_jobs=args.jobs, vector_weight=0.5)  # noqa: E731
         settings = make().spectrum_settings()
         batch = compute_spectra(dataset.paths, settings, cache=cache, n_jobs=args.jobs)
     else:
