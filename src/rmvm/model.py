@@ -165,7 +165,7 @@ def fit_class_model(
         raise ValueError(f"class {label!r}: spectra have different numbers of eigenpairs")
     lam = np.stack([s.eigenvalues for s in spectra])
     eigen = fit_lognormal(lam, min_sigma=min_sigma)
-    ref = int(np.argmin(((np.log(lam) - eigen.mu) ** 2).sum(axis=1)))
+    ref = reference_mesh(spectra)
     shared = (correspondence and bool(spectra[0].faces_digest)
               and len({s.faces_digest for s in spectra}) == 1)
     if terms == "eigenvalues":
@@ -187,6 +187,25 @@ def fit_class_model(
                 plural(n_iter, "iteration"), " (vertex correspondence)" if shared else "")
     gamma = fit_gamma(x) if terms != "eigenvalues" else GammaFit(1.0, 1.0, 0, 0)
     return ClassModel(label, centroid, digest, eigen, gamma, x, n_iter, converged)
+
+
+def reference_mesh(spectra: Sequence[Spectrum]) -> int:
+    """The reference mesh of a class: the one whose ``log lambda`` is nearest (Euclidean)
+    the class mean, first of equal ones. The centroid starts from its rows and, without
+    vertex correspondence, lives on them (:func:`fit_class_model`).
+
+    Parameters
+    ----------
+    spectra : sequence of Spectrum
+        The class's training spectra, at least one, all with the same ``p``.
+
+    Returns
+    -------
+    int
+        Its index in ``spectra``.
+    """
+    loglam = np.log(np.stack([s.eigenvalues for s in spectra]))
+    return int(np.argmin(((loglam - loglam.mean(axis=0)) ** 2).sum(axis=1)))
 
 
 def shared_gamma(models: Sequence[ClassModel], members: Sequence[Spectrum], matcher: Matcher,

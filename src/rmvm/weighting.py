@@ -47,7 +47,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from scipy.special import logsumexp
 
-from rmvm.model import ClassModel
+from rmvm.model import ClassModel, reference_mesh
 from rmvm.spectrum import Spectrum
 
 __all__ = ["HELD_OUT_PER_CLASS", "NEIGHBOURS", "VECTOR_WEIGHT_GRID", "WeightChoice",
@@ -123,7 +123,8 @@ def weight_queries(models: Sequence[ClassModel], members: Sequence[Sequence[Spec
         ``(class k, mesh i of that class, the other classes j)``: the ``neighbours``
         classes ``j != k`` of highest eigenvalue log-density plus log prior (ties: the
         first), for up to ``per_class`` meshes ``i`` of each class of at least two,
-        evenly spaced in fitting order.
+        evenly spaced in fitting order among those other than the class's reference mesh
+        (:func:`rmvm.model.reference_mesh`).
     """
     if per_class < 1 or neighbours < 1:
         raise ValueError(f"per_class and neighbours must be at least 1, got {per_class} "
@@ -137,9 +138,8 @@ def weight_queries(models: Sequence[ClassModel], members: Sequence[Sequence[Spec
         if n < 2 or len(models) < 2:
             continue
         # Not the reference mesh, whose rows the centroid lives on: its training distance
-        # is far below any held-out one (rmvm.model.fit_class_model).
-        logs = np.log(np.stack([s.eigenvalues[:p] for s in spectra]))
-        ref = int(np.argmin(((logs - logs.mean(axis=0)) ** 2).sum(axis=1)))
+        # is far below any held-out one.
+        ref = reference_mesh(spectra)
         rest = np.array([i for i in range(n) if i != ref])
         picks = rest[np.unique(np.linspace(0, n - 2, min(per_class, n - 1)).round().astype(int))]
         for i in picks:
@@ -205,9 +205,9 @@ def choose_vector_weight(models: Sequence[ClassModel], members: Sequence[Sequenc
     objective = (scaled[:, :, 0] - logsumexp(scaled, axis=2)).mean(axis=1)
     best = float(objective.max())
     chosen = float(min(w for w, s in zip(weights, objective, strict=True) if s >= best - TIE))
+    matched = sum(len(js) for _, _, js in queries)
     logger.info("eigenvector term: weight %g, calibrated on %d training meshes (%d "
                 "matchings; mean log-posterior %s at weights %s)", chosen, len(queries),
-                v.shape[0] * (v.shape[1] - 1), np.array2string(objective, precision=3),
+                matched, np.array2string(objective, precision=3),
                 ", ".join(f"{w:g}" for w in weights))
-    return WeightChoice(chosen, tuple(map(float, weights)), objective, len(queries),
-                        v.shape[0] * (v.shape[1] - 1))
+    return WeightChoice(chosen, tuple(map(float, weights)), objective, len(queries), matched)
