@@ -78,15 +78,15 @@ def main() -> None:
 
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-weights-")))
+    # The weight changes neither term; a number skips the fit's own choice of it.
     if args.preset:
-        # the weight does not change either term; a number skips the fit's own choice
         make = lambda: RMVMClassifier(n_jobs=args.jobs, vector_weight=0.5)  # noqa: E731
         settings = make().spectrum_settings()
         batch = compute_spectra(dataset.paths, settings, cache=cache, n_jobs=args.jobs)
     else:
         make = lambda: RMVMClassifier(  # noqa: E731
             laplacian=args.laplacian, n_eigs=args.n_eigs, eigen_model=args.eigen_model,
-            gamma_model=args.gamma_model, n_jobs=args.jobs)
+            gamma_model=args.gamma_model, n_jobs=args.jobs, vector_weight=0.5)
         batch = compute_spectra(dataset.paths, laplacian=args.laplacian, n_eigs=args.n_eigs,
                                 cache=cache, n_jobs=args.jobs)
     ok = batch.ok
