@@ -32,6 +32,10 @@ the three of weight 10 on 20, 30 and 40 eigenvectors joined them);
 ``back`` is ``correspond``'s whole candidate search from the target onto the source, each
 rotation transposed.
 
+``--distortion K`` and ``--curvature K,...`` add two scores to the dump that the choice
+does not use (geodesic distortion, heat-smoothed mean curvature: ``experiments/RESULTS.md``,
+"Correspondence: geodesic distortion and mean curvature in the choice").
+
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
     python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
 """
@@ -70,6 +74,7 @@ from rmvm.correspondence import (
 )
 from rmvm.evaluation.correspondence import geodesic_graph, load_ground_truth
 from rmvm.fmaps import pair_descriptors
+from rmvm.laplacian import cotangent_laplacian
 from rmvm.matching import point_map
 from rmvm.matching.linalg import procrustes
 from rmvm.mesh_io import load_mesh
@@ -119,6 +124,39 @@ def _extra(big: np.ndarray, za, zb, dz) -> dict[str, float]:
             "cycle": float(za.mass @ np.einsum("ij,ij->i", cycle, cycle))}
 
 
+def smoothed_curvature(spectrum, vertices: np.ndarray, normals: np.ndarray,
+                       faces: np.ndarray, ranks: tuple[int, ...] = (10, 20, 40)
+                       ) -> np.ndarray:
+    """Mean curvature of a mesh, heat-smoothed at ``t = 1 / lambda_k`` for each ``k`` in
+    ``ranks``: ``(n_vertices, len(ranks))``, each column standardised (mass-weighted).
+
+    ``H = <A^-1 S x, n> / 2`` (cotangent operator of the unit-area vertices, outward
+    normals: positive where the surface is convex), then ``h_t = mean + Phi exp(-lambda t)
+    Phi^T M (H - mean)`` in the spectrum's eigenpairs. Extrinsic, but local: a part that
+    moves rigidly keeps it, so it survives a change of pose where the parts stay rigid."""
+    op = cotangent_laplacian(vertices, faces)
+    curv = 0.5 * np.einsum("ij,ij->i", (op.stiffness @ vertices) / op.mass[:, None], normals)
+    lo, hi = np.quantile(curv, [0.01, 0.99])
+    curv = np.clip(curv, lo, hi)
+    m, phi, lam = spectrum.mass, spectrum.eigenvectors, spectrum.eigenvalues
+    mean = float(m @ curv / m.sum())
+    coef = phi.T @ (m * (curv - mean))
+    cols = []
+    for k in ranks:
+        h = mean + phi @ (np.exp(-lam / lam[k - 1]) * coef)
+        h = h - m @ h / m.sum()
+        cols.append(h / np.sqrt(m @ h**2 / m.sum()))
+    return np.stack(cols, axis=1)
+
+
+def curvature_residual(big: np.ndarray, za, zb, ca: np.ndarray, cb: np.ndarray) -> float:
+    """Mass-weighted mean squared difference of the smoothed curvatures ``ca`` (of
+    ``za``'s samples) and ``cb`` (of ``zb``'s) across the candidate's sample map."""
+    fwd = point_map(za.values @ big, zb.values)
+    gap = ca - cb[fwd]
+    return float(za.mass @ np.einsum("ij,ij->i", gap, gap))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path(
@@ -138,6 +176,13 @@ def main() -> None:
                     "target, each target's all-pairs geodesic distances computed once")
     ap.add_argument("--resume", action="store_true",
                     help="skip the pairs already in --dump and append the others")
+    ap.add_argument("--curvature", default="", metavar="K,K,...",
+                    help="with --dump, also each candidate's residual of the mean "
+                         "curvature heat-smoothed at t = 1/lambda_K for each K "
+                         "(smoothed_curvature; e.g. 10,20,40)")
+    ap.add_argument("--distortion", type=int, default=0, metavar="K",
+                    help="with --dump, also each candidate's geodesic distortion on K "
+                         "farthest-point samples of the source (0: none)")
     ap.add_argument("--dump", type=Path, help="write every candidate's scores and error "
                     "here, one JSON line a pair and search (for trying other choice rules)")
     args = ap.parse_args()
@@ -184,6 +229,10 @@ def main() -> None:
         side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, geo_a, wa)
         side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, geo_b, wb)
         keep = (ga.rows >= 0) & (gb.rows >= 0)
+        ranks = tuple(int(k) for k in args.curvature.split(",") if k)
+        curv = (smoothed_curvature(sa, va, na, side_a.faces, ranks)[za.vertices],
+                smoothed_curvature(sb, vb, nb, side_b.faces, ranks)[zb.vertices]
+                ) if ranks else None
 
         # geodesic distances from every ground-truth target vertex: once per pair, or all
         # pairs of vertices once per target with --by-target
@@ -199,6 +248,23 @@ def main() -> None:
         def error(candidate, sa=sa, sb=sb, rows_a=rows_a, inv=inv, dist=dist) -> float:
             mapping = point_map(sa.eigenvectors @ candidate.map, sb.eigenvectors)
             return 100 * float(dist[inv, mapping[rows_a]].astype(np.float64).mean())
+
+        # geodesic distortion (--distortion K): the first K farthest-point samples of A,
+        # their unit-area graph distances against those of their images on B
+        sources = za.vertices[:args.distortion]
+        geo_src = (dijkstra(get(a)[3], directed=False, indices=sources)[:, sources]
+                   if args.distortion else None)
+
+        def distortion(candidate, sa=sa, sb=sb, graph=graph, sources=sources,
+                       geo_src=geo_src) -> dict[str, float]:
+            if geo_src is None:
+                return {}
+            mapping = point_map(sa.eigenvectors[sources] @ candidate.map, sb.eigenvectors)
+            images, where = np.unique(mapping, return_inverse=True)
+            geo = dijkstra(graph, directed=False, indices=images)[:, images][where][:, where]
+            gap = np.abs(geo - geo_src)[np.triu_indices(len(sources), 1)]
+            return {"distortion": float(gap.mean()),
+                    "distortion_q90": float(np.quantile(gap, 0.9))}
 
         cells = []
         with threadpool_limits(limits=1, user_api="blas"):
@@ -221,6 +287,9 @@ def main() -> None:
                     dump.write(json.dumps({"pair": f"{a}->{b}", "search": search, "candidates": [
                         {"orientation": c.orientation, "fit": c.fit,
                          "descriptors": c.descriptors} | _extra(c.map, za, zb, dz)
+                        | distortion(c)
+                        | ({"curvature": curvature_residual(c.map, za, zb, *curv)}
+                           if curv is not None else {})
                         | {"error": e}
                         for c, e in zip(scored, errors, strict=True)]}) + "\n")
                     dump.flush()
