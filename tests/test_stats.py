@@ -133,6 +133,39 @@ def test_damage_mixture_subsamples_many_displacements():
                                                   max_displacements=20)[0].displacements)
 
 
+def test_row_logsumexp_is_scipys_to_the_bit():
+    """The eigenvalue term's log-sum-exp takes SciPy's steps without its dispatch: the same
+    bits on rows of one to hundreds of terms, with ties at the maximum and without."""
+    from scipy.special import logsumexp
+
+    from rmvm.stats import _logsumexp_rows
+
+    rng = np.random.default_rng(7)
+    for m in (1, 2, 3, 31, 256, 3200):
+        a = -0.5 * rng.gamma(2.0, 50.0, size=(3, m))
+        tied = a.copy()
+        tied[:, : (m + 1) // 2] = tied.max(axis=1, keepdims=True)
+        for x in (a, tied):
+            np.testing.assert_array_equal(_logsumexp_rows(x), logsumexp(x, axis=1))
+
+
+def test_damage_mixture_caches_its_kernels_out_of_its_pickled_state():
+    import pickle
+
+    from rmvm.stats import fit_damage_mixture
+
+    d = np.random.default_rng(2).normal(0, 0.1, (40, 6))
+    fit = fit_damage_mixture(_damage_groups(), d)[1]
+    probe = _damage_groups()[1][:2]
+    first = fit.logpdf(probe)
+    assert {"_clean", "_damaged"} <= set(vars(fit))  # whitened once, on first use
+    again = pickle.loads(pickle.dumps(fit))
+    assert not {"_clean", "_damaged"} & set(vars(again))
+    np.testing.assert_array_equal(again.logpdf(probe), first)
+    with pytest.raises(ValueError, match="finite"):
+        fit.logpdf(np.full(6, np.nan))
+
+
 @pytest.mark.parametrize(("shape", "scale"), [(0.5, 1.0), (1.0, 2.0), (3.0, 0.2), (40.0, 0.05),
                                               (1.0 + 1e-12, 1e-3)])
 def test_gamma_max_logpdf_bounds_logpdf_everywhere(shape, scale):

@@ -84,7 +84,7 @@ class ClassModel:
             return align_identity(embedding_of(spectrum), self.centroid).d2
         if view is None:
             view = matcher.view(embedding_of(spectrum))
-        return matcher.match(view, matcher.view(self.centroid)).d2
+        return matcher.distance(view, matcher.view(self.centroid))
 
     def score(self, spectrum: Spectrum, matcher: Matcher, *, terms: str = "both",
               view: Embedding | None = None, correspondence: bool = True,

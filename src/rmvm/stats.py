@@ -415,9 +415,14 @@ class DamageMixtureFit:
         :meth:`__getstate__`)."""
         return _Kernels(self.mu[None, :] + self.displacements, self.bandwidth**2 * self.cov)
 
+    @functools.cached_property
+    def _clean(self) -> _Kernels:
+        """The clean part's one kernel, its covariance factorised on first use."""
+        return _Kernels(self.mu[None, :], self.cov)
+
     def __getstate__(self) -> dict:
         # The whitened kernels are as large as the displacements: a worker rebuilds them.
-        return {k: v for k, v in self.__dict__.items() if k != "_damaged"}
+        return {k: v for k, v in self.__dict__.items() if k not in ("_damaged", "_clean")}
 
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
         """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
@@ -447,7 +452,7 @@ class DamageMixtureFit:
         (float or numpy.ndarray, float or numpy.ndarray)
             Each of shape (n_meshes,) for a 2-d input.
         """
-        clean = _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
+        clean = self._clean.logpdf(eigenvalues)
         if not len(self.displacements) or self.weight == 0:
             return clean, np.full_like(clean, -np.inf)
         damaged = np.log(self.weight) + self._damaged.logpdf(eigenvalues)
@@ -615,7 +620,7 @@ def _kernel_logpdf(eigenvalues: np.ndarray, centres: np.ndarray, cov: np.ndarray
 class _Kernels:
     """The mixture of :func:`_kernel_logpdf` with its centres whitened once.
 
-    A model that scores many meshes against many centres (the damaged part of
+    A model that scores many meshes against many centres (the parts of
     :class:`DamageMixtureFit`) keeps one, so that each score whitens only the mesh; the
     values are those of :func:`_kernel_logpdf`, to the bit.
     """
@@ -624,6 +629,10 @@ class _Kernels:
         self.p = centres.shape[1]
         self.chol = np.linalg.cholesky(cov)
         self.wc = scipy.linalg.solve_triangular(self.chol, centres.T, lower=True).T  # (m, p)
+        # The constant terms, each as the sum below took it.
+        self.log_count = np.log(self.wc.shape[0])
+        self.log_det = np.log(np.diag(self.chol)).sum()
+        self.log_norm = 0.5 * self.p * np.log(2 * np.pi)
 
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
         lam = np.asarray(eigenvalues, dtype=np.float64)
@@ -631,15 +640,35 @@ class _Kernels:
         if lam.shape[-1] != p:
             raise ValueError(f"got {lam.shape[-1]} eigenvalues, the model has {p}")
         loglam = np.atleast_2d(np.log(np.maximum(lam, np.finfo(float).tiny)))
-        wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True).T  # (n, p)
+        if not np.isfinite(loglam).all():
+            raise ValueError("eigenvalues must be finite")
+        # The same LAPACK solve as with the finiteness check, which is done above.
+        wx = scipy.linalg.solve_triangular(chol, loglam.T, lower=True,
+                                           check_finite=False).T  # (n, p)
         d2 = np.empty((wx.shape[0], wc.shape[0]))
         for start in range(0, wc.shape[0], _CENTRE_BLOCK):
             diff = wx[:, None, :] - wc[None, start:start + _CENTRE_BLOCK, :]
             d2[:, start:start + _CENTRE_BLOCK] = np.einsum("ijk,ijk->ij", diff, diff)
-        out = (scipy.special.logsumexp(-0.5 * d2, axis=1) - np.log(wc.shape[0])
-               - np.log(np.diag(chol)).sum() - 0.5 * p * np.log(2 * np.pi)
+        out = (_logsumexp_rows(-0.5 * d2) - self.log_count - self.log_det - self.log_norm
                - loglam.sum(axis=1))
         return out if lam.ndim == 2 else out[0]
+
+
+def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
+    """``scipy.special.logsumexp(a, axis=1)`` of a finite ``(n, m)`` array, to the bit.
+
+    The same steps as SciPy's (the maximum of each row and the count of its ties kept out
+    of the sum, ``log1p`` of the rest) without its array-API dispatch, which cost more than
+    the arithmetic in the eigenvalue term of every mesh against every class.
+    """
+    if a.shape[1] == 1:
+        return a[:, 0].copy()  # log1p(0) + log(1) + a
+    top = a.max(axis=1, keepdims=True)
+    ties = a == top
+    count = ties.astype(a.dtype).sum(axis=1, keepdims=True)
+    rest = np.exp(np.where(ties, -np.inf, a) - top).sum(axis=1, keepdims=True)
+    rest = np.where(rest == 0, rest, rest / count)
+    return (np.log1p(rest) + np.log(count) + top)[:, 0]
 
 
 def fit_mixture_lognormal(groups: Sequence[np.ndarray],

@@ -282,6 +282,21 @@ def test_views_carry_the_vertex_of_each_row():
         Embedding(emb.values, emb.mass, emb.order, np.arange(3))
 
 
+def test_distance_is_the_d2_of_match_to_the_bit(pair):
+    """``Matcher.distance`` (what scoring calls) is ``match(...).d2``; the refined strategy
+    skips its pull-back pairs there, and neither the distance nor the rotation moves."""
+    emb, _, _, _ = pair
+    other = embedding_of(compute_spectrum(bumpy_ellipsoid(3, seed=5), n_eigs=10))
+    for m in (SampledMatcher(n_samples=80), RefinedMatcher(n_samples=60, n_refine=150)):
+        query, target = m.view(other), m.view(emb)
+        full = m.match(query, target)
+        assert full.d2 > 0.1 and len(full.query_rows) > 0
+        assert m.distance(query, target) == full.d2
+        fit = m.fit_centroid([m.view(emb), query], 0, max_iter=10, tol=1e-8)
+        again = [m.match(v, fit.centroid) for v in (m.view(emb), query)]
+        np.testing.assert_array_equal(fit.distances, [a.d2 for a in again])
+
+
 def test_fit_centroid_of_each_strategy(pair):
     emb, emb2, _, _ = pair
     for m in (SampledMatcher(n_samples=80), RefinedMatcher(n_samples=60, n_refine=150)):

@@ -110,6 +110,21 @@ class Matcher(ABC):
         MatchResult
         """
 
+    def distance(self, query: Embedding, target: Embedding) -> float:
+        """``match(query, target).d2``; a strategy may skip the pairs it then does not need.
+
+        Parameters
+        ----------
+        query, target : Embedding
+            As :meth:`match`.
+
+        Returns
+        -------
+        float
+            The ``d^2`` of :meth:`match`, to the bit.
+        """
+        return self.match(query, target).d2
+
     @abstractmethod
     def fit_centroid(self, views: Sequence[Embedding], ref: int, *, max_iter: int,
                      tol: float) -> CentroidFit:

@@ -97,6 +97,16 @@ class RefinedMatcher(Matcher):
     def match(self, query: Embedding, target: Embedding,
               init: np.ndarray | None = None) -> MatchResult:
         """Align two :meth:`view` embeddings (see the class docstring)."""
+        return self._match(query, target, init, pairs=True)
+
+    def distance(self, query: Embedding, target: Embedding) -> float:
+        """The ``d^2`` of :meth:`match` without its pull-back pairs (one nearest-neighbour
+        search of every target row that the distance does not use)."""
+        return self._match(query, target, None, pairs=False).d2
+
+    def _match(self, query: Embedding, target: Embedding, init: np.ndarray | None, *,
+               pairs: bool) -> MatchResult:
+        """:meth:`match`; with ``pairs=False`` the pairs are left empty."""
         # The start's views of these views are its views of the meshes.
         sq, st = self.start.view(query), self.start.view(target)
         if init is None:
@@ -110,8 +120,11 @@ class RefinedMatcher(Matcher):
                                  f"{target.values.shape[1]} eigenvectors; they must agree")
             rot, n_iter, converged = np.asarray(init, dtype=np.float64), 0, True
         rot = refine_rotation(query, target, rot, max_iter=self.refine_iter)
-        rows = point_map(target.values, query.values @ rot)
-        cols = np.arange(target.n_points, dtype=np.int64)
+        if pairs:
+            rows = point_map(target.values, query.values @ rot)
+            cols = np.arange(target.n_points, dtype=np.int64)
+        else:
+            rows = cols = np.empty(0, dtype=np.int64)
         r, c = self.start.assign(affinity(sq.values @ rot, st.values))
         d2 = matched_distance(sq.stiefel()[r], st.stiefel()[c], rot,
                               np.sqrt(sq.mass[r] * st.mass[c]).sum())
@@ -151,6 +164,6 @@ class RefinedMatcher(Matcher):
             acc += moved[point_map(points, moved)]
         centroid = Embedding(orthonormalize(acc / len(views), base.mass), base.mass,
                              base.order, base.vertices)
-        final = [self.match(view, centroid) for view in views]
+        final = [self._match(view, centroid, None, pairs=False) for view in views]
         return CentroidFit(centroid, np.array([m.d2 for m in final]), start.n_iter,
                            start.converged, tuple(m.rotation for m in final))
