@@ -12,7 +12,7 @@ query, as the protocol computes it) and accuracy per weight, mean ± std over re
 
 Use it to choose a default; it is not a test set result (the weight is chosen on the
 same meshes it is reported on). ``--preset default --auto`` also reports the weight that
-``rmvm.weighting.choose_vector_weight`` (the default's ``vector_weight="auto"``) picks on
+``rmvm.weighting.choose_vector_weight`` (``vector_weight="auto"``) picks on
 each split's training meshes: ``experiments/RESULTS.md``, "Categories: the weight of the
 eigenvector term".
 

@@ -6,7 +6,6 @@ from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
 from rmvm.classifier import RMVMClassifier
-from rmvm.weighting import VECTOR_WEIGHT_GRID
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +57,7 @@ def test_terms_are_separate(synthetic_spectra):
              for c in ("both", "eigenvalues", "eigenvectors")}
     w = RMVMClassifier(n_eigs=10, n_samples=120, cascade=None).fit(
         spectra, labels).vector_weight_  # the Gamma term's weight in the full score
-    assert w in VECTOR_WEIGHT_GRID
+    assert w == 0.5
     np.testing.assert_allclose(parts["both"], parts["eigenvalues"] + w * parts["eigenvectors"],
                                rtol=1e-10)
 

@@ -179,12 +179,12 @@ def test_classifier_ships_each_spectrum_and_model_once(synthetic_spectra, backen
         return scatter(data, **kwargs)
 
     monkeypatch.setattr(backend.client, "scatter", counting)
-    params = {"n_eigs": 12, "n_samples": 100, "eigen_model": "pooled"}
+    params = {"n_eigs": 12, "n_samples": 100, "eigen_model": "pooled", "vector_weight": "auto"}
     serial = RMVMClassifier(**params).fit(spectra, labels)
     expected = serial.decision_function(spectra)
     clf = RMVMClassifier(**params, backend=backend).fit(spectra, labels)
     # the training spectra, once, and the models, once: the weight of the eigenvector
-    # term is chosen by matching training meshes to the models (vector_weight="auto")
+    # term is chosen by matching training meshes to the models
     assert sum(scattered) == len(spectra) + len(clf.models_)
     assert clf.vector_weight_ == serial.vector_weight_
     got = clf.decision_function(spectra)

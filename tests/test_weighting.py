@@ -131,7 +131,8 @@ def test_bad_grid_and_counts_are_refused():
 def test_the_classifier_chooses_saves_and_reloads_its_weight(synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
     params = dict(n_eigs=8, n_samples=80, cascade=None)
-    clf = RMVMClassifier(**params).fit(spectra, labels)
+    assert RMVMClassifier().vector_weight == 0.5  # "auto" is chosen, not the default
+    clf = RMVMClassifier(**params, vector_weight="auto").fit(spectra, labels)
     assert clf.vector_weight == "auto" and clf.weight_choice_ is not None
     assert clf.vector_weight_ == clf.weight_choice_.weight in VECTOR_WEIGHT_GRID
     both = clf.decision_function(spectra[:3])

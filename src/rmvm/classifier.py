@@ -163,11 +163,13 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Gamma per class (the paper's), which three training meshes cannot pin down.
     vector_weight : float or "auto"
         Weight (finite, ``>= 0``) of the eigenvector (Gamma) term against the eigenvalue
-        term in the score (1: the paper's plain sum; :meth:`rmvm.model.ClassModel.score`);
-        ``"auto"`` (default): chosen from the training meshes by calibrating the
+        term in the score (1: the paper's plain sum; :meth:`rmvm.model.ClassModel.score`;
+        default 0.5). ``"auto"``: chosen from the training meshes by calibrating the
         eigenvector term alone (:func:`rmvm.weighting.choose_vector_weight`: small where
         the classes are one object in many poses, large where they are categories of
-        different objects). The weight used is :attr:`vector_weight_`.
+        different objects), for clean test meshes only: on damaged ones the larger weights
+        it chooses cost up to 15 mAP (docs/method.md §4.7). The weight used is
+        :attr:`vector_weight_`.
     damage_copies : int
         Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
         32; :class:`rmvm.damage.DamageSettings`).
@@ -239,7 +241,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         shrinkage: float | None = None,
         pooling: float | None = None,
         gamma_model: str = "pooled",
-        vector_weight: float | str = "auto",
+        vector_weight: float | str = 0.5,
         damage_copies: int = 32,
         damage_vertices: int = 0,
         damage_bandwidth: float = 4.0,

@@ -36,6 +36,11 @@ and its leave-one-out over poses of the training objects is nearly always right,
 cannot say how it fares on objects the class has not seen (which is where the weight
 matters: a leave-one-out of the whole score chose 0.25 or 0.5 on every split of the
 category benchmark, ``experiments/RESULTS.md``).
+
+It is an option (``vector_weight="auto"``), not the default (0.5): calibrated on clean
+training meshes, it chooses weights (2 to 4 with eight training meshes a class of
+faust_5k) at which the eigenvector term of a damaged test mesh outweighs the damage-aware
+eigenvalue term (``experiments/RESULTS.md``, "The chosen weight on damaged meshes").
 """
 
 from __future__ import annotations
@@ -60,7 +65,7 @@ logger = logging.getLogger(__name__)
 VECTOR_WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 
 #: The weight kept when no class has two training meshes (nothing to calibrate on): the
-#: constant default before the weight was chosen from the data.
+#: default constant weight.
 FALLBACK_WEIGHT = 0.5
 
 #: Training meshes per class scored by :func:`choose_vector_weight`.
