@@ -229,8 +229,9 @@ def main() -> None:
              f"(decimated, edge-collapsed, noisy: the recipe of `benchmarks/cascade.py`), "
              f"{n_vertices.min()}-{n_vertices.max()} vertices (median "
              f"{int(np.median(n_vertices))}). Classifier: the defaults (damage eigenvalue "
-             f"model, pooled Gamma, vector weight {clf.vector_weight} (chosen: "
-             f"{clf.vector_weight_:g}), refined matching), backend "
+             f"model, pooled Gamma, vector weight {clf.vector_weight_:g}"
+             f"{' (chosen)' if clf.vector_weight == 'auto' else ''}, refined matching), "
+             f"backend "
              f"{backend.name} with {args.jobs} workers. Cascade tolerance "
              f"{DEFAULT_CASCADE:g} (the default).\n\n",
              "## Time\n\n| stage | meshes | wall s | ms/mesh |\n|---|---|---|---|\n",
