@@ -12,6 +12,14 @@ from rmvm.matching.linalg import affinity, matched_distance, orthonormalize
 from rmvm.matching.maps import point_map, refine_rotation
 from rmvm.matching.sampled import SampledMatcher
 
+#: Precision of the closest-point searches of the refinement (:func:`refine_rotation`).
+#: Single precision halves their time, and they are most of a matching's; the rotation,
+#: the pairs and ``d^2`` stay in double precision. On faust_5k (20 test meshes against 10
+#: class models) 90 % of the distances came out the same to the bit, the others within
+#: 1.4e-4 of them, with the same nearest class (experiments/RESULTS.md, "Single precision
+#: in the refinement").
+REFINE_DTYPE = np.float32
+
 
 class RefinedMatcher(Matcher):
     """The sampled matching, then closest-point refinement on a larger sample.
@@ -28,7 +36,8 @@ class RefinedMatcher(Matcher):
        correspondence-free start and its alternations), unless a starting rotation is
        given;
     2. refines the rotation on all ``n_refine`` rows by :func:`rmvm.matching.refine_rotation`
-       (symmetric nearest neighbours and Procrustes, ``refine_iter`` iterations at most);
+       (symmetric nearest neighbours, searched in single precision: :data:`REFINE_DTYPE`,
+       and Procrustes, ``refine_iter`` iterations at most);
     3. reports the pull-back pairs at the final rotation: every target row with its nearest
        query row (``target_rows = arange(n_target)``; query rows may repeat), and the
        ``d^2`` of the sampled strategy's assignment at that rotation: one exact assignment
@@ -119,7 +128,8 @@ class RefinedMatcher(Matcher):
                 raise ValueError(f"embeddings have {query.values.shape[1]} and "
                                  f"{target.values.shape[1]} eigenvectors; they must agree")
             rot, n_iter, converged = np.asarray(init, dtype=np.float64), 0, True
-        rot = refine_rotation(query, target, rot, max_iter=self.refine_iter)
+        rot = refine_rotation(query, target, rot, max_iter=self.refine_iter,
+                              dtype=REFINE_DTYPE)
         if pairs:
             rows = point_map(target.values, query.values @ rot)
             cols = np.arange(target.n_points, dtype=np.int64)
@@ -159,7 +169,8 @@ class RefinedMatcher(Matcher):
         frame = Embedding(points, base.mass, base.order, base.vertices)
         acc = np.zeros_like(points)
         for view, rot in zip(views, rotations, strict=True):
-            rot = refine_rotation(view, frame, rot, max_iter=self.refine_iter)
+            rot = refine_rotation(view, frame, rot, max_iter=self.refine_iter,
+                                  dtype=REFINE_DTYPE)
             moved = view.values @ rot
             acc += moved[point_map(points, moved)]
         centroid = Embedding(orthonormalize(acc / len(views), base.mass), base.mass,
