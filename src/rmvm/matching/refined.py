@@ -12,12 +12,11 @@ from rmvm.matching.linalg import affinity, matched_distance, orthonormalize
 from rmvm.matching.maps import point_map, refine_rotation
 from rmvm.matching.sampled import SampledMatcher
 
-#: Precision of the closest-point searches of the refinement (:func:`refine_rotation`).
-#: Single precision halves their time, and they are most of a matching's; the rotation,
-#: the pairs and ``d^2`` stay in double precision. On faust_5k (20 test meshes against 10
-#: class models) 90 % of the distances came out the same to the bit, the others within
-#: 1.4e-4 of them, with the same nearest class (experiments/RESULTS.md, "Single precision
-#: in the refinement").
+#: Precision of the closest-point searches of the refinement (:func:`refine_rotation`),
+#: which are most of a matching's time; the rotation, the pairs and ``d^2`` stay in double
+#: precision. Two squared distances closer than about 1e-7 of the rows' squared norms may
+#: be ordered either way, which moves some ``d^2`` a little (experiments/RESULTS.md,
+#: "Single precision in the refinement").
 REFINE_DTYPE = np.float32
 
 
