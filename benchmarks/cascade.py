@@ -27,8 +27,8 @@ the pruned posterior mass against its bound) is measured on the subsample, where
 exist; the top-1 agreement on every mesh follows from the bound (the cascade's top class is
 the exhaustive one by construction) and is not measured there.
 
-    nice python benchmarks/cascade.py --classes 100 --copies 100 --jobs 2 \\
-        --exhaustive 200 --cache /tmp/rmvm-cascade --out benchmarks/results/cascade.md
+    python benchmarks/cascade.py --classes 100 --copies 100 --jobs 2 \\
+        --exhaustive 100 --cache /tmp/rmvm-cascade --out benchmarks/results/cascade.md
 """
 
 from __future__ import annotations
