@@ -168,8 +168,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         eigenvector term alone (:func:`rmvm.weighting.choose_vector_weight`: small where
         the classes are one object in many poses, large where they are categories of
         different objects), for clean test meshes only: on damaged ones the larger weights
-        it chooses cost up to 15 mAP (docs/method.md §4.7). The weight used is
-        :attr:`vector_weight_`.
+        it chooses let the eigenvector term outweigh the damage-aware eigenvalue term
+        (docs/method.md §4.7). The weight used is :attr:`vector_weight_`.
     damage_copies : int
         Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
         32; :class:`rmvm.damage.DamageSettings`).

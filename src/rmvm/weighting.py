@@ -38,9 +38,9 @@ matters: a leave-one-out of the whole score chose 0.25 or 0.5 on every split of 
 category benchmark, ``experiments/RESULTS.md``).
 
 It is an option (``vector_weight="auto"``), not the default (0.5): calibrated on clean
-training meshes, it chooses weights (2 to 4 with eight training meshes a class of
-faust_5k) at which the eigenvector term of a damaged test mesh outweighs the damage-aware
-eigenvalue term (``experiments/RESULTS.md``, "The chosen weight on damaged meshes").
+training meshes, it can choose weights at which the eigenvector term of a damaged test
+mesh outweighs the damage-aware eigenvalue term (``experiments/RESULTS.md``, "The chosen
+weight on damaged meshes").
 """
 
 from __future__ import annotations
