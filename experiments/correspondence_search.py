@@ -217,7 +217,7 @@ def main() -> None:
         pairs.sort(key=lambda pair: pair[1])
     pairs = [pair for pair in pairs if f"{pair[0]}->{pair[1]}" not in done]
     for a, b in pairs:
-        ma, sa, ga, _ = get(a)
+        ma, sa, ga, graph_a = get(a)
         mb, sb, gb, graph = get(b)
         va, na = _unit_geometry(ma)
         vb, nb = _unit_geometry(mb)
@@ -252,7 +252,7 @@ def main() -> None:
         # geodesic distortion (--distortion K): the first K farthest-point samples of A,
         # their unit-area graph distances against those of their images on B
         sources = za.vertices[:args.distortion]
-        geo_src = (dijkstra(get(a)[3], directed=False, indices=sources)[:, sources]
+        geo_src = (dijkstra(graph_a, directed=False, indices=sources)[:, sources]
                    if args.distortion else None)
 
         def distortion(candidate, sa=sa, sb=sb, graph=graph, sources=sources,

@@ -238,6 +238,11 @@ class PooledLogNormalFit:
         """Per-index standard deviations ``sqrt(diag(cov))``, shape (p,)."""
         return np.sqrt(np.diag(self.cov))
 
+    @functools.cached_property
+    def _kernels(self) -> _Kernels:
+        """The one kernel, its covariance factorised on first use."""
+        return _Kernels(self.mu[None, :], self.cov)
+
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
         """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
 
@@ -249,7 +254,7 @@ class PooledLogNormalFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
-        return _kernel_logpdf(eigenvalues, self.mu[None, :], self.cov)
+        return self._kernels.logpdf(eigenvalues)
 
 
 def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | None = None,
@@ -366,7 +371,12 @@ class MixtureLogNormalFit:
         -------
         float or numpy.ndarray, shape (n_meshes,)
         """
-        return _kernel_logpdf(eigenvalues, self.centres, self.cov)
+        return self._kernels.logpdf(eigenvalues)
+
+    @functools.cached_property
+    def _kernels(self) -> _Kernels:
+        """The centres, whitened on first use."""
+        return _Kernels(self.centres, self.cov)
 
 
 @dataclass(frozen=True)
@@ -620,9 +630,9 @@ def _kernel_logpdf(eigenvalues: np.ndarray, centres: np.ndarray, cov: np.ndarray
 class _Kernels:
     """The mixture of :func:`_kernel_logpdf` with its centres whitened once.
 
-    A model that scores many meshes against many centres (the parts of
-    :class:`DamageMixtureFit`) keeps one, so that each score whitens only the mesh; the
-    values are those of :func:`_kernel_logpdf`, to the bit.
+    A model that scores many meshes (every eigenvalue model but the per-index log-normals)
+    keeps one, so that each score whitens only the mesh; the values are those of
+    :func:`_kernel_logpdf`, to the bit.
     """
 
     def __init__(self, centres: np.ndarray, cov: np.ndarray) -> None:
