@@ -66,6 +66,13 @@ def main() -> None:
                         help="save every split's terms here (.npz: E, V, the test meshes' "
                              "class indices, the squared Mahalanobis distance of each test "
                              "mesh to each class under the clean covariance)")
+    parser.add_argument("--transform", default=None,
+                        help="with --dump: also score transformed copies of the test meshes "
+                             "(comma-separated specs, as rmvm evaluate --transform; seed "
+                             "--seed; '' for none) and dump, per split and test set, E, "
+                             "the squared distances D2, the Gamma's shape and scale and the "
+                             "training distances (keys E_SET, D2_SET, ...; SET 'clean' or "
+                             "the spec)")
     parser.add_argument("--auto", action="store_true",
                         help="also the weight rmvm.weighting.choose_vector_weight picks on "
                              "each split's training meshes (row 'auto')")
@@ -96,6 +103,17 @@ def main() -> None:
     if args.preset:
         profiles = damage_profiles([dataset.paths[i] for i in ok], settings,
                                    make().damage_settings(), cache=cache, n_jobs=args.jobs)
+    sets: dict[str, list] = {"clean": spectra}
+    if args.transform is not None:
+        from rmvm.evaluation.testsets import transformed_test_sets
+        from rmvm.transforms import canonical_spec
+        specs = [canonical_spec(s) for s in args.transform.split(",") if s]
+        for spec, tb in transformed_test_sets(
+                [dataset.paths[i] for i in ok], specs, seed=args.seed,
+                compute=lambda ps, hook: compute_spectra(
+                    ps, make().spectrum_settings(), cache=cache, n_jobs=args.jobs,
+                    mesh_hook=hook)):
+            sets[spec] = [tb.spectra[i] if i in tb.ok else None for i in range(len(ok))]
     weights = [float(w) for w in args.weights.split(",")]
     if args.auto:
         weights.append(AUTO)
@@ -117,11 +135,17 @@ def main() -> None:
             fit_args = {"damage": [profiles[i] for i in train]} if args.preset else {}
             clf.fit([spectra[i] for i in train], labels[train], **fit_args)
             probe = [spectra[i] for i in test]
-            e = clf.set_params(terms="eigenvalues").decision_function(probe)
-            v = clf.set_params(terms="eigenvectors").decision_function(probe)
             truth = labels[test]
+            if args.dump and args.transform is not None:
+                dumped.append(_terms(clf, sets, test, truth, r))
+                e = dumped[-1]["E_clean"]
+                v = np.stack([m.gamma.logpdf(dumped[-1]["D2_clean"][:, j])
+                              for j, m in enumerate(clf.models_)], axis=1)
+            else:
+                e = clf.set_params(terms="eigenvalues").decision_function(probe)
+                v = clf.set_params(terms="eigenvectors").decision_function(probe)
             tested += test.size
-            if args.dump:
+            if args.dump and args.transform is None:
                 lam = np.stack([s.eigenvalues for s in probe])
                 dumped.append({"E": e, "V": v, "truth": np.searchsorted(clf.classes_, truth),
                                "test": test, "repeat": r,
@@ -163,6 +187,32 @@ def main() -> None:
     for w in weights:
         print(f"| {_name(w)} | {np.mean(maps[w]):.2f} ± {np.std(maps[w]):.2f} | "
               f"{np.mean(accs[w]):.2f} ± {np.std(accs[w]):.2f} |")
+
+
+def _terms(clf: RMVMClassifier, sets: dict, test: np.ndarray, truth: np.ndarray,
+           repeat: int) -> dict:
+    """E, D2 of the test meshes of every set; the Gamma and training distances of the fit."""
+    matcher = clf.matcher()
+    out: dict = {"truth": np.searchsorted(clf.classes_, truth), "test": test,
+                 "repeat": repeat,
+                 "gamma": np.array([[m.gamma.shape, m.gamma.scale] for m in clf.models_]),
+                 "train_d2": np.concatenate([m.train_distances for m in clf.models_]),
+                 "train_class": np.concatenate([np.full(len(m.train_distances), j)
+                                                for j, m in enumerate(clf.models_)])}
+    e_clf = clf.set_params(terms="eigenvalues")
+    for name, spectra in sets.items():
+        probe = [spectra[i] for i in test]
+        keep = np.array([p is not None for p in probe])
+        e = np.full((len(probe), len(clf.models_)), np.nan)
+        d2 = np.full_like(e, np.nan)
+        good = [p for p in probe if p is not None]
+        if good:
+            e[keep] = e_clf.decision_function(good)
+            d2[keep] = np.array([[m.distance(p, matcher) for m in clf.models_]
+                                 for p in good])
+        out[f"E_{name}"], out[f"D2_{name}"] = e, d2
+    clf.set_params(terms="both")
+    return out
 
 
 def _distances(clf: RMVMClassifier):
