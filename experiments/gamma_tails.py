@@ -41,9 +41,10 @@ import argparse
 from collections.abc import Callable
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
 
+from rmvm.classifier import log_posteriors
 from rmvm.evaluation.metrics import average_precision
+from rmvm.stats import GammaFit
 
 Form = Callable[[np.ndarray, dict], np.ndarray]
 
@@ -64,20 +65,16 @@ def load(path: str) -> tuple[list[dict], list[str]]:
     return splits, sets
 
 
-def gamma_logpdf(x: np.ndarray, k: float, theta: float) -> np.ndarray:
-    x = np.maximum(x, 1e-12)
-    return (k - 1) * np.log(x) - x / theta - k * np.log(theta) - gammaln(k)
-
-
 def evaluate(splits: list[dict], name: str, form: Form) -> tuple[float, float]:
-    """mAP and accuracy (%) of ``E + form(D2)`` on one test set, as weights.py computes."""
+    """mAP and accuracy (%) of ``E + form(D2)`` on one test set, as weights.py computes
+    them (posteriors with the uniform priors of the default classifier)."""
     aps: dict[int, list[float]] = {}
     hits: dict[int, list[bool]] = {}
     for s in splits:
         e, d2, truth = s["E_" + name], s["D2_" + name], s["truth"]
         keep = ~np.isnan(e).any(axis=1)  # transformed copies that failed
         score = e + form(d2, s)
-        score = (score - logsumexp(score, axis=1, keepdims=True))[keep]
+        score = log_posteriors(score, np.zeros(score.shape[1]))[keep]
         truth = truth[keep]
         r = int(s["repeat"])
         hits.setdefault(r, []).extend(np.argmax(score, axis=1) == truth)
@@ -94,7 +91,7 @@ def _per_class(fn: Callable[[np.ndarray, np.ndarray, dict], np.ndarray]) -> Form
 
 
 def gamma(w: float) -> Form:
-    return _per_class(lambda x, g, s: w * gamma_logpdf(x, *g))
+    return _per_class(lambda x, g, s: w * GammaFit(*g).logpdf(x))
 
 
 def beta(w: float, nu: float) -> Form:
@@ -107,7 +104,8 @@ def beta(w: float, nu: float) -> Form:
 
 def contam(w: float, eps: float, scale: float) -> Form:
     return _per_class(lambda x, g, s: w * np.logaddexp(
-        np.log1p(-eps) + gamma_logpdf(x, *g), np.log(eps) + gamma_logpdf(x, g[0], g[1] * scale)))
+        np.log1p(-eps) + GammaFit(*g).logpdf(x),
+        np.log(eps) + GammaFit(g[0], g[1] * scale).logpdf(x)))
 
 
 def lognorm(w: float) -> Form:

@@ -82,6 +82,8 @@ def main() -> None:
                              "--seed, --weights, --jobs and --cache is then ignored); mAP "
                              "ranks by log-posterior, as rmvm evaluate does")
     args = parser.parse_args()
+    if args.transform is not None and args.dump is None:
+        parser.error("--transform needs --dump (its terms are only saved, not printed)")
 
     dataset = load_dataset(args.dataset)
     cache = SpectrumCache(args.cache or Path(tempfile.mkdtemp(prefix="rmvm-weights-")))
@@ -113,7 +115,7 @@ def main() -> None:
                 compute=lambda ps, hook: compute_spectra(
                     ps, make().spectrum_settings(), cache=cache, n_jobs=args.jobs,
                     mesh_hook=hook)):
-            sets[spec] = [tb.spectra[i] if i in tb.ok else None for i in range(len(ok))]
+            sets[spec] = list(tb.spectra)  # None where the copy failed
     weights = [float(w) for w in args.weights.split(",")]
     if args.auto:
         weights.append(AUTO)
@@ -192,14 +194,14 @@ def main() -> None:
 def _terms(clf: RMVMClassifier, sets: dict, test: np.ndarray, truth: np.ndarray,
            repeat: int) -> dict:
     """E, D2 of the test meshes of every set; the Gamma and training distances of the fit."""
-    matcher = clf.matcher()
     out: dict = {"truth": np.searchsorted(clf.classes_, truth), "test": test,
                  "repeat": repeat,
                  "gamma": np.array([[m.gamma.shape, m.gamma.scale] for m in clf.models_]),
                  "train_d2": np.concatenate([m.train_distances for m in clf.models_]),
                  "train_class": np.concatenate([np.full(len(m.train_distances), j)
                                                 for j, m in enumerate(clf.models_)])}
-    e_clf = clf.set_params(terms="eigenvalues")
+    distances = _distances(clf)
+    clf.set_params(terms="eigenvalues")  # the eigenvalue term alone; "both" again below
     for name, spectra in sets.items():
         probe = [spectra[i] for i in test]
         keep = np.array([p is not None for p in probe])
@@ -207,9 +209,8 @@ def _terms(clf: RMVMClassifier, sets: dict, test: np.ndarray, truth: np.ndarray,
         d2 = np.full_like(e, np.nan)
         good = [p for p in probe if p is not None]
         if good:
-            e[keep] = e_clf.decision_function(good)
-            d2[keep] = np.array([[m.distance(p, matcher) for m in clf.models_]
-                                 for p in good])
+            e[keep] = clf.decision_function(good)
+            d2[keep] = distances([(p, range(len(clf.models_))) for p in good])
         out[f"E_{name}"], out[f"D2_{name}"] = e, d2
     clf.set_params(terms="both")
     return out
