@@ -166,6 +166,21 @@ def test_damage_mixture_caches_its_kernels_out_of_its_pickled_state():
         fit.logpdf(np.full(6, np.nan))
 
 
+def test_pooled_and_mixture_models_cache_their_kernels_out_of_their_pickled_state():
+    import pickle
+
+    from rmvm.stats import fit_mixture_lognormal, fit_pooled_lognormal
+
+    groups = _damage_groups()
+    probe = groups[1][:2]
+    for fit in (fit_pooled_lognormal(groups)[1], fit_mixture_lognormal(groups)[1]):
+        first = fit.logpdf(probe)
+        assert "_kernels" in vars(fit)  # whitened once, on first use
+        again = pickle.loads(pickle.dumps(fit))
+        assert "_kernels" not in vars(again)
+        np.testing.assert_array_equal(again.logpdf(probe), first)
+
+
 @pytest.mark.parametrize(("shape", "scale"), [(0.5, 1.0), (1.0, 2.0), (3.0, 0.2), (40.0, 0.05),
                                               (1.0 + 1e-12, 1e-3)])
 def test_gamma_max_logpdf_bounds_logpdf_everywhere(shape, scale):

@@ -209,8 +209,18 @@ def _log_eigenvalues(eigenvalues: np.ndarray, shape_error: str) -> np.ndarray:
 EIGEN_MODELS = ("lognormal", "pooled", "mixture", "damage")
 
 
+class _CachedKernels:
+    """Base of the eigenvalue models that keep :class:`_Kernels` (``functools.
+    cached_property``, made on first use): their pickled state leaves the kernels out, and
+    a worker that receives a model rebuilds them (the damage mixture's are as large as its
+    displacements)."""
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if not isinstance(v, _Kernels)}
+
+
 @dataclass(frozen=True)
-class PooledLogNormalFit:
+class PooledLogNormalFit(_CachedKernels):
     """Multivariate log-normal eigenvalue model of one class, with a covariance shared by
     all classes (see :func:`fit_pooled_lognormal`) or one between that and the class's own
     (:func:`rmvm.pooling.fit_rda_lognormal`).
@@ -329,7 +339,7 @@ def fit_pooled_lognormal(groups: Sequence[np.ndarray], *, shrinkage: float | Non
 
 
 @dataclass(frozen=True)
-class MixtureLogNormalFit:
+class MixtureLogNormalFit(_CachedKernels):
     """Equal-weight mixture of log-normals of one class, one centred on each of its training
     spectra, all with the covariance shared by the classes (see
     :func:`fit_mixture_lognormal`).
@@ -380,7 +390,7 @@ class MixtureLogNormalFit:
 
 
 @dataclass(frozen=True)
-class DamageMixtureFit:
+class DamageMixtureFit(_CachedKernels):
     """Eigenvalue model of one class that expects damaged meshes (see
     :func:`fit_damage_mixture`).
 
@@ -421,18 +431,13 @@ class DamageMixtureFit:
 
     @functools.cached_property
     def _damaged(self) -> _Kernels:
-        """The damaged part's kernels, whitened on first use (not pickled: see
-        :meth:`__getstate__`)."""
+        """The damaged part's kernels, whitened on first use (not pickled)."""
         return _Kernels(self.mu[None, :] + self.displacements, self.bandwidth**2 * self.cov)
 
     @functools.cached_property
     def _clean(self) -> _Kernels:
         """The clean part's one kernel, its covariance factorised on first use."""
         return _Kernels(self.mu[None, :], self.cov)
-
-    def __getstate__(self) -> dict:
-        # The whitened kernels are as large as the displacements: a worker rebuilds them.
-        return {k: v for k, v in self.__dict__.items() if k not in ("_damaged", "_clean")}
 
     def logpdf(self, eigenvalues: np.ndarray) -> np.ndarray:
         """Log-density of the eigenvalues (a density of ``lambda``, Jacobian included).
