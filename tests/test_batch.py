@@ -166,3 +166,28 @@ def test_named_hooks_are_looked_up_before_the_copy_is_made(files, tmp_path, monk
     # another seed or strength is another entry
     assert TransformHook("noise:2", seed=4).token != hook.token != TransformHook("noise:3",
                                                                               seed=3).token
+
+
+def test_an_entry_without_the_topology_gets_it_once(files, tmp_path):
+    """Entries written before spectra recorded their mesh's topology are hits; the topology
+    is added from the mesh (also of a named hook's copy) and stored, the values untouched."""
+    from rmvm._npzio import read_npz, write_npz_atomic
+    from rmvm.transforms import TransformHook
+
+    cache = SpectrumCache(tmp_path / "c")
+    hook = TransformHook("partiality:3", seed=1)
+    plain = compute_spectra([files[0]], n_eigs=8, cache=cache).spectra[0]
+    cut = compute_spectra([files[0]], n_eigs=8, cache=cache, mesh_hook=hook).spectra[0]
+    assert plain.info["topology"] == {"boundary_loops": 0, "nonmanifold_edges": 0, "genus": 0}
+    assert cut.info["topology"]["boundary_loops"] >= 1
+    for entry in (tmp_path / "c").rglob("*.npz"):
+        arrays, meta = read_npz(entry)
+        meta["info"].pop("topology")
+        write_npz_atomic(entry, arrays, meta)
+    for hook_, first in ((None, plain), (hook, cut)):
+        again = compute_spectra([files[0]], n_eigs=8, cache=cache, mesh_hook=hook_)
+        assert again.n_cached == 1
+        assert again.spectra[0].info["topology"] == first.info["topology"]
+        np.testing.assert_array_equal(again.spectra[0].eigenvectors, first.eigenvectors)
+    stored = [read_npz(e)[1]["info"] for e in (tmp_path / "c").rglob("*.npz")]
+    assert len(stored) == 2 and all("topology" in info for info in stored)

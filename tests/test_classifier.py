@@ -55,9 +55,10 @@ def test_terms_are_separate(synthetic_spectra):
     parts = {c: RMVMClassifier(n_eigs=10, n_samples=120, terms=c, cascade=None)
              .fit(spectra, labels).decision_function(spectra[:2])
              for c in ("both", "eigenvalues", "eigenvectors")}
-    w = RMVMClassifier(n_eigs=10, n_samples=120, cascade=None).fit(
-        spectra, labels).vector_weight_  # the Gamma term's weight in the full score
-    assert w == 0.5
+    clf = RMVMClassifier(n_eigs=10, n_samples=120, cascade=None).fit(spectra, labels)
+    w = clf.vector_weight_  # the Gamma term's weight in the full score: chosen by default
+    assert clf.vector_weight == "auto" and clf.weight_choice_ is not None
+    assert w == clf.weight_choice_.weight
     np.testing.assert_allclose(parts["both"], parts["eigenvalues"] + w * parts["eigenvectors"],
                                rtol=1e-10)
 

@@ -6,6 +6,7 @@ from rmvm.geometry import (
     edge_graph,
     fill_holes,
     mean_edge_length,
+    topology,
     unique_edges,
     vertex_areas,
     vertex_components,
@@ -133,3 +134,22 @@ def test_unique_edges_are_sorted_unique_pairs():
     np.testing.assert_array_equal(unique_edges(faces),
                                   [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3], [2, 4], [3, 4]])
     assert unique_edges(np.zeros((0, 3), dtype=np.int64)).shape == (0, 2)
+
+
+def test_topology_counts_loops_glued_edges_and_handles():
+    sphere = trimesh.creation.icosphere(2)
+    torus = trimesh.creation.torus(1.0, 0.3)
+    assert topology(len(sphere.vertices), sphere.faces) == {
+        "boundary_loops": 0, "nonmanifold_edges": 0, "genus": 0}
+    assert topology(len(torus.vertices), torus.faces)["genus"] == 1
+    # two caps cut off the sphere: two loops, still genus 0 (an annulus)
+    z = sphere.vertices[sphere.faces].mean(axis=1)[:, 2]
+    band = sphere.faces[np.abs(z) < 0.5]
+    assert topology(len(sphere.vertices), band) == {
+        "boundary_loops": 2, "nonmanifold_edges": 0, "genus": 0}
+    # a third triangle on one edge: non-manifold, genus undefined
+    fan = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
+    assert topology(5, fan) == {"boundary_loops": 1, "nonmanifold_edges": 1, "genus": None}
+    # two spheres: two components, genus 0 in all
+    f2 = np.concatenate([sphere.faces, sphere.faces + len(sphere.vertices)])
+    assert topology(2 * len(sphere.vertices), f2)["genus"] == 0

@@ -35,7 +35,7 @@ def test_refined_model_round_trip(synthetic_spectra, tmp_path):
     path = save_model(model, tmp_path / "r.rmvm")
     with zipfile.ZipFile(path) as zf:  # older readers would score it with another d2
         meta = json.loads(np.load(io.BytesIO(zf.read("__meta__.npy"))).tobytes())
-        assert meta["format_version"] == FORMAT_VERSION == 8
+        assert meta["format_version"] == FORMAT_VERSION == 9
     loaded = load_model(path)
     assert loaded.matcher().name == "refined"
     assert loaded.models_[0].centroid.n_points == model.models_[0].centroid.n_points > 100

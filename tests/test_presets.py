@@ -10,7 +10,7 @@ from rmvm.spectrum import SpectrumSettings
 
 #: The best measured choices, which the defaults are.
 BEST = {"laplacian": "cotangent", "n_eigs": 20, "eigen_model": "damage", "gamma_model": "pooled",
-        "vector_weight": 0.5, "matching": "refined", "n_samples": 300, "damage_copies": 32}
+        "vector_weight": "auto", "matching": "refined", "n_samples": 300, "damage_copies": 32}
 #: Defaults of the damage model that no option sets (experiments/RESULTS.md, "Damaged meshes"
 #: and "Damage profiles at the resolution of the spectra").
 DAMAGE = {"damage_vertices": 0, "damage_bandwidth": 4.0, "damage_weight": 0.5}

@@ -1,5 +1,6 @@
 """The weight of the eigenvector term chosen from the training meshes (rmvm.weighting)."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -11,11 +12,14 @@ from rmvm.model import ClassModel
 from rmvm.persistence import load_model, save_model
 from rmvm.stats import GammaFit, PooledLogNormalFit
 from rmvm.weighting import (
+    DEPARTED_WEIGHT,
     FALLBACK_WEIGHT,
     HELD_OUT_PER_CLASS,
     TIE,
     VECTOR_WEIGHT_GRID,
     choose_vector_weight,
+    mesh_weights,
+    topology_of,
     weight_queries,
 )
 
@@ -131,7 +135,7 @@ def test_bad_grid_and_counts_are_refused():
 def test_the_classifier_chooses_saves_and_reloads_its_weight(synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
     params = dict(n_eigs=8, n_samples=80, cascade=None)
-    assert RMVMClassifier().vector_weight == 0.5  # "auto" is chosen, not the default
+    assert RMVMClassifier().vector_weight == "auto"  # the default
     clf = RMVMClassifier(**params, vector_weight="auto").fit(spectra, labels)
     assert clf.vector_weight == "auto" and clf.weight_choice_ is not None
     assert clf.vector_weight_ == clf.weight_choice_.weight in VECTOR_WEIGHT_GRID
@@ -150,3 +154,53 @@ def test_the_classifier_chooses_saves_and_reloads_its_weight(synthetic_spectra, 
     assert fixed.weight_choice_ is None
     with pytest.raises(ValueError, match="fit again"):
         _ = fixed.set_params(vector_weight="auto").vector_weight_
+
+
+def _with_topology(spectrum, loops, nonmanifold, genus):
+    shape = {"boundary_loops": loops, "nonmanifold_edges": nonmanifold, "genus": genus}
+    return dataclasses.replace(spectrum, info={**spectrum.info, "topology": shape})
+
+
+def test_a_mesh_of_a_topology_no_training_mesh_has_gets_at_most_the_capped_weight(
+        synthetic_spectra):
+    spectra, _ = synthetic_spectra
+    closed = _with_topology(spectra[0], 0, 0, 0)
+    cut = _with_topology(spectra[0], 2, 0, 0)
+    glued = _with_topology(spectra[0], 0, 7, None)
+    handle = _with_topology(spectra[0], 0, 0, 1)
+    assert topology_of(closed) == (0, False, 0) and topology_of(glued) == (0, True, None)
+    unknown = dataclasses.replace(spectra[0], info={})
+    assert topology_of(unknown) is None  # records none
+    known = [(0, False, 0), (2, False, 0)]
+    np.testing.assert_array_equal(
+        mesh_weights(2.0, known, [closed, cut, glued, handle, unknown]),
+        [2.0, 2.0, DEPARTED_WEIGHT, DEPARTED_WEIGHT, DEPARTED_WEIGHT])
+    # a chosen weight below the cap is kept for every mesh; None is a topology like another
+    np.testing.assert_array_equal(mesh_weights(0.25, known, [closed, glued]), [0.25, 0.25])
+    np.testing.assert_array_equal(mesh_weights(4.0, [None], [unknown, closed]),
+                                  [4.0, DEPARTED_WEIGHT])
+
+
+def test_the_classifier_caps_the_weight_of_a_cut_mesh_and_saves_the_topologies(
+        synthetic_spectra, tmp_path):
+    spectra, labels = synthetic_spectra
+    train = [_with_topology(s, 0, 0, 0) for s in spectra]
+    clf = RMVMClassifier(n_eigs=8, n_samples=80, cascade=None).fit(train, labels)
+    assert clf.topologies_ == [(0, False, 0)]
+    clf.weight_choice_ = dataclasses.replace(clf.weight_choice_, weight=2.0)
+    test = [train[0], _with_topology(spectra[0], 1, 0, 0), _with_topology(spectra[1], 0, 3, None)]
+    np.testing.assert_array_equal(clf.mesh_weights(test), [2.0, 0.5, 0.5])
+    both = clf.decision_function(test)
+    eig = clf.set_params(terms="eigenvalues").decision_function(test)
+    vec = clf.set_params(terms="eigenvectors").decision_function(test)
+    clf.set_params(terms="both")
+    np.testing.assert_allclose(both, eig + np.array([2.0, 0.5, 0.5])[:, None] * vec,
+                               rtol=1e-10)
+    # the cascade bounds each mesh with its own weight: the same top class
+    np.testing.assert_array_equal(clf.set_params(cascade=1e-3).predict(test),
+                                  clf.classes_[np.argmax(both + clf.log_prior_, axis=1)])
+    back = load_model(save_model(clf, tmp_path / "m.rmvm")).set_params(cascade=None)
+    assert back.topologies_ == [(0, False, 0)]
+    np.testing.assert_array_equal(back.decision_function(test), both)
+    # a fixed weight is used as it is, whatever the topology
+    assert (clf.set_params(vector_weight=2.0).mesh_weights(test) == 2.0).all()

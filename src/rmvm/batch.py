@@ -18,7 +18,13 @@ from rmvm.cache import SpectrumCache, derived_key, spectrum_key
 from rmvm.mesh import Mesh
 from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
-from rmvm.spectrum import Spectrum, SpectrumSettings, compute_spectrum, resolve_settings
+from rmvm.spectrum import (
+    Spectrum,
+    SpectrumSettings,
+    compute_spectrum,
+    resolve_settings,
+    with_topology,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -138,6 +144,9 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
             key = derived_key(spectrum_key(mesh, settings), token)
             hit = cache.get(key)
             if hit is not None:
+                if "topology" not in hit.info:  # cached by an older rmvm: add it once
+                    hit = with_topology(hit, hook(mesh), settings)
+                    cache.put(key, hit)
                 return "ok", dataclasses.replace(hit, source=hook.source_of(mesh)), True
             mesh = hook(mesh)
         else:
@@ -147,6 +156,9 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
         if cache is not None:
             hit = cache.get(key)
             if hit is not None:  # same content may sit under another name
+                if "topology" not in hit.info:  # cached by an older rmvm: add it once
+                    hit = with_topology(hit, mesh, settings)
+                    cache.put(key, hit)
                 return "ok", dataclasses.replace(hit, source=mesh.source), True
         spec = compute_spectrum(mesh, settings)
         if cache is not None:

@@ -44,7 +44,13 @@ from rmvm.stats import (
     damage_responsibility,
     fit_mixture_lognormal,
 )
-from rmvm.weighting import WeightChoice, choose_vector_weight
+from rmvm.weighting import (
+    Topology,
+    WeightChoice,
+    choose_vector_weight,
+    mesh_weights,
+    topology_of,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -163,13 +169,15 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         Gamma per class (the paper's), which three training meshes cannot pin down.
     vector_weight : float or "auto"
         Weight (finite, ``>= 0``) of the eigenvector (Gamma) term against the eigenvalue
-        term in the score (1: the paper's plain sum; :meth:`rmvm.model.ClassModel.score`;
-        default 0.5). ``"auto"``: chosen from the training meshes by calibrating the
+        term in the score (1: the paper's plain sum; :meth:`rmvm.model.ClassModel.score`).
+        ``"auto"`` (default): chosen from the training meshes by calibrating the
         eigenvector term alone (:func:`rmvm.weighting.choose_vector_weight`: small where
         the classes are one object in many poses, large where they are categories of
-        different objects), for clean test meshes only: on damaged ones the larger weights
-        it chooses let the eigenvector term outweigh the damage-aware eigenvalue term
-        (docs/method.md §4.7). The weight used is :attr:`vector_weight_`.
+        different objects), and capped at :data:`rmvm.weighting.DEPARTED_WEIGHT` (0.5)
+        for a test mesh whose topology (boundary loops, non-manifold edges, genus) no
+        training mesh has: on a cut or glued mesh a large weight lets the eigenvector term
+        outweigh the damage-aware eigenvalue term (:meth:`mesh_weights`; docs/method.md
+        §4.7). The weight chosen is :attr:`vector_weight_`.
     damage_copies : int
         Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
         32; :class:`rmvm.damage.DamageSettings`).
@@ -218,6 +226,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     weight_choice_ : rmvm.weighting.WeightChoice or None
         How ``"auto"`` chose it (``None`` when ``vector_weight`` is a number; in a loaded
         model, only the chosen weight).
+    topologies_ : list of tuple or None
+        The training meshes' topologies (:func:`rmvm.weighting.topology_of`), each once,
+        in order of first appearance: what :meth:`mesh_weights` compares a test mesh to.
     """
 
     def __init__(
@@ -241,7 +252,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         shrinkage: float | None = None,
         pooling: float | None = None,
         gamma_model: str = "pooled",
-        vector_weight: float | str = 0.5,
+        vector_weight: float | str = "auto",
         damage_copies: int = 32,
         damage_vertices: int = 0,
         damage_bandwidth: float = 4.0,
@@ -391,6 +402,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                         for c in self.classes_]
             self.weight_choice_ = choose_vector_weight(self.models_, by_class,
                                                        self._distances, self.log_prior_)
+        self.topologies_: list[Topology | None] = list(dict.fromkeys(
+            topology_of(s) for s in spectra))
         return self
 
     @property
@@ -410,6 +423,23 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             raise ValueError("vector_weight='auto' is chosen when fitting with "
                              "terms='both': fit again")
         return float(choice.weight)
+
+    def mesh_weights(self, X: Sequence[Spectrum | MeshLike]) -> np.ndarray:
+        """The weight of the eigenvector term in each mesh's score, shape (n_meshes,).
+
+        :attr:`vector_weight_`; with ``vector_weight="auto"``, at most
+        :data:`rmvm.weighting.DEPARTED_WEIGHT` for a mesh whose topology (boundary loops,
+        non-manifold edges, genus) no training mesh has: a cut, holed or glued copy of a
+        training object (:func:`rmvm.weighting.mesh_weights`).
+        """
+        check_is_fitted(self, "models_")
+        return self._mesh_weights(self._spectra(X))
+
+    def _mesh_weights(self, spectra: Sequence[Spectrum]) -> np.ndarray:
+        weight = self.vector_weight_
+        if self.vector_weight != "auto" or self.terms != "both":
+            return np.full(len(spectra), weight)
+        return mesh_weights(weight, getattr(self, "topologies_", [None]), spectra)
 
     def _distances(self, pairs: list[tuple[Spectrum, list[int]]]) -> list[list[float]]:
         """Squared distances of each spectrum to some class centroids, on the backend
@@ -569,6 +599,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                                  np.ones((n, c), dtype=bool), np.zeros(n))
         params = self._matcher_params()
         models = self.models_
+        weights = self._mesh_weights(spectra)
         with self._backend() as backend:
             blocks = chunks(n, 4 * backend.workers if backend.workers > 1 else 1)
             if len(blocks) > 1:  # on Dask: each spectrum and model shipped once
@@ -576,7 +607,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             parts = backend.map(
                 _cascade_task,
                 [([spectra[i] for i in block], models, params, self.correspondence,
-                  float(self.vector_weight_), self.log_prior_, tol) for block in blocks],
+                  weights[block], self.log_prior_, tol) for block in blocks],
                 desc="score", unit="block",
             )
         if not parts:
@@ -778,6 +809,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     def _score(self, spectra: list[Spectrum], models: list[ClassModel]) -> np.ndarray:
         """``out[i, j] = models[j].score(spectra[i])``, in blocks of meshes."""
         params = self._matcher_params()
+        weights = self._mesh_weights(spectra)
         with self._backend() as backend:
             workers = backend.workers
             blocks = chunks(len(spectra), 4 * workers if workers > 1 else 1)
@@ -786,7 +818,7 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
             parts = backend.map(
                 _score_task,
                 [([spectra[i] for i in block], models, params, self.terms,
-                  self.correspondence, float(self.vector_weight_)) for block in blocks],
+                  self.correspondence, weights[block]) for block in blocks],
                 desc="score", unit="block",
             )
         if not parts:
@@ -947,8 +979,9 @@ def _fit_task(members: list[Spectrum], label: str, matcher_params: dict,
 
 
 def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
-                terms: str, correspondence: bool, vector_weight: float) -> np.ndarray:
-    """Task: ``log p(M | S)`` of a block of meshes against every model, shape (n, n_models)."""
+                terms: str, correspondence: bool, vector_weights: np.ndarray) -> np.ndarray:
+    """Task: ``log p(M | S)`` of a block of meshes against every model, shape (n, n_models);
+    ``vector_weights``: each mesh's weight of the eigenvector term."""
     matcher = make_matcher(**matcher_params)
     out = np.empty((len(spectra), len(models)))
     with threadpool_limits(limits=1, user_api="blas"):  # see _SMALL_BLAS
@@ -957,7 +990,7 @@ def _score_task(spectra: list[Spectrum], models: list[ClassModel], matcher_param
             for j, model in enumerate(models):
                 out[i, j] = model.score(spec, matcher, terms=terms, view=view,
                                         correspondence=correspondence,
-                                        vector_weight=vector_weight)
+                                        vector_weight=float(vector_weights[i]))
     return out
 
 
@@ -972,9 +1005,10 @@ def _distance_task(spectra: list[Spectrum], targets: list[list[int]],
 
 
 def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_params: dict,
-                  correspondence: bool, vector_weight: float, log_prior: np.ndarray,
+                  correspondence: bool, vector_weights: np.ndarray, log_prior: np.ndarray,
                   tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Task: the cascade (:meth:`RMVMClassifier.cascade_scores`) of a block of meshes.
+    """Task: the cascade (:meth:`RMVMClassifier.cascade_scores`) of a block of meshes;
+    ``vector_weights``: each mesh's weight of the eigenvector term.
 
     Returns
     -------
@@ -997,8 +1031,8 @@ def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_par
         p = models[0].n_eigs
         eig = np.array([[float(m.eigen.logpdf(s.eigenvalues[:p])) for m in models]
                         for s in spectra]).reshape(n, c)
-        vec = np.array([vector_weight * m.gamma.max_logpdf() for m in models])
-        bound = eig + vec
+        vec = np.array([m.gamma.max_logpdf() for m in models])
+        bound = eig + np.asarray(vector_weights, dtype=np.float64)[:, None] * vec
         bound = bound + _BOUND_MARGIN * (1.0 + np.abs(bound))  # (n, c), log-densities
         for i, spec in enumerate(spectra):
             row = bound[i] + log_prior  # joint
@@ -1014,7 +1048,7 @@ def _cascade_task(spectra: list[Spectrum], models: list[ClassModel], matcher_par
             for k, j in enumerate(order):
                 scores[i, j] = models[j].score(spec, matcher, terms="both", view=view,
                                                correspondence=correspondence,
-                                               vector_weight=vector_weight)
+                                               vector_weight=float(vector_weights[i]))
                 matched[i, j] = True
                 joint = scores[i, j] + log_prior[j]
                 best, seen = max(best, joint), np.logaddexp(seen, joint)

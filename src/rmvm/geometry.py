@@ -192,6 +192,49 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
+def topology(n_vertices: int, faces: np.ndarray) -> dict[str, int | None]:
+    """What a change of topology changes: boundary loops, non-manifold edges, handles.
+
+    A cut or a hole adds boundary loops; parts glued where they touch add edges shared
+    by more than two faces, or handles. ``genus`` is ``(2 C - chi - B) / 2`` with
+    ``chi = V - E + F`` over the referenced vertices, ``C`` the components and ``B`` the
+    boundary loops (as :attr:`rmvm.diagnosis.MeshReport.genus`); ``None`` where that is
+    not a surface's (non-manifold edges, or an odd count).
+
+    Parameters
+    ----------
+    n_vertices : int
+    faces : numpy.ndarray, shape (n_faces, 3), int
+
+    Returns
+    -------
+    dict
+        ``boundary_loops`` (loops of edges that one face has), ``nonmanifold_edges``
+        (edges of more than two faces) and ``genus`` (int or None). A sphere: 0, 0, 0; a
+        torus: 0, 0, 1; a disc: 1, 0, 0.
+    """
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if not len(f):
+        return {"boundary_loops": 0, "nonmanifold_edges": 0, "genus": None}
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    keys, counts = np.unique(e[:, 0] * n_vertices + e[:, 1], return_counts=True)
+    border = keys[counts == 1]
+    n_loops = 0
+    if len(border):
+        a, b = border // n_vertices, border % n_vertices
+        graph = sp.coo_matrix((np.ones(len(border), dtype=np.int8), (a, b)),
+                              shape=(n_vertices, n_vertices))
+        _, labels = connected_components(graph, directed=False)
+        n_loops = int(len(np.unique(labels[a])))
+    nonmanifold = int(np.count_nonzero(counts > 2))
+    used = np.unique(f)
+    _, labels = vertex_components(n_vertices, f)
+    n_components = int(len(np.unique(labels[used])))
+    twice = 2 * n_components - (len(used) - len(keys) + len(f)) - n_loops
+    genus = twice // 2 if nonmanifold == 0 and twice >= 0 and twice % 2 == 0 else None
+    return {"boundary_loops": n_loops, "nonmanifold_edges": nonmanifold, "genus": genus}
+
+
 #: Least area of a patch of :func:`fill_holes`, as a share of the area of a circle of the
 #: loop's perimeter (a round hole: 1; a slit: 0).
 SLIT_RATIO = 1e-6

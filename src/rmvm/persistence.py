@@ -41,7 +41,9 @@ FORMAT_NAME = "rmvm-model"
 #: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
 #: 7: parameter ``fill_holes`` (a version-6 file's spectra were computed without it).
 #: 8: ``vector_weight`` may be ``"auto"``; the weight used (``vector_weight_``) is stored.
-FORMAT_VERSION = 8
+#: 9: the training meshes' topologies (``topologies_``), which cap the weight of a mesh
+#: unlike them.
+FORMAT_VERSION = 9
 
 
 def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
@@ -93,6 +95,8 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         "spectrum_settings": classifier.spectrum_settings_,
         "log_prior": [float(v) for v in classifier.log_prior_], "classes": classes,
         "vector_weight": float(classifier.vector_weight_),
+        "topologies": [None if t is None else list(t)
+                       for t in getattr(classifier, "topologies_", [None])],
     }
     return write_npz_atomic(path, arrays, meta)
 
@@ -130,6 +134,9 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
         weight = float(meta["vector_weight"])
         clf.weight_choice_ = (WeightChoice(weight, (weight,), np.zeros(0), 0, 0)
                               if clf.vector_weight == "auto" and clf.terms == "both" else None)
+        clf.topologies_ = [None if t is None else (int(t[0]), bool(t[1]),
+                                                   None if t[2] is None else int(t[2]))
+                           for t in meta["topologies"]]
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{where}: model file is incomplete or inconsistent ({exc})") from None
     if len(clf.log_prior_) != len(models) or not models:

@@ -55,7 +55,7 @@ DEFAULTS: Mapping[str, object] = MappingProxyType({
     "matching": "refined", "n_samples": 300, "match_iter": 5, "n_refine": 1000,
     "refine_iter": 10, "terms": "both", "correspondence": True, "fit_iter": 20,
     "min_sigma": 1e-2, "priors": "uniform", "eigen_model": "damage", "shrinkage": None,
-    "pooling": None, "gamma_model": "pooled", "vector_weight": 0.5, "damage_copies": 32,
+    "pooling": None, "gamma_model": "pooled", "vector_weight": "auto", "damage_copies": 32,
     "damage_vertices": 0, "damage_bandwidth": 4.0, "damage_weight": 0.5,
     "cascade": 1e-3, "n_jobs": 1, "backend": None,
 })

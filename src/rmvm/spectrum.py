@@ -118,7 +118,9 @@ class Spectrum:
     source : str or None
         File the mesh came from.
     info : dict
-        Solver diagnostics (``solver``, ``residual``, ``lambda0``), not part of the identity.
+        Solver diagnostics (``solver``, ``residual``, ``lambda0``) and facts about the mesh
+        (``filled_holes``, ``topology``: :func:`rmvm.geometry.topology`), not part of the
+        identity.
     """
 
     eigenvalues: np.ndarray
@@ -459,6 +461,32 @@ def resolve_settings(settings: SpectrumSettings | None, overrides: Mapping[str, 
     return settings.replace(**overrides) if overrides else settings
 
 
+def with_topology(spectrum: Spectrum, mesh: Mesh, settings: SpectrumSettings) -> Spectrum:
+    """``spectrum`` with ``info["topology"]`` of ``mesh`` when it has none.
+
+    Spectra cached before rmvm recorded it (:func:`compute_spectrum`) get it from the
+    mesh they were computed from, as :func:`compute_spectrum` would (after
+    ``settings.max_vertices``); a spectrum that has it is returned as it is.
+
+    Parameters
+    ----------
+    spectrum : Spectrum
+    mesh : Mesh
+        The mesh ``spectrum`` was computed from.
+    settings : SpectrumSettings
+        Its settings.
+
+    Returns
+    -------
+    Spectrum
+    """
+    if "topology" in spectrum.info:
+        return spectrum
+    mesh = limit_vertices(mesh, settings.max_vertices)
+    shape = geometry.topology(mesh.n_vertices, np.asarray(mesh.faces))
+    return dataclasses.replace(spectrum, info={**spectrum.info, "topology": shape})
+
+
 def compute_spectrum(
     mesh: MeshLike, settings: SpectrumSettings | None = None, **overrides: object
 ) -> Spectrum:
@@ -491,7 +519,8 @@ def compute_spectrum(
         (symmetrically, so each moves as little as possible), so the conventions of
         :class:`Spectrum` hold for the input mesh. ``info["filled_holes"]`` counts the
         loops closed and ``info["filled_area"]`` is the patches' share of the area (both
-        0 for a closed mesh).
+        0 for a closed mesh). ``info["topology"]`` is :func:`rmvm.geometry.topology` of
+        the input mesh (after ``max_vertices``, before hole filling).
 
     Raises
     ------
@@ -517,6 +546,7 @@ def compute_spectrum(
         )
     faces = np.asarray(mesh.faces)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    shape = geometry.topology(n, faces)  # of the input, before any hole is filled
     n_loops = 0
     if settings.fill_holes:
         vertices, faces, n_loops = geometry.fill_holes(vertices, faces)
@@ -564,7 +594,8 @@ def compute_spectrum(
         settings=settings.as_dict(),
         faces_digest=mesh.faces_digest(),
         source=mesh.source,
-        info={**info, "lambda0": lam0, "filled_holes": n_loops, "filled_area": filled_area},
+        info={**info, "lambda0": lam0, "filled_holes": n_loops, "filled_area": filled_area,
+              "topology": shape},
     )
 
 

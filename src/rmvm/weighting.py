@@ -37,10 +37,15 @@ cannot say how it fares on objects the class has not seen (which is where the we
 matters: a leave-one-out of the whole score chose 0.25 or 0.5 on every split of the
 category benchmark, ``experiments/RESULTS.md``).
 
-It is an option (``vector_weight="auto"``), not the default (0.5): calibrated on clean
-training meshes, it can choose weights at which the eigenvector term of a damaged test
-mesh outweighs the damage-aware eigenvalue term (``experiments/RESULTS.md``, "The chosen
-weight on damaged meshes").
+The weight is calibrated on the training meshes, so it holds for test meshes like them.
+On a cut or glued mesh the larger weights it chooses let the eigenvector term outweigh the
+damage-aware eigenvalue term (``experiments/RESULTS.md``, "The chosen weight on damaged
+meshes"), and nothing in the distances tells such a mesh from an unseen object of a
+category ("Categories: heavier tails and gates for the eigenvector term"). Its topology
+does: a cut or a hole adds boundary loops, glued parts add non-manifold edges or handles
+(:func:`rmvm.geometry.topology`, recorded with every spectrum). So a test mesh whose
+topology (:func:`topology_of`) no training mesh has gets at most :data:`DEPARTED_WEIGHT`,
+the constant weight of before (:func:`mesh_weights`).
 """
 
 from __future__ import annotations
@@ -55,8 +60,9 @@ from scipy.special import logsumexp
 from rmvm.model import ClassModel, reference_mesh
 from rmvm.spectrum import Spectrum
 
-__all__ = ["HELD_OUT_PER_CLASS", "NEIGHBOURS", "VECTOR_WEIGHT_GRID", "WeightChoice",
-           "choose_vector_weight", "weight_queries"]
+__all__ = ["DEPARTED_WEIGHT", "HELD_OUT_PER_CLASS", "NEIGHBOURS", "VECTOR_WEIGHT_GRID",
+           "WeightChoice", "choose_vector_weight", "mesh_weights", "topology_of",
+           "weight_queries"]
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +73,14 @@ VECTOR_WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 #: The weight kept when no class has two training meshes (nothing to calibrate on): the
 #: default constant weight.
 FALLBACK_WEIGHT = 0.5
+
+#: The largest weight a test mesh of a topology that no training mesh has is given
+#: (:func:`mesh_weights`): the constant default before the weight was chosen.
+DEPARTED_WEIGHT = 0.5
+
+#: A mesh's topology as :func:`mesh_weights` compares it: boundary loops, whether some
+#: edge has more than two faces, genus (None where undefined).
+Topology = tuple[int, bool, int | None]
 
 #: Training meshes per class scored by :func:`choose_vector_weight`.
 HELD_OUT_PER_CLASS = 2
@@ -216,3 +230,45 @@ def choose_vector_weight(models: Sequence[ClassModel], members: Sequence[Sequenc
                 matched, np.array2string(objective, precision=3),
                 ", ".join(f"{w:g}" for w in weights))
     return WeightChoice(chosen, tuple(map(float, weights)), objective, len(queries), matched)
+
+
+def topology_of(spectrum: Spectrum) -> Topology | None:
+    """The topology :func:`mesh_weights` compares, from ``spectrum.info["topology"]``.
+
+    Returns
+    -------
+    tuple (int, bool, int or None) or None
+        Boundary loops, whether the mesh has non-manifold edges, genus; ``None`` for a
+        spectrum that does not record it (made by another program, or read from a file
+        written before rmvm recorded it).
+    """
+    shape = spectrum.info.get("topology")
+    if not isinstance(shape, dict):
+        return None
+    genus = shape.get("genus")
+    return (int(shape.get("boundary_loops", 0)), bool(shape.get("nonmanifold_edges", 0)),
+            None if genus is None else int(genus))
+
+
+def mesh_weights(weight: float, known: Sequence[Topology | None],
+                 spectra: Sequence[Spectrum]) -> np.ndarray:
+    """The weight of the eigenvector term for each test mesh (module docstring).
+
+    Parameters
+    ----------
+    weight : float
+        The weight chosen on the training meshes.
+    known : sequence of topology
+        :func:`topology_of` of the training meshes (``None`` entries included).
+    spectra : sequence of Spectrum, length n
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        ``weight`` for a mesh whose :func:`topology_of` is in ``known``,
+        ``min(weight, DEPARTED_WEIGHT)`` for the others.
+    """
+    seen = set(known)
+    capped = min(float(weight), DEPARTED_WEIGHT)
+    return np.array([float(weight) if topology_of(s) in seen else capped for s in spectra],
+                    dtype=np.float64)
