@@ -34,7 +34,10 @@ rotation transposed.
 
 ``--distortion K`` and ``--curvature K,...`` add two scores to the dump that the choice
 does not use (geodesic distortion, heat-smoothed mean curvature: ``experiments/RESULTS.md``,
-"Correspondence: geodesic distortion and mean curvature in the choice").
+"Correspondence: geodesic distortion and mean curvature in the choice"). The dump's
+``apart`` is, for every two candidates, the mean distance between the images of each
+source vertex under their maps (x100, on the unit-area target): how far apart two maps
+are, without the ground truth.
 
     python experiments/correspondence_search.py --dataset faust_5k --every 10 --searches 6/4,6/4+8/6
     python experiments/correspondence_search.py --dataset faust_5k --every 20 --searches 6/4,8/6:8:3
@@ -245,8 +248,11 @@ def main() -> None:
             uniq, inv = np.unique(rows_b, return_inverse=True)
             dist = dijkstra(graph, directed=False, indices=uniq)
 
-        def error(candidate, sa=sa, sb=sb, rows_a=rows_a, inv=inv, dist=dist) -> float:
-            mapping = point_map(sa.eigenvectors @ candidate.map, sb.eigenvectors)
+        def full_map(candidate, sa=sa, sb=sb) -> np.ndarray:
+            return point_map(sa.eigenvectors @ candidate.map, sb.eigenvectors)
+
+        def error(candidate, mapping=None, rows_a=rows_a, inv=inv, dist=dist) -> float:
+            mapping = full_map(candidate) if mapping is None else mapping
             return 100 * float(dist[inv, mapping[rows_a]].astype(np.float64).mean())
 
         # geodesic distortion (--distortion K): the first K farthest-point samples of A,
@@ -276,7 +282,8 @@ def main() -> None:
                           for r in rotations(search, side_a, side_b)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
-                errors = [error(c) for c in scored]
+                maps = [full_map(c) for c in scored]
+                errors = [error(c, m) for c, m in zip(scored, maps, strict=True)]
                 kept = [i for i, c in enumerate(scored) if c.orientation >= MIN_ORIENTATION]
                 for g in exponents:
                     i = (min(kept, key=lambda i: scored[i].fit * scored[i].descriptors ** g)
@@ -291,7 +298,12 @@ def main() -> None:
                         | ({"curvature": curvature_residual(c.map, za, zb, *curv)}
                            if curv is not None else {})
                         | {"error": e}
-                        for c, e in zip(scored, errors, strict=True)]}) + "\n")
+                        for c, e in zip(scored, errors, strict=True)],
+                        # mean distance (x100, unit-area target) between the images of
+                        # every source vertex under two candidates' maps
+                        "apart": [[round(100 * float(np.linalg.norm(vb[m] - vb[n],
+                                                                     axis=1).mean()), 3)
+                                   for n in maps] for m in maps]}) + "\n")
                     dump.flush()
                 rows[search].append((error(chosen), min(errors), seconds))
                 chosen_scores.append(_badness(chosen))

@@ -168,9 +168,10 @@ def test_named_hooks_are_looked_up_before_the_copy_is_made(files, tmp_path, monk
                                                                               seed=3).token
 
 
-def test_an_entry_without_the_topology_gets_it_once(files, tmp_path):
-    """Entries written before spectra recorded their mesh's topology are hits; the topology
-    is added from the mesh (also of a named hook's copy) and stored, the values untouched."""
+def test_an_entry_without_the_mesh_info_gets_it_once(files, tmp_path):
+    """Entries written before spectra recorded their mesh's topology and roughness are hits;
+    both are added from the mesh (also of a named hook's copy) and stored, the values
+    untouched."""
     from rmvm._npzio import read_npz, write_npz_atomic
     from rmvm.transforms import TransformHook
 
@@ -180,14 +181,17 @@ def test_an_entry_without_the_topology_gets_it_once(files, tmp_path):
     cut = compute_spectra([files[0]], n_eigs=8, cache=cache, mesh_hook=hook).spectra[0]
     assert plain.info["topology"] == {"boundary_loops": 0, "nonmanifold_edges": 0, "genus": 0}
     assert cut.info["topology"]["boundary_loops"] >= 1
+    assert 5 < plain.info["roughness"] < 30
     for entry in (tmp_path / "c").rglob("*.npz"):
         arrays, meta = read_npz(entry)
         meta["info"].pop("topology")
+        meta["info"].pop("roughness")
         write_npz_atomic(entry, arrays, meta)
     for hook_, first in ((None, plain), (hook, cut)):
         again = compute_spectra([files[0]], n_eigs=8, cache=cache, mesh_hook=hook_)
         assert again.n_cached == 1
         assert again.spectra[0].info["topology"] == first.info["topology"]
+        assert again.spectra[0].info["roughness"] == first.info["roughness"]
         np.testing.assert_array_equal(again.spectra[0].eigenvectors, first.eigenvectors)
     stored = [read_npz(e)[1]["info"] for e in (tmp_path / "c").rglob("*.npz")]
-    assert len(stored) == 2 and all("topology" in info for info in stored)
+    assert len(stored) == 2 and all("roughness" in info for info in stored)

@@ -6,6 +6,7 @@ from rmvm.geometry import (
     edge_graph,
     fill_holes,
     mean_edge_length,
+    roughness,
     topology,
     unique_edges,
     vertex_areas,
@@ -153,3 +154,19 @@ def test_topology_counts_loops_glued_edges_and_handles():
     # two spheres: two components, genus 0 in all
     f2 = np.concatenate([sphere.faces, sphere.faces + len(sphere.vertices)])
     assert topology(2 * len(sphere.vertices), f2)["genus"] == 0
+
+
+def test_roughness_is_the_median_angle_between_neighbouring_faces():
+    box = trimesh.creation.box()
+    # 12 triangles: 6 diagonals inside flat sides (0 degrees), 12 cube edges (90)
+    assert roughness(box.vertices, box.faces) == 90.0
+    flat = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]])
+    assert roughness(flat, np.array([[0, 1, 2], [0, 2, 3]])) == 0.0
+    assert roughness(flat, np.array([[0, 1, 2]])) == 0.0  # no edge of two faces
+    # finer spheres turn by less between faces; vertex noise does not go away
+    coarse, fine = trimesh.creation.icosphere(2), trimesh.creation.icosphere(4)
+    assert roughness(fine.vertices, fine.faces) < 0.3 * roughness(coarse.vertices, coarse.faces)
+    rng = np.random.default_rng(0)
+    edge = mean_edge_length(fine.vertices, fine.faces)
+    noisy = fine.vertices * (1 + 0.3 * edge * rng.standard_normal((len(fine.vertices), 1)))
+    assert roughness(noisy, fine.faces) > 4 * roughness(fine.vertices, fine.faces)

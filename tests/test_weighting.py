@@ -15,6 +15,7 @@ from rmvm.weighting import (
     DEPARTED_WEIGHT,
     FALLBACK_WEIGHT,
     HELD_OUT_PER_CLASS,
+    ROUGHNESS_FACTOR,
     TIE,
     VECTOR_WEIGHT_GRID,
     choose_vector_weight,
@@ -156,9 +157,10 @@ def test_the_classifier_chooses_saves_and_reloads_its_weight(synthetic_spectra, 
         _ = fixed.set_params(vector_weight="auto").vector_weight_
 
 
-def _with_topology(spectrum, loops, nonmanifold, genus):
+def _with_topology(spectrum, loops, nonmanifold, genus, rough=10.0):
     shape = {"boundary_loops": loops, "nonmanifold_edges": nonmanifold, "genus": genus}
-    return dataclasses.replace(spectrum, info={**spectrum.info, "topology": shape})
+    return dataclasses.replace(spectrum, info={**spectrum.info, "topology": shape,
+                                               "roughness": rough})
 
 
 def test_a_mesh_of_a_topology_no_training_mesh_has_gets_at_most_the_capped_weight(
@@ -179,28 +181,37 @@ def test_a_mesh_of_a_topology_no_training_mesh_has_gets_at_most_the_capped_weigh
     np.testing.assert_array_equal(mesh_weights(0.25, known, [closed, glued]), [0.25, 0.25])
     np.testing.assert_array_equal(mesh_weights(4.0, [None], [unknown, closed]),
                                   [4.0, DEPARTED_WEIGHT])
+    # rougher than ROUGHNESS_FACTOR times the roughest training mesh: capped too
+    smooth = _with_topology(spectra[0], 0, 0, 0, rough=12.0)
+    rough = _with_topology(spectra[0], 0, 0, 0, rough=12.0 * ROUGHNESS_FACTOR + 0.1)
+    edge = _with_topology(spectra[0], 0, 0, 0, rough=12.0 * ROUGHNESS_FACTOR)
+    np.testing.assert_array_equal(mesh_weights(2.0, known, [smooth, edge, rough], 12.0),
+                                  [2.0, 2.0, DEPARTED_WEIGHT])
+    np.testing.assert_array_equal(mesh_weights(2.0, known, [rough, closed], None), [2.0, 2.0])
 
 
 def test_the_classifier_caps_the_weight_of_a_cut_mesh_and_saves_the_topologies(
         synthetic_spectra, tmp_path):
     spectra, labels = synthetic_spectra
-    train = [_with_topology(s, 0, 0, 0) for s in spectra]
+    train = [_with_topology(s, 0, 0, 0, rough=8.0 + i / 4) for i, s in enumerate(spectra)]
     clf = RMVMClassifier(n_eigs=8, n_samples=80, cascade=None).fit(train, labels)
     assert clf.topologies_ == [(0, False, 0)]
+    assert clf.roughness_ == 8.0 + (len(spectra) - 1) / 4
     clf.weight_choice_ = dataclasses.replace(clf.weight_choice_, weight=2.0)
-    test = [train[0], _with_topology(spectra[0], 1, 0, 0), _with_topology(spectra[1], 0, 3, None)]
-    np.testing.assert_array_equal(clf.mesh_weights(test), [2.0, 0.5, 0.5])
+    test = [train[0], _with_topology(spectra[0], 1, 0, 0), _with_topology(spectra[1], 0, 3, None),
+            _with_topology(spectra[2], 0, 0, 0, rough=30.0)]
+    weights = np.array([2.0, 0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(clf.mesh_weights(test), weights)
     both = clf.decision_function(test)
     eig = clf.set_params(terms="eigenvalues").decision_function(test)
     vec = clf.set_params(terms="eigenvectors").decision_function(test)
     clf.set_params(terms="both")
-    np.testing.assert_allclose(both, eig + np.array([2.0, 0.5, 0.5])[:, None] * vec,
-                               rtol=1e-10)
+    np.testing.assert_allclose(both, eig + weights[:, None] * vec, rtol=1e-10)
     # the cascade bounds each mesh with its own weight: the same top class
     np.testing.assert_array_equal(clf.set_params(cascade=1e-3).predict(test),
                                   clf.classes_[np.argmax(both + clf.log_prior_, axis=1)])
     back = load_model(save_model(clf, tmp_path / "m.rmvm")).set_params(cascade=None)
-    assert back.topologies_ == [(0, False, 0)]
+    assert back.topologies_ == [(0, False, 0)] and back.roughness_ == clf.roughness_
     np.testing.assert_array_equal(back.decision_function(test), both)
     # a fixed weight is used as it is, whatever the topology
     assert (clf.set_params(vector_weight=2.0).mesh_weights(test) == 2.0).all()

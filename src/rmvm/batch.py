@@ -19,11 +19,12 @@ from rmvm.mesh import Mesh
 from rmvm.mesh_io import load_mesh
 from rmvm.parallel import Backend, using
 from rmvm.spectrum import (
+    MESH_INFO,
     Spectrum,
     SpectrumSettings,
     compute_spectrum,
     resolve_settings,
-    with_topology,
+    with_mesh_info,
 )
 
 logger = logging.getLogger(__name__)
@@ -144,8 +145,8 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
             key = derived_key(spectrum_key(mesh, settings), token)
             hit = cache.get(key)
             if hit is not None:
-                if "topology" not in hit.info:  # cached by an older rmvm: add it once
-                    hit = with_topology(hit, hook(mesh), settings)
+                if any(k not in hit.info for k in MESH_INFO):  # by an older rmvm: add once
+                    hit = with_mesh_info(hit, hook(mesh), settings)
                     cache.put(key, hit)
                 return "ok", dataclasses.replace(hit, source=hook.source_of(mesh)), True
             mesh = hook(mesh)
@@ -156,8 +157,8 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
         if cache is not None:
             hit = cache.get(key)
             if hit is not None:  # same content may sit under another name
-                if "topology" not in hit.info:  # cached by an older rmvm: add it once
-                    hit = with_topology(hit, mesh, settings)
+                if any(k not in hit.info for k in MESH_INFO):  # by an older rmvm: add once
+                    hit = with_mesh_info(hit, mesh, settings)
                     cache.put(key, hit)
                 return "ok", dataclasses.replace(hit, source=mesh.source), True
         spec = compute_spectrum(mesh, settings)

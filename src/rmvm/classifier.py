@@ -49,6 +49,7 @@ from rmvm.weighting import (
     WeightChoice,
     choose_vector_weight,
     mesh_weights,
+    roughness_of,
     topology_of,
 )
 
@@ -175,9 +176,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         the classes are one object in many poses, large where they are categories of
         different objects), and capped at :data:`rmvm.weighting.DEPARTED_WEIGHT` (0.5)
         for a test mesh whose topology (boundary loops, non-manifold edges, genus) no
-        training mesh has: on a cut or glued mesh a large weight lets the eigenvector term
-        outweigh the damage-aware eigenvalue term (:meth:`mesh_weights`; docs/method.md
-        §4.7). The weight chosen is :attr:`vector_weight_`.
+        training mesh has, or that is much rougher than every training mesh: on a cut,
+        glued or noisy mesh a large weight lets the eigenvector term outweigh the
+        damage-aware eigenvalue term (:meth:`mesh_weights`; docs/method.md §4.7). The
+        weight chosen is :attr:`vector_weight_`.
     damage_copies : int
         Damaged copies per training mesh of ``eigen_model="damage"``, at least 1 (default
         32; :class:`rmvm.damage.DamageSettings`).
@@ -229,6 +231,9 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
     topologies_ : list of tuple or None
         The training meshes' topologies (:func:`rmvm.weighting.topology_of`), each once,
         in order of first appearance: what :meth:`mesh_weights` compares a test mesh to.
+    roughness_ : float or None
+        The largest :func:`rmvm.geometry.roughness` of the training meshes (``None`` when
+        none records it).
     """
 
     def __init__(
@@ -404,6 +409,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
                                                        self._distances, self.log_prior_)
         self.topologies_: list[Topology | None] = list(dict.fromkeys(
             topology_of(s) for s in spectra))
+        rough = [r for r in map(roughness_of, spectra) if r is not None]
+        self.roughness_: float | None = max(rough) if rough else None
         return self
 
     @property
@@ -429,8 +436,10 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
 
         :attr:`vector_weight_`; with ``vector_weight="auto"``, at most
         :data:`rmvm.weighting.DEPARTED_WEIGHT` for a mesh whose topology (boundary loops,
-        non-manifold edges, genus) no training mesh has: a cut, holed or glued copy of a
-        training object (:func:`rmvm.weighting.mesh_weights`).
+        non-manifold edges, genus) no training mesh has, or that is rougher than
+        :data:`rmvm.weighting.ROUGHNESS_FACTOR` times the roughest training mesh: a cut,
+        holed, glued or noisy copy of a training object
+        (:func:`rmvm.weighting.mesh_weights`).
         """
         check_is_fitted(self, "models_")
         return self._mesh_weights(self._spectra(X))
@@ -439,7 +448,8 @@ class RMVMClassifier(ClassifierMixin, BaseEstimator):
         weight = self.vector_weight_
         if self.vector_weight != "auto" or self.terms != "both":
             return np.full(len(spectra), weight)
-        return mesh_weights(weight, getattr(self, "topologies_", [None]), spectra)
+        return mesh_weights(weight, getattr(self, "topologies_", [None]), spectra,
+                            getattr(self, "roughness_", None))
 
     def _distances(self, pairs: list[tuple[Spectrum, list[int]]]) -> list[list[float]]:
         """Squared distances of each spectrum to some class centroids, on the backend

@@ -235,6 +235,41 @@ def topology(n_vertices: int, faces: np.ndarray) -> dict[str, int | None]:
     return {"boundary_loops": n_loops, "nonmanifold_edges": nonmanifold, "genus": genus}
 
 
+def roughness(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Median angle between the normals of two faces that share an edge, in degrees.
+
+    Over the edges of exactly two faces (zero-area faces left out). A smooth surface
+    sampled at ``n`` vertices turns by an angle that shrinks as ``n`` grows; vertex noise
+    of a fixed share of the edge length adds an angle that does not (measured on real
+    and noisy meshes: ``experiments/RESULTS.md``, "The chosen weight, capped by topology
+    and roughness").
+
+    Returns
+    -------
+    float
+        In ``[0, 180]``; 0 for a mesh without such edges.
+    """
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    v = np.asarray(vertices, dtype=np.float64)
+    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    length = np.linalg.norm(normal, axis=1)
+    ok = length > 0
+    f, normal = f[ok], normal[ok] / length[ok, None]
+    if not len(f):
+        return 0.0
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
+    face = np.tile(np.arange(len(f)), 3)
+    order = np.argsort(key, kind="stable")
+    key, face = key[order], face[order]
+    _, start, count = np.unique(key, return_index=True, return_counts=True)
+    two = start[count == 2]
+    if not len(two):
+        return 0.0
+    cos = np.einsum("ij,ij->i", normal[face[two]], normal[face[two + 1]])
+    return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
+
+
 #: Least area of a patch of :func:`fill_holes`, as a share of the area of a circle of the
 #: loop's perimeter (a round hole: 1; a slit: 0).
 SLIT_RATIO = 1e-6

@@ -41,8 +41,8 @@ FORMAT_NAME = "rmvm-model"
 #: (the mesh vertex of each centroid row), matcher parameters ``n_refine``/``refine_iter``.
 #: 7: parameter ``fill_holes`` (a version-6 file's spectra were computed without it).
 #: 8: ``vector_weight`` may be ``"auto"``; the weight used (``vector_weight_``) is stored.
-#: 9: the training meshes' topologies (``topologies_``), which cap the weight of a mesh
-#: unlike them.
+#: 9: the training meshes' topologies (``topologies_``) and largest roughness
+#: (``roughness_``), which cap the weight of a mesh unlike them.
 FORMAT_VERSION = 9
 
 
@@ -97,6 +97,7 @@ def save_model(classifier: RMVMClassifier, path: str | os.PathLike) -> Path:
         "vector_weight": float(classifier.vector_weight_),
         "topologies": [None if t is None else list(t)
                        for t in getattr(classifier, "topologies_", [None])],
+        "roughness": getattr(classifier, "roughness_", None),
     }
     return write_npz_atomic(path, arrays, meta)
 
@@ -137,6 +138,7 @@ def load_model(path: str | os.PathLike) -> RMVMClassifier:
         clf.topologies_ = [None if t is None else (int(t[0]), bool(t[1]),
                                                    None if t[2] is None else int(t[2]))
                            for t in meta["topologies"]]
+        clf.roughness_ = None if meta["roughness"] is None else float(meta["roughness"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{where}: model file is incomplete or inconsistent ({exc})") from None
     if len(clf.log_prior_) != len(models) or not models:

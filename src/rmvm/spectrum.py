@@ -119,8 +119,8 @@ class Spectrum:
         File the mesh came from.
     info : dict
         Solver diagnostics (``solver``, ``residual``, ``lambda0``) and facts about the mesh
-        (``filled_holes``, ``topology``: :func:`rmvm.geometry.topology`), not part of the
-        identity.
+        (``filled_holes``; ``topology`` and ``roughness``: :func:`rmvm.geometry.topology`,
+        :func:`rmvm.geometry.roughness`), not part of the identity.
     """
 
     eigenvalues: np.ndarray
@@ -461,12 +461,24 @@ def resolve_settings(settings: SpectrumSettings | None, overrides: Mapping[str, 
     return settings.replace(**overrides) if overrides else settings
 
 
-def with_topology(spectrum: Spectrum, mesh: Mesh, settings: SpectrumSettings) -> Spectrum:
-    """``spectrum`` with ``info["topology"]`` of ``mesh`` when it has none.
+#: What :func:`compute_spectrum` records of the input mesh in ``Spectrum.info``:
+#: :func:`rmvm.geometry.topology` and :func:`rmvm.geometry.roughness`.
+MESH_INFO = ("topology", "roughness")
 
-    Spectra cached before rmvm recorded it (:func:`compute_spectrum`) get it from the
+
+def mesh_info(mesh: Mesh) -> dict:
+    """The :data:`MESH_INFO` entries of a mesh (as given: before any hole is filled)."""
+    faces = np.asarray(mesh.faces)
+    return {"topology": geometry.topology(mesh.n_vertices, faces),
+            "roughness": geometry.roughness(np.asarray(mesh.vertices), faces)}
+
+
+def with_mesh_info(spectrum: Spectrum, mesh: Mesh, settings: SpectrumSettings) -> Spectrum:
+    """``spectrum`` with the :data:`MESH_INFO` entries of ``mesh`` in ``info``.
+
+    Spectra cached before rmvm recorded them (:func:`compute_spectrum`) get them from the
     mesh they were computed from, as :func:`compute_spectrum` would (after
-    ``settings.max_vertices``); a spectrum that has it is returned as it is.
+    ``settings.max_vertices``); a spectrum that has them is returned as it is.
 
     Parameters
     ----------
@@ -480,11 +492,10 @@ def with_topology(spectrum: Spectrum, mesh: Mesh, settings: SpectrumSettings) ->
     -------
     Spectrum
     """
-    if "topology" in spectrum.info:
+    if all(key in spectrum.info for key in MESH_INFO):
         return spectrum
-    mesh = limit_vertices(mesh, settings.max_vertices)
-    shape = geometry.topology(mesh.n_vertices, np.asarray(mesh.faces))
-    return dataclasses.replace(spectrum, info={**spectrum.info, "topology": shape})
+    facts = mesh_info(limit_vertices(mesh, settings.max_vertices))
+    return dataclasses.replace(spectrum, info={**spectrum.info, **facts})
 
 
 def compute_spectrum(
@@ -519,8 +530,9 @@ def compute_spectrum(
         (symmetrically, so each moves as little as possible), so the conventions of
         :class:`Spectrum` hold for the input mesh. ``info["filled_holes"]`` counts the
         loops closed and ``info["filled_area"]`` is the patches' share of the area (both
-        0 for a closed mesh). ``info["topology"]`` is :func:`rmvm.geometry.topology` of
-        the input mesh (after ``max_vertices``, before hole filling).
+        0 for a closed mesh). ``info["topology"]`` and ``info["roughness"]`` are
+        :func:`rmvm.geometry.topology` and :func:`rmvm.geometry.roughness` of the input mesh
+        (after ``max_vertices``, before hole filling).
 
     Raises
     ------
@@ -546,7 +558,7 @@ def compute_spectrum(
         )
     faces = np.asarray(mesh.faces)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    shape = geometry.topology(n, faces)  # of the input, before any hole is filled
+    facts = mesh_info(mesh)  # of the input, before any hole is filled
     n_loops = 0
     if settings.fill_holes:
         vertices, faces, n_loops = geometry.fill_holes(vertices, faces)
@@ -595,7 +607,7 @@ def compute_spectrum(
         faces_digest=mesh.faces_digest(),
         source=mesh.source,
         info={**info, "lambda0": lam0, "filled_holes": n_loops, "filled_area": filled_area,
-              "topology": shape},
+              **facts},
     )
 
 

@@ -41,11 +41,13 @@ The weight is calibrated on the training meshes, so it holds for test meshes lik
 On a cut or glued mesh the larger weights it chooses let the eigenvector term outweigh the
 damage-aware eigenvalue term (``experiments/RESULTS.md``, "The chosen weight on damaged
 meshes"), and nothing in the distances tells such a mesh from an unseen object of a
-category ("Categories: heavier tails and gates for the eigenvector term"). Its topology
-does: a cut or a hole adds boundary loops, glued parts add non-manifold edges or handles
-(:func:`rmvm.geometry.topology`, recorded with every spectrum). So a test mesh whose
-topology (:func:`topology_of`) no training mesh has gets at most :data:`DEPARTED_WEIGHT`,
-the constant weight of before (:func:`mesh_weights`).
+category ("Categories: heavier tails and gates for the eigenvector term"). The mesh
+itself does: a cut or a hole adds boundary loops, glued parts add non-manifold edges or
+handles (:func:`rmvm.geometry.topology`), and vertex noise makes the surface rough
+(:func:`rmvm.geometry.roughness`), both recorded with every spectrum. So a test mesh
+whose topology (:func:`topology_of`) no training mesh has, or whose roughness is above
+:data:`ROUGHNESS_FACTOR` times the roughest training mesh's, gets at most
+:data:`DEPARTED_WEIGHT`, the constant weight of before (:func:`mesh_weights`).
 """
 
 from __future__ import annotations
@@ -60,9 +62,9 @@ from scipy.special import logsumexp
 from rmvm.model import ClassModel, reference_mesh
 from rmvm.spectrum import Spectrum
 
-__all__ = ["DEPARTED_WEIGHT", "HELD_OUT_PER_CLASS", "NEIGHBOURS", "VECTOR_WEIGHT_GRID",
-           "WeightChoice", "choose_vector_weight", "mesh_weights", "topology_of",
-           "weight_queries"]
+__all__ = ["DEPARTED_WEIGHT", "HELD_OUT_PER_CLASS", "NEIGHBOURS", "ROUGHNESS_FACTOR",
+           "VECTOR_WEIGHT_GRID", "WeightChoice", "choose_vector_weight", "mesh_weights",
+           "roughness_of", "topology_of", "weight_queries"]
 
 logger = logging.getLogger(__name__)
 
@@ -77,6 +79,12 @@ FALLBACK_WEIGHT = 0.5
 #: The largest weight a test mesh of a topology that no training mesh has is given
 #: (:func:`mesh_weights`): the constant default before the weight was chosen.
 DEPARTED_WEIGHT = 0.5
+
+#: A test mesh rougher than this many times the roughest training mesh
+#: (:func:`rmvm.geometry.roughness`) gets at most :data:`DEPARTED_WEIGHT`; how rough
+#: clean and noisy meshes are: ``experiments/RESULTS.md``, "The chosen weight, capped by
+#: topology and roughness".
+ROUGHNESS_FACTOR = 1.5
 
 #: A mesh's topology as :func:`mesh_weights` compares it: boundary loops, whether some
 #: edge has more than two faces, genus (None where undefined).
@@ -250,8 +258,15 @@ def topology_of(spectrum: Spectrum) -> Topology | None:
             None if genus is None else int(genus))
 
 
+def roughness_of(spectrum: Spectrum) -> float | None:
+    """``spectrum.info["roughness"]`` (:func:`rmvm.geometry.roughness`), or ``None`` for
+    a spectrum that does not record it."""
+    value = spectrum.info.get("roughness")
+    return None if value is None else float(value)
+
+
 def mesh_weights(weight: float, known: Sequence[Topology | None],
-                 spectra: Sequence[Spectrum]) -> np.ndarray:
+                 spectra: Sequence[Spectrum], roughest: float | None = None) -> np.ndarray:
     """The weight of the eigenvector term for each test mesh (module docstring).
 
     Parameters
@@ -261,14 +276,23 @@ def mesh_weights(weight: float, known: Sequence[Topology | None],
     known : sequence of topology
         :func:`topology_of` of the training meshes (``None`` entries included).
     spectra : sequence of Spectrum, length n
+    roughest : float, optional
+        The largest :func:`roughness_of` of the training meshes; ``None``: no bound.
 
     Returns
     -------
     numpy.ndarray, shape (n,)
-        ``weight`` for a mesh whose :func:`topology_of` is in ``known``,
+        ``weight`` for a mesh whose :func:`topology_of` is in ``known`` and whose
+        roughness (where recorded) is at most ``ROUGHNESS_FACTOR * roughest``;
         ``min(weight, DEPARTED_WEIGHT)`` for the others.
     """
     seen = set(known)
     capped = min(float(weight), DEPARTED_WEIGHT)
-    return np.array([float(weight) if topology_of(s) in seen else capped for s in spectra],
+    bound = None if roughest is None else ROUGHNESS_FACTOR * float(roughest)
+
+    def alike(s: Spectrum) -> bool:
+        rough = roughness_of(s)
+        return topology_of(s) in seen and (bound is None or rough is None or rough <= bound)
+
+    return np.array([float(weight) if alike(s) else capped for s in spectra],
                     dtype=np.float64)

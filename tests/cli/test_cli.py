@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 from rmvm.cli import EXIT_ERROR, EXIT_PARTIAL, EXIT_USAGE, main
@@ -95,6 +96,15 @@ def test_evaluate_json(capsys, synthetic_manifest, tmp_path):
     code, out, _ = _run(capsys, "evaluate", str(synthetic_manifest), "-p", "10", "--folds", "4",
                         "--n-samples", "100", "--cache", str(tmp_path / "c"), "--json")
     assert json.loads(out)["n_cached"] == 12
+    # the text says which weight of the eigenvector term each fold's fit chose
+    weights = res["results"][0]["vector_weights"]
+    assert len(weights) == 4
+    code, out, _ = _run(capsys, "evaluate", str(synthetic_manifest), "-p", "10", "--folds", "4",
+                        "--n-samples", "100", "--cache", str(tmp_path / "c"))
+    line = next(ln for ln in out.splitlines() if "eigenvector term per fit" in ln)
+    values, counts = np.unique(weights, return_counts=True)
+    assert line == "rmvm: weight of the eigenvector term per fit: " + ", ".join(
+        f"{v:g} ({c} fit{'s' if c > 1 else ''})" for v, c in zip(values, counts, strict=True))
 
 
 def test_bad_inputs_give_one_line_and_exit_codes(capsys, model_file, synthetic_manifest,

@@ -95,6 +95,7 @@ def test_calibration_of_the_posteriors_and_warnings_name_the_fold(synthetic_spec
     from rmvm.evaluation.metrics import reliability_diagram
     from rmvm.evaluation.protocol import compare
     from rmvm.evaluation.registry import make_method
+    from rmvm.weighting import VECTOR_WEIGHT_GRID
 
     spectra, labels = synthetic_spectra
     # fit_iter=1: the centroids cannot converge, so every fold's fit warns
@@ -115,6 +116,10 @@ def test_calibration_of_the_posteriors_and_warnings_name_the_fold(synthetic_spec
     assert res["rmvm"].ece == pytest.approx(100.0 * expected.ece)
     assert res["rmvm"].to_dict()["ece"] == res["rmvm"].ece
     assert res["shapedna"].reliability is None and res["shapedna"].to_dict()["ece"] is None
+    # each fold's chosen weight of the eigenvector term is reported; a descriptor has none
+    weights = res["rmvm"].to_dict()["vector_weights"]
+    assert len(weights) == 4 and set(weights) <= set(VECTOR_WEIGHT_GRID)
+    assert res["shapedna"].vector_weights == []
     messages = [r.getMessage() for r in caplog.records if "did not converge" in r.getMessage()]
     assert messages and all(m.startswith("rmvm, fold ") for m in messages)
     assert {m.split(":")[0] for m in messages} == {f"rmvm, fold {f} of 4" for f in (1, 2, 3, 4)}

@@ -292,7 +292,8 @@ def model_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--vector-weight", type=_weight, default=None, metavar="W",
                    help="weight >= 0 of the eigenvector (Gamma) term against the eigenvalue "
                    "term (1: the paper's plain sum), or 'auto': chosen from the training "
-                   "meshes by calibrating the eigenvector term (preset default: "
+                   "meshes by calibrating the eigenvector term, at most 0.5 for a mesh "
+                   "unlike every training mesh in topology or roughness (preset default: "
                    "%(preset_default)s)")
     g.add_argument("--shrinkage", type=float,
                    help="pooled covariance shrinkage in [0, 1] (--eigen-model damage, "

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rmvm._text import plural
 from rmvm.cli._common import (
     AUGMENT_NEEDS_MIXTURE,
     EXIT_ERROR,
@@ -342,6 +343,10 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
         ece = "    -" if r.get("ece") is None else f"{r['ece']:5.1f}"
         out(f"{r['method']:<18} {r['test_set']:<13} {r['map']:6.2f} ± {r['map_std']:4.2f} "
             f"{r['accuracy']:6.2f} ± {r['accuracy_std']:4.2f}   {'':14} {qtxt}   {ece}\n")
+    for r in rows:
+        if r["test_set"] == CLEAN and r.get("vector_weights"):
+            out(f"{r['method']}: weight of the eigenvector term per fit: "
+                f"{_weights_text(r['vector_weights'])}\n")
     out(f"confusion of {first['method']} ({first['test_set']}):\n")
     out(confusion_table(first["classes"], np.asarray(first["confusion"])))
     fit_s = sum(r["fit_seconds"] for r in rows if r["test_set"] == CLEAN)
@@ -351,3 +356,10 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
     out(f"wall time: {seconds:.1f} s (fit {fit_s:.1f} s, score {score_s:.1f} s{damage}, "
         f"{summary['n_cached']} spectra from cache)\n")
 
+
+
+def _weights_text(weights: list[float]) -> str:
+    """``"0.5 (3 fits), 1 (7 fits)"``: each weight once, ascending, with its count."""
+    values, counts = np.unique(np.asarray(weights, dtype=np.float64), return_counts=True)
+    return ", ".join(f"{v:g} ({plural(int(c), 'fit')})" for v, c in zip(values, counts,
+                                                                       strict=True))

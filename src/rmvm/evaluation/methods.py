@@ -128,6 +128,13 @@ class RMVMMethod(Method):
         self.classes_ = self.classifier_.classes_
         return self
 
+    @property
+    def vector_weight_(self) -> float | None:
+        """The fitted classifier's weight of the eigenvector term (``None`` when it scores
+        with one term)."""
+        clf = self.classifier_
+        return float(clf.vector_weight_) if clf.terms == "both" else None
+
     def probabilities(self, scores: np.ndarray) -> np.ndarray:
         """The classifier's posteriors: both kinds of scores are log-posteriors up to a
         per-mesh constant."""

@@ -132,6 +132,9 @@ class EvaluationResult:
         Calibration of the top-class posteriors of every test mesh of every repeat
         (:func:`rmvm.evaluation.metrics.reliability_diagram`; fractions in ``[0, 1]``);
         ``None`` for a method without posteriors (:meth:`Method.probabilities`).
+    vector_weights : list of float
+        The weight of the eigenvector term of each fit, in fold order (repeats one after
+        the other), for a method that has one (``vector_weight_``); empty otherwise.
     """
 
     map: float
@@ -153,6 +156,7 @@ class EvaluationResult:
     queries: list[QueryOutcome] = field(default_factory=list)
     oof_scores: np.ndarray | None = None
     reliability: Reliability | None = None
+    vector_weights: list[float] = field(default_factory=list)
 
     @property
     def ece(self) -> float | None:
@@ -174,7 +178,7 @@ class EvaluationResult:
             "per_repeat": self.per_repeat, "n_folds": self.n_folds,
             "n_repeats": self.n_repeats, "seed": self.seed, "n_queries": self.n_queries,
             "fit_seconds": self.fit_seconds, "score_seconds": self.score_seconds,
-            "ece": self.ece,
+            "ece": self.ece, "vector_weights": list(self.vector_weights),
             "reliability": None if self.reliability is None else {
                 k: v for k, v in self.reliability.to_dict().items() if k != "ece"},
         }
@@ -472,6 +476,7 @@ class _Accumulator:
         self.fit_s = self.score_s = 0.0
         self.top: list[np.ndarray] = []  # top-class posteriors, methods that have them
         self.right: list[np.ndarray] = []
+        self.weights: list[float] = []
 
     def score(self, r: int, method: Method, tested: Sequence[Spectrum | None],
               labels: np.ndarray, test: np.ndarray) -> None:
@@ -480,6 +485,9 @@ class _Accumulator:
         Test meshes whose spectrum is missing (``None``: e.g. a transformation made the mesh
         unusable) are left out of this fold's rankings and counts.
         """
+        weight = getattr(method, "vector_weight_", None)
+        if weight is not None:
+            self.weights.append(float(weight))
         test = np.array([i for i in test if tested[i] is not None], dtype=np.int64)
         if test.size == 0:
             return
@@ -529,7 +537,7 @@ class _Accumulator:
             per_repeat=self.per_repeat, n_folds=n_folds, n_repeats=len(self.per_repeat),
             seed=seed, n_queries=n_queries, fit_seconds=self.fit_s,
             score_seconds=self.score_s, method=self.name, ap_per_class_std=ap_std,
-            queries=self.queries, oof_scores=self.oof,
+            queries=self.queries, oof_scores=self.oof, vector_weights=self.weights,
             reliability=reliability_diagram(np.concatenate(self.top),
                                             np.concatenate(self.right))
             if self.top else None,
