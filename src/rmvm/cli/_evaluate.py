@@ -357,7 +357,6 @@ def report_results(args: argparse.Namespace, run: EvaluationRun, seconds: float,
         f"{summary['n_cached']} spectra from cache)\n")
 
 
-
 def _weights_text(weights: list[float]) -> str:
     """``"0.5 (3 fits), 1 (7 fits)"``: each weight once, ascending, with its count."""
     values, counts = np.unique(np.asarray(weights, dtype=np.float64), return_counts=True)
