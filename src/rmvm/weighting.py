@@ -76,8 +76,8 @@ VECTOR_WEIGHT_GRID = (0.0, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0)
 #: default constant weight.
 FALLBACK_WEIGHT = 0.5
 
-#: The largest weight a test mesh of a topology that no training mesh has is given
-#: (:func:`mesh_weights`): the constant default before the weight was chosen.
+#: The largest weight a test mesh unlike every training mesh (in topology or roughness)
+#: is given (:func:`mesh_weights`): the constant default before the weight was chosen.
 DEPARTED_WEIGHT = 0.5
 
 #: A test mesh rougher than this many times the roughest training mesh
