@@ -145,9 +145,7 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
             key = derived_key(spectrum_key(mesh, settings), token)
             hit = cache.get(key)
             if hit is not None:
-                if any(k not in hit.info for k in MESH_INFO):  # by an older rmvm: add once
-                    hit = with_mesh_info(hit, hook(mesh), settings)
-                    cache.put(key, hit)
+                hit = _completed(hit, lambda: hook(mesh), settings, cache, key)
                 return "ok", dataclasses.replace(hit, source=hook.source_of(mesh)), True
             mesh = hook(mesh)
         else:
@@ -157,9 +155,7 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
         if cache is not None:
             hit = cache.get(key)
             if hit is not None:  # same content may sit under another name
-                if any(k not in hit.info for k in MESH_INFO):  # by an older rmvm: add once
-                    hit = with_mesh_info(hit, mesh, settings)
-                    cache.put(key, hit)
+                hit = _completed(hit, lambda: mesh, settings, cache, key)
                 return "ok", dataclasses.replace(hit, source=mesh.source), True
         spec = compute_spectrum(mesh, settings)
         if cache is not None:
@@ -171,3 +167,15 @@ def _one(path: str, job: dict) -> tuple[str, Spectrum | str, bool]:
     except Exception as exc:  # noqa: BLE001 -- one bad file must not stop the batch
         logger.debug("unexpected failure on %s", path, exc_info=True)
         return "error", f"{Path(path)}: unexpected {type(exc).__name__}: {exc}", False
+
+
+def _completed(hit: Spectrum, make_mesh: Callable[[], Mesh], settings: SpectrumSettings,
+               cache: SpectrumCache, key: str) -> Spectrum:
+    """A cache hit with the mesh facts of :data:`rmvm.spectrum.MESH_INFO`: an entry written
+    by an older rmvm gets them from its mesh (``make_mesh``, called only then) and is
+    stored again, once."""
+    if all(k in hit.info for k in MESH_INFO):
+        return hit
+    hit = with_mesh_info(hit, make_mesh(), settings)
+    cache.put(key, hit)
+    return hit

@@ -80,6 +80,13 @@ def outward_normals(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray
     return fn, outward * vertex_normals(vertices, faces)
 
 
+def _face_edges(faces: np.ndarray) -> np.ndarray:
+    """The three edges of every face as sorted index pairs, shape (3 n_faces, 2), int64:
+    row ``k * n_faces + i`` is edge ``k`` of face ``i`` (``(0, 1)``, ``(1, 2)``, ``(2, 0)``)."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+
+
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """Undirected edges of a triangle mesh, each once, as sorted index pairs.
 
@@ -88,10 +95,9 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
     numpy.ndarray, shape (n_edges, 2), int64
         ``edges[:, 0] < edges[:, 1]``, rows in lexicographic order.
     """
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    e = _face_edges(faces)
     if e.size == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    e = np.sort(e, axis=1)
     # One int64 key per edge sorts as the pairs do lexicographically (both indices are
     # below n), and a 1-D unique is several times faster than ``unique(axis=0)``.
     n = int(e.max()) + 1
@@ -216,7 +222,7 @@ def topology(n_vertices: int, faces: np.ndarray) -> dict[str, int | None]:
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if not len(f):
         return {"boundary_loops": 0, "nonmanifold_edges": 0, "genus": None}
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    e = _face_edges(f)
     keys, counts = np.unique(e[:, 0] * n_vertices + e[:, 1], return_counts=True)
     border = keys[counts == 1]
     n_loops = 0
@@ -257,7 +263,7 @@ def roughness(vertices: np.ndarray, faces: np.ndarray) -> float:
     f, normal = f[ok], normal[ok] / length[ok, None]
     if not len(f):
         return 0.0
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    e = _face_edges(f)
     key = e[:, 0] * (int(e.max()) + 1) + e[:, 1]
     face = np.tile(np.arange(len(f)), 3)
     order = np.argsort(key, kind="stable")
