@@ -15,7 +15,7 @@ from rmvm.cache import SpectrumCache
 from rmvm.classifier import RMVMClassifier
 from rmvm.damage import PROFILE_PREFIX
 from rmvm.evaluation.protocol import evaluate
-from rmvm.parallel import DaskBackend
+from rmvm.parallel import _LOCAL_SETTINGS, DaskBackend
 
 if not os.environ.get("CI"):  # CI installs the extra; it must not skip there
     pytest.importorskip("distributed")
@@ -66,6 +66,10 @@ def test_out_of_fold_scores_bit_for_bit(data_dir, tmp_path):
         # the workers start without Dask's MALLOC_TRIM_THRESHOLD_ (a 1.7x slower matching)
         assert set(backend.client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_").values()) \
             == {None}
+        # and without the profiler, the monitors at longer intervals (_LOCAL_SETTINGS)
+        import dask.config
+        for key, value in _LOCAL_SETTINGS.items():
+            assert set(backend.client.run(dask.config.get, key).values()) == {value}, key
         dask = evaluate(spectra, labels, classifier=template.set_params(backend=backend),
                         n_folds=3)
     np.testing.assert_array_equal(serial.oof_scores, dask.oof_scores)

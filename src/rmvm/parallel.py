@@ -331,8 +331,9 @@ class DaskBackend(_ExecutorBackend):
                 # Dask starts workers with MALLOC_TRIM_THRESHOLD_ set (a fixed 128 kB mmap
                 # threshold for glibc malloc): every array allocation of the matching then
                 # maps fresh pages, and the tasks take up to 1.8x the CPU time (issue 16;
-                # _WORKER_ENVIRON). Our own workers start without it.
-                with dask.config.set({_WORKER_ENVIRON: None}):
+                # _WORKER_ENVIRON). Our own workers start without it, and with fewer
+                # housekeeping wake-ups (_LOCAL_SETTINGS).
+                with dask.config.set({_WORKER_ENVIRON: None, **_LOCAL_SETTINGS}):
                     self._cluster = distributed.LocalCluster(
                         n_workers=int(local_workers), threads_per_worker=1, processes=True,
                         dashboard_address=":0", silence_logs=logging.ERROR,
@@ -437,6 +438,18 @@ class DaskBackend(_ExecutorBackend):
 #: process's environment, which later workers inherit: :meth:`DaskBackend._check_workers`
 #: says so.
 _WORKER_ENVIRON = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+#: Settings of the cluster that ``DaskBackend(local_workers=N)`` starts: no statistical
+#: profiler in the workers (it samples the running task's stack every 10 ms on the
+#: worker's event loop), and the memory and system monitors and the event-loop health
+#: check at longer intervals (100 ms, 500 ms and 20 ms by default). On a machine with as
+#: many cores as workers these wake-ups took about a tenth of the cores from the tasks
+#: (experiments/RESULTS.md, "Dask: what the housekeeping costs").
+_LOCAL_SETTINGS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.tick.interval": "200ms",
+}
 #: The same for ``dask worker`` processes, in the environment of the command (Dask reads
 #: ``DASK_*`` variables as settings; the value is a dict so that the variable's name keeps
 #: its case, which a ``DASK_..._MALLOC_TRIM_THRESHOLD_`` variable would not).

@@ -337,3 +337,37 @@ def test_centroid_fit_stops_when_the_assignments_cycle_and_keeps_the_best_round(
     assert fit.converged and fit.n_iter == 2
     np.testing.assert_allclose(fit.centroid.stiefel(), view.stiefel() @ q, atol=1e-10)
     np.testing.assert_array_equal(fit.distances, np.zeros(3))  # matched to the kept round
+
+
+def test_first_match_is_kept_and_equal_to_the_bit(pair):
+    from rmvm.matching.base import first_match
+
+    emb, emb2, _, _ = pair
+    m = SampledMatcher(n_samples=70)
+    a, b = m.view(emb2), m.view(emb)
+    kept = first_match(m, a, b)
+    fresh = m.match(a, b)
+    assert kept.d2 == fresh.d2
+    np.testing.assert_array_equal(kept.rotation, fresh.rotation)
+    np.testing.assert_array_equal(kept.query_rows, fresh.query_rows)
+    # a repeat, with equal views made anew, is the kept result itself, read-only
+    again = first_match(m, m.view(emb2), m.view(emb))
+    assert again is kept and not again.rotation.flags.writeable
+    # other parameters, or other views, are another matching
+    assert first_match(SampledMatcher(n_samples=71), a, b) is not kept
+    assert first_match(m, b, a) is not kept
+
+
+def test_centroid_fit_is_the_same_with_the_first_round_kept(pair):
+    from rmvm.matching import base
+
+    emb, emb2, _, _ = pair
+    m = RefinedMatcher(n_samples=60, n_refine=150)
+    views = [m.view(emb), m.view(emb2)]
+    base._KEPT.items.clear()
+    cold = m.fit_centroid(views, 1, max_iter=10, tol=1e-8)
+    assert len(base._KEPT.items) == 2  # each view matched to the reference view
+    warm = m.fit_centroid(views, 1, max_iter=10, tol=1e-8)
+    np.testing.assert_array_equal(warm.distances, cold.distances)
+    np.testing.assert_array_equal(warm.centroid.values, cold.centroid.values)
+    assert (warm.n_iter, warm.converged) == (cold.n_iter, cold.converged)

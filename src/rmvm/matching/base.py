@@ -19,9 +19,12 @@ as they are and by ``refined`` through its sampled start:
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import logging
+import threading
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -45,6 +48,9 @@ SIGN_SEARCH = 4
 
 #: An assignment solver: affinities (m, n) -> matched (rows, cols), int64.
 Assign = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+#: Matchings :func:`first_match` keeps per process (the least recently used go first).
+FIRST_MATCHES_KEPT = 4096
 
 
 class Matcher(ABC):
@@ -354,7 +360,8 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
 
     The centroid starts as the reference view; each round matches every view to it
     (``matcher.match``, from the view's last rotation after the first round: the centroid
-    then moves little) and sets ``Phi_0 = polar(A)``, ``A = sum_i P_i^T X_i R_i``, on the
+    then moves little; the first round's matchings of one mesh to another are kept across
+    fits by :func:`first_match`) and sets ``Phi_0 = polar(A)``, ``A = sum_i P_i^T X_i R_i``, on the
     reference view's rows. The round's objective is ``Tr(Phi_0^T A)``, the nuclear norm of
     ``A`` (how well the matched meshes agree with the centroid). The alternation stops,
     *converged*, when ``Phi_0`` moves less than ``tol`` (Frobenius), or when a round lowers
@@ -388,8 +395,11 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
     for n_iter in range(1, max_iter + 1):
         acc = np.zeros_like(phi0)
         for i, view in enumerate(views):
-            # After the first round the centroid moves little: start from the last rotation.
-            m = matcher.match(view, centroid, init=rotations[i])
+            # The first round matches each view to the reference view, as every fit of a
+            # class with both meshes does (first_match keeps it); after it the centroid
+            # moves little: start from the last rotation.
+            m = (first_match(matcher, view, base) if n_iter == 1 else
+                 matcher.match(view, centroid, init=rotations[i]))
             rotations[i] = m.rotation
             acc[m.target_rows] += view.stiefel()[m.query_rows] @ m.rotation
         new, objective = polar_with_norm(acc)
@@ -410,6 +420,79 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
                                                                            strict=True)]
     x = np.array([m.d2 for m in final])
     return CentroidFit(centroid, x, n_iter, converged, tuple(m.rotation for m in final))
+
+
+class _Kept:
+    """The matchings of :func:`first_match`: a bounded, least-recently-used map."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.items: OrderedDict[tuple, MatchResult] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get(self, key: tuple) -> MatchResult | None:
+        with self.lock:
+            found = self.items.get(key)
+            if found is not None:
+                self.items.move_to_end(key)
+            return found
+
+    def put(self, key: tuple, value: MatchResult) -> None:
+        with self.lock:
+            self.items[key] = value
+            while len(self.items) > self.size:
+                self.items.popitem(last=False)
+
+
+_KEPT = _Kept(FIRST_MATCHES_KEPT)
+
+
+def _digest(embedding: Embedding) -> bytes:
+    """What a matching reads of an embedding (values, masses, order), hashed."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (embedding.values, embedding.mass, embedding.order):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.data)
+    return h.digest()
+
+
+def first_match(matcher: Matcher, query: Embedding, target: Embedding) -> MatchResult:
+    """``matcher.match(query, target)`` from the correspondence-free start, kept for reuse.
+
+    The first round of :func:`fit_centroid_by_matching` matches each mesh's view to the
+    reference mesh's view. In cross-validation the same two meshes are in the training set
+    of most folds, and the reference mesh (:func:`rmvm.model.reference_mesh`) is mostly
+    the same mesh, so the same matching recurs fold after fold. The matching is a function
+    of the strategy's parameters and of the two views' values, masses and order, so it is
+    kept under a hash of them (the last :data:`FIRST_MATCHES_KEPT` of this process) and a
+    repeat returns it as computed: the same result to the bit (its arrays read-only).
+    Strategies are stateless (:class:`Matcher`); an object that is not a :class:`Matcher`
+    is asked every time.
+
+    Parameters
+    ----------
+    matcher : Matcher
+    query, target : Embedding
+        Views of the two meshes (:meth:`Matcher.view`).
+
+    Returns
+    -------
+    MatchResult
+    """
+    if not isinstance(matcher, Matcher):
+        return matcher.match(query, target)
+    key = (type(matcher).__module__, type(matcher).__qualname__,
+           tuple(sorted((k, repr(v)) for k, v in matcher.params().items())),
+           _digest(query), _digest(target))
+    found = _KEPT.get(key)
+    if found is not None:
+        return found
+    m = matcher.match(query, target)
+    for a in (m.rotation, m.query_rows, m.target_rows):
+        a.setflags(write=False)
+    _KEPT.put(key, m)
+    return m
 
 
 def _steps(k0: int, p: int) -> list[int]:
