@@ -49,8 +49,9 @@ SIGN_SEARCH = 4
 #: An assignment solver: affinities (m, n) -> matched (rows, cols), int64.
 Assign = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
-#: Matchings :func:`first_match` keeps per process (the least recently used go first).
-FIRST_MATCHES_KEPT = 4096
+#: Matchings :func:`first_match` keeps per process (the least recently used go first;
+#: a few MB for the sampled views, up to about 80 MB for full-resolution 5k-vertex ones).
+FIRST_MATCHES_KEPT = 1024
 
 
 class Matcher(ABC):
