@@ -36,6 +36,8 @@ from pathlib import Path
 
 from _record import ROOT, header
 
+from rmvm.parallel import _LOCAL_SETTINGS
+
 MANIFEST = ROOT.parent / "shared" / "data" / "faust_5k" / "labels.csv"
 #: The fields of each result row that must agree across backends.
 SAME = ("method", "test_set", "map", "accuracy", "confusion", "ap_per_class", "retrieval")
@@ -131,11 +133,14 @@ def main() -> None:
                 if args.manifest.is_relative_to(ROOT.parent) else args.manifest)
     cores = os.cpu_count() or 1
     lines = [title]
-    if max(load_start[0], load_end[0]) > cores / 2:
+    # Only the load at the start tells of other jobs: at the end the 1-minute average
+    # is this benchmark's own (its runs keep every core busy).
+    if load_start[0] > cores / 2:
         lines.append(f"**The machine was loaded**: load average {load_start[0]:.1f} at the "
-                     f"start and {load_end[0]:.1f} at the end on {cores} cores (other jobs "
-                     "were running). The seconds include waiting for them; the ratios to the "
-                     "baseline timed in the same run are the steadier figures.\n\n")
+                     f"start on {cores} cores (other jobs were running; "
+                     f"{load_end[0]:.1f} at the end, this benchmark's own load included). "
+                     "The seconds include waiting for them; the ratios to the baseline timed "
+                     "in the same run are the steadier figures.\n\n")
     first = (f"one untimed `{backends[0]}` run first: {warm['n_cached']} of "
              f"{warm['n_meshes']} spectra were already cached" if not args.no_warm_up else
              "`--no-warm-up`: the cache was filled before, no untimed run")
@@ -160,13 +165,16 @@ def main() -> None:
                          f"{min(hits)} of {warm['n_meshes']} |\n")
     lines.append("\nResults identical in every run (mAP, accuracy, confusion, per-class AP, "
                  "retrieval; exact): " + ("yes" if same else "**NO**") + ".\n\n")
+    settings = ", ".join(f"`{k}` {v!r}" for k, v in _LOCAL_SETTINGS.items())
     lines.append("What changed for Dask (issue 16): `DaskBackend(local_workers=N)` starts its "
                  "workers without the `MALLOC_TRIM_THRESHOLD_` that Dask's nanny sets by "
                  "default (it made every array the matching allocates fresh memory from the "
                  "system: `experiments/RESULTS.md`, \"Dask workers: where the time went\"), "
-                 "and the fitting and scoring tasks get the spectra and models as futures, "
-                 "each scattered once per run (`Backend.share`), instead of a copy through "
-                 "the scheduler in every task.\n\n")
+                 f"and with fewer housekeeping wake-ups ({settings}: "
+                 "`rmvm.parallel._LOCAL_SETTINGS`; `experiments/RESULTS.md`, \"Dask: what "
+                 "the housekeeping costs\"); the fitting and scoring tasks get the spectra "
+                 "and models as futures, each scattered once per run (`Backend.share`), "
+                 "instead of a copy through the scheduler in every task.\n\n")
     lines.append(f"Total benchmark time: {time.perf_counter() - t_start:.0f} s.\n")
     text = "".join(lines)
     args.out.write_text(text)

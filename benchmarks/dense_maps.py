@@ -15,9 +15,13 @@ to the true one) and the median seconds per pair. Methods:
 - ``correspond``: ``rmvm.correspond`` with its defaults (60 eigenpairs, orientation
   preserved, threads on every core);
 - ``correspond, held out``: the same maps, on the pairs whose line number (from 0) does
-  not end in 0 or 5: the choice rule and the descriptor starts of ``correspond`` were
-  chosen on the other pairs (``experiments/correspondence_search.py --every 10`` with
-  ``--offset 0`` and ``--offset 5``).
+  not end in 0 or 5: the descriptor starts of ``correspond`` and the exponent of its
+  choice rule were chosen on the other pairs (``experiments/correspondence_search.py
+  --every 10`` with ``--offset 0`` and ``--offset 5``). The median in the rule (in place
+  of the mean descriptor residual) was chosen on the pairs of the first 39 faust_5k and
+  26 tosca_5k targets in name order, which overlap these; on the other pairs it was
+  checked as well (``experiments/RESULTS.md``, "Correspondence: the median descriptor
+  residual in the choice").
 
 Seconds per pair include both spectra for ``correspond`` (each mesh's 60-eigenpair
 spectrum is timed once and counted twice per pair, as a user running

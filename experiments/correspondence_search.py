@@ -6,8 +6,8 @@ the geodesic error (issue 15's definition, as in ``benchmarks/dense_maps.py``) o
 
 - ``chosen``: the map the search's candidates give under ``correspond``'s own rule
   (``rmvm.correspondence._choose``: among the orientation-preserving ZoomOut maps, the
-  one of least ``_badness``, fit times the root of the descriptor residual; before
-  2026-12-22, of least fit);
+  one of least ``_badness``, fit times the root of the samples' median descriptor
+  residual; of their mean residual before 2026-12-25, of least fit before 2026-12-22);
 - ``best``: the best candidate by ground truth (what a perfect choice would give);
 - ``oracle``: ZoomOut started from the ground-truth map (its rotation on the first 20
   eigenvectors), to see whether ``correspond``'s criteria would prefer the right map if
@@ -115,14 +115,23 @@ def rotations(search: str, side_a: _Side, side_b: _Side) -> list[np.ndarray]:
 
 def _extra(big: np.ndarray, za, zb, dz) -> dict[str, float]:
     """Scores of a candidate's map ``big`` that the choice does not use: the share of
-    target samples it reaches, the descriptor residual of its transpose's map back, and
+    target samples it reaches, the median per-sample fit residual, the quantiles of the
+    per-sample descriptor residual, the descriptor residual of its transpose's map back, and
     the cycle error (the mass-weighted mean squared distance, in ``za``'s embedding, from
     each sample to its image's nearest sample under the transposed map)."""
     fwd = point_map(za.values @ big, zb.values)
     back = point_map(zb.values @ big.T, za.values)
     moved = dz[1] - dz[0][back]
     cycle = za.values - za.values[back[fwd]]
-    return {"coverage": len(np.unique(fwd)) / zb.n_points,
+    ahead = dz[0] - dz[1][fwd]
+    per = np.einsum("ij,ij->i", ahead, ahead)
+    q50, q90, q99 = np.quantile(per, [0.5, 0.9, 0.99])
+    k = big.shape[0]
+    off = za.values[:, :k] @ big - zb.values[fwd, :k]
+    return {"fit_q50": float(np.median(np.einsum("ij,ij->i", off, off))),
+            "descriptors_q50": float(q50), "descriptors_q90": float(q90),
+            "descriptors_q99": float(q99), "descriptors_max": float(per.max()),
+            "coverage": len(np.unique(fwd)) / zb.n_points,
             "back_descriptors": float(zb.mass @ np.einsum("ij,ij->i", moved, moved)),
             "cycle": float(za.mass @ np.einsum("ij,ij->i", cycle, cycle))}
 
@@ -160,6 +169,21 @@ def curvature_residual(big: np.ndarray, za, zb, ca: np.ndarray, cb: np.ndarray) 
     return float(za.mass @ np.einsum("ij,ij->i", gap, gap))
 
 
+def rigid_residual(mapping: np.ndarray, va: np.ndarray, vb: np.ndarray,
+                   mass: np.ndarray) -> float:
+    """Mass-weighted mean squared distance between the unit-area source vertices and their
+    images on the unit-area target after the best proper rigid motion (Kabsch, no
+    reflection): how far the map is from a rigid motion of the whole mesh."""
+    w = mass / mass.sum()
+    x = va - w @ va
+    y = vb[mapping] - w @ vb[mapping]
+    u, _, vt = np.linalg.svd(x.T @ (w[:, None] * y))
+    d = np.sign(np.linalg.det(u @ vt))
+    rot = u @ np.diag([1.0, 1.0, d]) @ vt
+    gap = x @ rot - y
+    return float(w @ np.einsum("ij,ij->i", gap, gap))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=Path(
@@ -186,6 +210,9 @@ def main() -> None:
     ap.add_argument("--distortion", type=int, default=0, metavar="K",
                     help="with --dump, also each candidate's geodesic distortion on K "
                          "farthest-point samples of the source (0: none)")
+    ap.add_argument("--rigid", action="store_true",
+                    help="with --dump, also each candidate's rigid residual "
+                         "(rigid_residual)")
     ap.add_argument("--dump", type=Path, help="write every candidate's scores and error "
                     "here, one JSON line a pair and search (for trying other choice rules)")
     args = ap.parse_args()
@@ -293,12 +320,15 @@ def main() -> None:
                 if dump is not None:
                     dump.write(json.dumps({"pair": f"{a}->{b}", "search": search, "candidates": [
                         {"orientation": c.orientation, "fit": c.fit,
-                         "descriptors": c.descriptors} | _extra(c.map, za, zb, dz)
+                         "descriptors": c.descriptors, "descriptors_median": c.median}
+                        | _extra(c.map, za, zb, dz)
                         | distortion(c)
+                        | ({"rigid": rigid_residual(m, va, vb, sa.mass)} if args.rigid
+                           else {})
                         | ({"curvature": curvature_residual(c.map, za, zb, *curv)}
                            if curv is not None else {})
                         | {"error": e}
-                        for c, e in zip(scored, errors, strict=True)],
+                        for c, e, m in zip(scored, errors, maps, strict=True)],
                         # mean distance (x100, unit-area target) between the images of
                         # every source vertex under two candidates' maps
                         "apart": [[round(100 * float(np.linalg.norm(vb[m] - vb[n],

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from rmvm.correspondence import correspond, orientation_score, outward_normals
+from rmvm.correspondence import (
+    _badness,
+    _Candidate,
+    _choose,
+    correspond,
+    orientation_score,
+    outward_normals,
+)
 from rmvm.mesh import Mesh, mesh_from_arrays, working_mesh
 from rmvm.mesh_io import load_mesh
 from rmvm.spectrum import compute_spectrum, normalized_vertices
@@ -131,3 +138,29 @@ def test_the_map_of_a_mesh_onto_itself_is_the_identity(body: Mesh) -> None:
     result = correspond(body, body, n_eigs=30)
     assert np.mean(result.map == np.arange(body.n_vertices)) > 0.99
     assert cKDTree(np.asarray(body.vertices)).n == body.n_vertices
+
+
+def test_the_choice_takes_the_median_descriptor_residual_among_orientation_preserving(
+) -> None:
+    # ``good``: a few samples far off (a large mean), most of them close (a small median);
+    # ``even``: every sample a little off (mean = median); ``mirror`` fits best but
+    # reverses orientation.
+    good = _Candidate(0.9, 1.0, np.eye(2), 10.0, 0.1)
+    even = _Candidate(0.9, 1.0, np.eye(2), 1.0, 0.5)
+    mirror = _Candidate(-0.8, 0.1, np.eye(2), 0.01, 0.01)
+    assert _badness(good) == pytest.approx(np.sqrt(0.1))
+    assert _choose([even, good, mirror], 1.0, 0.3) is good
+    assert _choose([even, good, mirror], -1.0, 0.3) is mirror
+    # none preserves orientation: the one of highest score
+    assert _choose([mirror], 1.0, 0.3) is mirror
+
+
+def test_each_candidate_reports_its_mean_and_median_descriptor_residual(body: Mesh
+                                                                         ) -> None:
+    result = correspond(body, body, n_eigs=30)
+    chosen = [c for c in result.info["candidates"] if c["chosen"]]
+    assert len(chosen) == 1
+    for c in result.info["candidates"]:
+        assert 0.0 <= c["descriptors_median"] and 0.0 <= c["descriptors"]
+    # the identity moves no signature
+    assert chosen[0]["descriptors_median"] == pytest.approx(0.0, abs=1e-12)

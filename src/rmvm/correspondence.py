@@ -29,8 +29,9 @@ no landmarks and no correspondence given:
    preserve orientation (score at least ``min_orientation``) the one of least *fit* (how
    well the ZoomOut map carries the eigenvectors) times the square root of its
    *descriptor residual* (how far it moves the wave kernel signatures, which differ
-   between a body's front and back) is kept (the one of highest score when none
-   preserves orientation).
+   between a body's front and back: the median over the samples, so that the few
+   samples where a change of pose moves the signatures most do not decide) is kept
+   (the one of highest score when none preserves orientation).
 5. The chosen map is applied to every source vertex (:func:`rmvm.matching.point_map`,
    linear memory).
 
@@ -171,8 +172,10 @@ class Correspondence:
     seconds : float
         Wall time of :func:`correspond`, spectra included.
     info : dict
-        ``candidates``: per candidate alignment, its ``orientation``, ``fit`` and
-        ``descriptors`` (residual); the chosen one is ``chosen``.
+        ``candidates``: per candidate alignment, its ``orientation``, ``fit``,
+        ``descriptors`` (the samples' mean squared descriptor residual) and
+        ``descriptors_median`` (their median, which the choice uses); the chosen one is
+        ``chosen``.
     """
 
     map: np.ndarray
@@ -286,7 +289,8 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     return Correspondence(
         mapping, big.T, final, chosen.fit, sa, sb, seconds,
         {"candidates": [{"orientation": c.orientation, "fit": c.fit,
-                         "descriptors": c.descriptors, "chosen": c is chosen}
+                         "descriptors": c.descriptors, "descriptors_median": c.median,
+                         "chosen": c is chosen}
                         for c in scored]})
 
 
@@ -294,7 +298,8 @@ class _Candidate(NamedTuple):
     orientation: float
     fit: float
     map: np.ndarray
-    descriptors: float
+    descriptors: float  # mass-weighted mean of the samples' squared residuals
+    median: float  # their median (what the choice uses: _badness)
 
 
 def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _Candidate:
@@ -307,14 +312,17 @@ def _choose(scored: list[_Candidate], sign: float, min_orientation: float) -> _C
 
 
 def _badness(candidate: _Candidate) -> float:
-    """``fit * sqrt(descriptors)``: the descriptor residual at half the weight of the fit
-    (on the every-10th pairs of faust_5k and tosca_5k, exponents 0.25-0.5 chose best;
-    experiments/RESULTS.md, "Correspondence: descriptor starts and the choice by
-    descriptors"). On every pair of both collections, no product of powers of fit,
-    descriptor residual, cycle error, coverage and orientation chose better on the pairs
-    it was not fitted on (same file, "Correspondence: more descriptor starts and the
-    cycle error")."""
-    return candidate.fit * float(np.sqrt(candidate.descriptors))
+    """``fit * sqrt(median descriptor residual)``: the descriptor residual at half the
+    weight of the fit (on the every-10th pairs of faust_5k and tosca_5k, exponents
+    0.25-0.5 chose best; experiments/RESULTS.md, "Correspondence: descriptor starts and
+    the choice by descriptors"), its median over the samples rather than its mean (the
+    mean follows the few samples whose signatures a change of pose moves most; same
+    file, "Correspondence: the median descriptor residual in the choice"). On every
+    pair of both collections, no product of powers of fit, mean descriptor residual,
+    cycle error, coverage and orientation chose better than the mean's rule on the
+    pairs it was not fitted on (same file, "Correspondence: more descriptor starts and
+    the cycle error")."""
+    return candidate.fit * float(np.sqrt(candidate.median))
 
 
 def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
@@ -323,13 +331,15 @@ def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
            dtype: type[np.floating] = SEARCH_DTYPE) -> _Candidate:
     """ZoomOut from ``rot`` (``step`` columns at a time, nearest neighbours in ``dtype``),
     the fit of its last map, the orientation of its votes (``ga``, ``gb``: the samples'
-    positions and normals) and how far it moves the samples' ``descriptors``
-    (mass-weighted mean squared difference across the map)."""
+    positions and normals) and how far it moves the samples' ``descriptors`` (squared
+    difference across the map: its mass-weighted mean and its median over the
+    samples)."""
     big, mp = upsample_map(za, zb, rot, step=step, dtype=dtype)
     score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
     moved = descriptors[0] - descriptors[1][mp]
-    return _Candidate(score, _fit(za, zb, big, mp), big,
-                      float(za.mass @ np.einsum("ij,ij->i", moved, moved)))
+    per = np.einsum("ij,ij->i", moved, moved)
+    return _Candidate(score, _fit(za, zb, big, mp), big, float(za.mass @ per),
+                      float(np.median(per)))
 
 
 class _Side(NamedTuple):
