@@ -59,7 +59,6 @@ from threadpoolctl import threadpool_limits
 from rmvm.correspondence import (
     ALIGN_EIGS,
     MIN_ORIENTATION,
-    N_VOTES,
     ZOOMOUT_SAMPLES,
     DescriptorStart,
     Search,
@@ -68,6 +67,7 @@ from rmvm.correspondence import (
     _choose,
     _descriptor_starts,
     _is_new,
+    _sample_votes,
     _score,
     _screen,
     _Side,
@@ -253,11 +253,12 @@ def main() -> None:
         vb, nb = _unit_geometry(mb)
         za, zb = sample_embedding(sa, args.samples), sample_embedding(sb, args.samples)
         geo_a, geo_b = (va[za.vertices], na[za.vertices]), (vb[zb.vertices], nb[zb.vertices])
-        votes = np.arange(N_VOTES)
         wa, wb = pair_descriptors(sa, sb)
         dz = (wa[za.vertices], wb[zb.vertices])
-        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, geo_a, wa)
-        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, geo_b, wb)
+        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, geo_a, wa,
+                       _sample_votes(za, geo_a))
+        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, geo_b, wb,
+                       _sample_votes(zb, geo_b))
         keep = (ga.rows >= 0) & (gb.rows >= 0)
         ranks = tuple(int(k) for k in args.curvature.split(",") if k)
         curv = (smoothed_curvature(sa, va, na, side_a.faces, ranks)[za.vertices],
@@ -304,8 +305,7 @@ def main() -> None:
             chosen_scores = []
             for search in searches:
                 t0 = time.perf_counter()
-                scored = [_score(r, za, zb, geo_a, geo_b, votes, dz, args.zoomout_step,
-                                 dtype)
+                scored = [_score(r, side_a, side_b, args.zoomout_step, dtype)
                           for r in rotations(search, side_a, side_b)]
                 chosen = _choose(scored, 1.0, MIN_ORIENTATION)  # correspond's own rule
                 seconds = time.perf_counter() - t0
@@ -343,7 +343,7 @@ def main() -> None:
             _, truth = cKDTree(vb[zb.vertices]).query(vb[rows_b[near]])
             p = ALIGN_EIGS
             start = procrustes(za.values[:, :p].T @ (za.mass[:, None] * zb.values[truth, :p]))
-            best = _score(start, za, zb, geo_a, geo_b, votes, dz, dtype=dtype)
+            best = _score(start, side_a, side_b, dtype=dtype)
             preferred = (best.orientation >= MIN_ORIENTATION
                          and _badness(best) <= min(chosen_scores))
             oracle.append((error(best), preferred))

@@ -85,6 +85,19 @@ def test_farthest_point_order_spreads_and_ignores_numbering():
     assert all(x >= y - 1e-12 for x, y in zip(d, d[1:], strict=False))
 
 
+def test_farthest_point_order_is_the_greedy_order_in_any_dimension():
+    rng = np.random.default_rng(2)
+    for dim in (2, 3, 5):
+        pts = rng.normal(size=(300, dim))
+        order = farthest_point_order(pts, 300)
+        assert sorted(order.tolist()) == list(range(300))
+        assert order[0] == np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1))
+        # each point is the one farthest from those before it
+        for k in range(1, 300, 37):
+            gap = np.linalg.norm(pts[:, None] - pts[order[:k]][None], axis=2).min(axis=1)
+            assert order[k] == np.argmax(gap)
+
+
 def test_too_few_vertices_is_a_clear_error():
     tet = mesh_from_arrays(np.eye(4, 3), [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]],
                            source="tet.off")

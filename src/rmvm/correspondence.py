@@ -259,7 +259,6 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
     # Positions and normals of the samples, which vote on each candidate's orientation.
     ga = (va[za.vertices], na[za.vertices])
     gb = (vb[zb.vertices], nb[zb.vertices])
-    votes = np.arange(min(N_VOTES, za.n_points), dtype=np.int64)
     sign = signs[orientation]
     # One BLAS thread: the search is hundreds of small SVDs and products, which threads
     # slow down (12x on a busy 2-core machine for two 500-vertex meshes, 168 s against
@@ -270,12 +269,12 @@ def correspond(source: MeshLike, target: MeshLike, *, n_eigs: int = N_EIGS,
             ThreadPoolExecutor(workers, thread_name_prefix="rmvm-correspond") as pool:
         map_ = pool.map if workers > 1 else map
         wa, wb = pair_descriptors(sa, sb)
-        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, ga, wa)
-        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, gb, wb)
+        side_a = _Side(sa, va, np.asarray(ma.faces, dtype=np.int64), za, ga, wa,
+                       _sample_votes(za, ga))
+        side_b = _Side(sb, vb, np.asarray(mb.faces, dtype=np.int64), zb, gb, wb,
+                       _sample_votes(zb, gb))
         starts = _starts(side_a, side_b, align_eigs, sign, map_)
-        dz = (wa[za.vertices], wb[zb.vertices])
-        scored = list(map_(partial(_score, za=za, zb=zb, ga=ga, gb=gb, votes=votes,
-                                   descriptors=dz), starts))
+        scored = list(map_(partial(_score, a=side_a, b=side_b), starts))
         chosen = _choose(scored, sign, min_orientation)
         big = chosen.map
         # the vertex map, in double precision, one block of source rows a worker
@@ -325,18 +324,17 @@ def _badness(candidate: _Candidate) -> float:
     return candidate.fit * float(np.sqrt(candidate.median))
 
 
-def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
-           ga: tuple[np.ndarray, np.ndarray], gb: tuple[np.ndarray, np.ndarray],
-           votes: np.ndarray, descriptors: tuple[np.ndarray, np.ndarray], step: int = 1,
+def _score(rot: np.ndarray, a: _Side, b: _Side, step: int = 1,
            dtype: type[np.floating] = SEARCH_DTYPE) -> _Candidate:
-    """ZoomOut from ``rot`` (``step`` columns at a time, nearest neighbours in ``dtype``),
-    the fit of its last map, the orientation of its votes (``ga``, ``gb``: the samples'
-    positions and normals) and how far it moves the samples' ``descriptors`` (squared
+    """ZoomOut from ``rot`` between the samples of ``a`` and ``b`` (``step`` columns at a
+    time, nearest neighbours in ``dtype``), the fit of its last map, the orientation of
+    ``a``'s votes under it and how far it moves the samples' descriptors (squared
     difference across the map: its mass-weighted mean and its median over the
     samples)."""
+    za, zb = a.samples, b.samples
     big, mp = upsample_map(za, zb, rot, step=step, dtype=dtype)
-    score = orientation_score(*ga, *gb, mp, votes, neighbours=VOTE_NEIGHBOURS)
-    moved = descriptors[0] - descriptors[1][mp]
+    score = _orientation(a.votes, *b.geometry, mp)
+    moved = a.descriptors[za.vertices] - b.descriptors[zb.vertices][mp]
     per = np.einsum("ij,ij->i", moved, moved)
     return _Candidate(score, _fit(za, zb, big, mp), big, float(za.mass @ per),
                       float(np.median(per)))
@@ -344,8 +342,9 @@ def _score(rot: np.ndarray, za: Embedding, zb: Embedding,
 
 class _Side(NamedTuple):
     """One mesh of a pair as the candidate search sees it: its spectrum, unit-area
-    vertices and faces, ZoomOut samples, the samples' positions and normals, and its
-    wave kernel signatures (:func:`rmvm.fmaps.pair_descriptors`)."""
+    vertices and faces, ZoomOut samples, the samples' positions and normals, its wave
+    kernel signatures (:func:`rmvm.fmaps.pair_descriptors`) and the frames of its samples'
+    orientation votes as a map's source (:func:`_sample_votes`)."""
 
     spectrum: Spectrum
     vertices: np.ndarray
@@ -353,19 +352,26 @@ class _Side(NamedTuple):
     samples: Embedding
     geometry: tuple[np.ndarray, np.ndarray]
     descriptors: np.ndarray
+    votes: _VoteFrames
+
+
+def _sample_votes(samples: Embedding, geometry: tuple[np.ndarray, np.ndarray]
+                  ) -> _VoteFrames:
+    """The orientation votes of a map from these samples (positions and normals
+    ``geometry``): the first :data:`N_VOTES` of them, each against its
+    :data:`VOTE_NEIGHBOURS` nearest samples (:func:`orientation_score`)."""
+    votes = np.arange(min(N_VOTES, samples.n_points), dtype=np.int64)
+    return _vote_frames(*geometry, votes, VOTE_NEIGHBOURS)
 
 
 def _screen(a: _Side, b: _Side, p: int) -> Callable[[np.ndarray], tuple[float, float]]:
     """The screen of :func:`_candidates`: a rotation's ``(orientation, fit)`` on the samples
     of the map it induces on the first ``p`` columns."""
     za, zb = a.samples, b.samples
-    votes = np.arange(min(N_VOTES, za.n_points), dtype=np.int64)
 
     def screen(rot: np.ndarray) -> tuple[float, float]:
         mp = point_map(za.values[:, :p] @ rot, zb.values[:, :p], dtype=SEARCH_DTYPE)
-        return (orientation_score(*a.geometry, *b.geometry, mp, votes,
-                                  neighbours=VOTE_NEIGHBOURS),
-                _fit(za, zb, rot, mp))
+        return _orientation(a.votes, *b.geometry, mp), _fit(za, zb, rot, mp)
 
     return screen
 
@@ -562,6 +568,26 @@ def orientation_score(source_vertices: np.ndarray, source_normals: np.ndarray,
         In ``[-1, 1]``: ``+1`` when every vote preserves orientation, ``-1`` for a mirror
         map.
     """
+    frames = _vote_frames(source_vertices, source_normals, samples, neighbours)
+    return _orientation(frames, target_vertices, target_normals, mapping)
+
+
+class _VoteFrames(NamedTuple):
+    """What :func:`orientation_score` needs of the source, whatever the map: the votes'
+    ``samples`` (shape ``(S,)``), their ``neighbours`` (``(S, k)`` source vertices), the
+    neighbours' centred tangent coordinates ``uv`` (``(S, k, 2)``) and their Gram matrices
+    (``(S, 2, 2)``). Computed once per source, they are shared by every candidate map
+    (:func:`_score`, :func:`_screen`)."""
+
+    samples: np.ndarray
+    neighbours: np.ndarray
+    uv: np.ndarray
+    gram: np.ndarray
+
+
+def _vote_frames(source_vertices: np.ndarray, source_normals: np.ndarray,
+                 samples: np.ndarray, neighbours: int) -> _VoteFrames:
+    """The source side of :func:`orientation_score` (:class:`_VoteFrames`)."""
     # Imported here: scipy.spatial (and scipy.special, which it loads) would otherwise be
     # paid by every `rmvm ... --help` that reaches rmvm.evaluation.correspondence.
     from scipy.spatial import cKDTree
@@ -576,10 +602,17 @@ def orientation_score(source_vertices: np.ndarray, source_normals: np.ndarray,
     d = source_vertices[nb] - source_vertices[samples][:, None]
     uv = np.stack([np.einsum("skj,sj->sk", d, e1), np.einsum("skj,sj->sk", d, e2)], -1)
     uv -= uv.mean(axis=1, keepdims=True)
-    y = target_vertices[mapping[nb]]
-    y -= y.mean(axis=1, keepdims=True)
     gram = np.einsum("ski,skj->sij", uv, uv) + 1e-12 * np.eye(2)
-    jac = np.linalg.solve(gram, np.einsum("ski,skj->sij", uv, y))  # (S, 2, 3)
+    return _VoteFrames(samples, nb, uv, gram)
+
+
+def _orientation(frames: _VoteFrames, target_vertices: np.ndarray,
+                 target_normals: np.ndarray, mapping: np.ndarray) -> float:
+    """The map side of :func:`orientation_score`: the mean sign of the votes of
+    ``frames`` (:func:`_vote_frames`) under ``mapping``."""
+    y = target_vertices[mapping[frames.neighbours]]
+    y -= y.mean(axis=1, keepdims=True)
+    jac = np.linalg.solve(frames.gram, np.einsum("ski,skj->sij", frames.uv, y))  # (S, 2, 3)
     votes = np.einsum("sj,sj->s", np.cross(jac[:, 0], jac[:, 1]),
-                      target_normals[mapping[samples]])
+                      target_normals[mapping[frames.samples]])
     return float(np.sign(votes).mean())

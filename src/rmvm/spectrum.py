@@ -677,11 +677,20 @@ def farthest_point_order(points: np.ndarray, k: int) -> np.ndarray:
     first = int(np.argmax(np.einsum("ij,ij->i", pts - pts.mean(0), pts - pts.mean(0))))
     order[0] = first
     dist = np.einsum("ij,ij->i", pts - pts[first], pts - pts[first])
+    # One contiguous array a coordinate and preallocated buffers: numpy's loops over rows
+    # of three values cost about four times as much (same squared distances, summed in
+    # the same order).
+    columns = [np.ascontiguousarray(pts[:, j]) for j in range(pts.shape[1])]
+    acc, term = np.empty(n), np.empty(n)
     for i in range(1, k):
         nxt = int(np.argmax(dist))
         order[i] = nxt
-        d = pts - pts[nxt]
-        np.minimum(dist, np.einsum("ij,ij->i", d, d), out=dist)
+        acc.fill(0.0)
+        for column in columns:
+            np.subtract(column, column[nxt], out=term)
+            np.multiply(term, term, out=term)
+            np.add(acc, term, out=acc)
+        np.minimum(dist, acc, out=dist)
     return order
 
 

@@ -38,6 +38,9 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
     if ft.shape[0] == 0:
         raise ValueError("point_map needs at least one target row")
     norms = np.einsum("ij,ij->i", ft, ft)
+    # -2 q.t as one product: scaling by a power of two is exact, so the distances are
+    # those of scaling the block, without its extra pass over every distance.
+    fq = fq * -2.0
     out = np.empty(fq.shape[0], dtype=np.int64)
     # One buffer for every block: a fresh temporary per block is often a fresh mmap (above
     # glibc's threshold), whose page faults slow ``refined`` matching down in a process
@@ -47,7 +50,6 @@ def point_map(fq: np.ndarray, ft: np.ndarray, *, dtype: type[np.floating] = np.f
     for start in range(0, fq.shape[0], _NN_BLOCK):
         rows = fq[start:start + _NN_BLOCK]
         block = np.matmul(rows, ft.T, out=buffer[: rows.shape[0]])
-        block *= -2.0
         block += norms[None, :]
         out[start:start + _NN_BLOCK] = block.argmin(axis=1)
     return out
@@ -94,6 +96,7 @@ def mutual_point_maps(fq: np.ndarray, ft: np.ndarray, *,
     m, n = fq.shape[0], ft.shape[0]
     norms_t = np.einsum("ij,ij->i", ft, ft)
     norms_q = np.einsum("ij,ij->i", fq, fq)
+    scaled = fq * -2.0  # -2 q.t as one product, exactly (see point_map)
     to_target = np.empty(m, dtype=np.int64)
     to_query = np.zeros(n, dtype=np.int64)
     best = np.full(n, np.inf, dtype=fq.dtype)
@@ -102,10 +105,9 @@ def mutual_point_maps(fq: np.ndarray, ft: np.ndarray, *,
     products = np.empty((size, n), dtype=fq.dtype)  # one buffer each: see point_map
     scratch = np.empty((size, n), dtype=fq.dtype)
     for start in range(0, m, _NN_BLOCK):
-        rows = fq[start:start + _NN_BLOCK]
+        rows = scaled[start:start + _NN_BLOCK]
         k = rows.shape[0]
         block = np.matmul(rows, ft.T, out=products[:k])
-        block *= -2.0
         # Target rows' nearest query row: norms of the query rows, minimum over the block.
         dist = np.add(block, norms_q[start:start + k, None], out=scratch[:k])
         arg = dist.argmin(axis=0)
