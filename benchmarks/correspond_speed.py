@@ -87,6 +87,7 @@ def main() -> None:
         return
     from _record import header
 
+    top = header("correspond speed")  # the machine's load before the runs
     versions = [("now", sys.executable)]
     if args.before:
         versions.insert(0, (args.before_label, args.before))
@@ -97,7 +98,7 @@ def main() -> None:
             print(f"  round {round_ + 1}, {label}: " + ", ".join(
                 f"{name} {runs[label][-1][name]['median']:.2f} s" for name in COLLECTIONS),
                 file=sys.stderr, flush=True)
-    lines = [header("correspond speed"),
+    lines = [top,
              f"Pairs: every {args.every}th line of each collection's `test_pairs.txt`; "
              f"{args.rounds} runs of each version, in turns. Seconds a pair: median over "
              "the pairs (both spectra included), then median over the runs.\n\n"]
