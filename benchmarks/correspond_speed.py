@@ -63,11 +63,15 @@ def worker(data: Path, every: int) -> dict:
 
 def run(python: str, args: argparse.Namespace) -> dict:
     """One worker run of ``python`` (a subprocess of this script)."""
-    done = subprocess.run([python, __file__, "--worker", "--data", str(args.data),
-                           "--every", str(args.every)], capture_output=True, text=True,
-                          check=False)
+    try:
+        done = subprocess.run([python, __file__, "--worker", "--data", str(args.data),
+                               "--every", str(args.every)], capture_output=True, text=True,
+                              check=False)
+    except OSError as exc:
+        sys.exit(f"{python}: cannot run it: {exc.strerror}")
     if done.returncode:
-        sys.exit(f"{python}: the worker failed: {done.stderr.strip().splitlines()[-1:]}")
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        sys.exit(f"{python}: the worker failed: {last}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
