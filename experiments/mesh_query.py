@@ -11,7 +11,15 @@ median, no label used), for each ``--weights`` value, on the clean and on each
 - ``profile``: of the out-of-fold class scores, each row less its mean (two meshes that
   every class model scores alike are near);
 - ``clipped``: of the out-of-fold log-posteriors, floored at -30;
-- ``rank``: one minus the correlation of the ranks of the classes in the two rows.
+- ``rank``: one minus the correlation of the ranks of the classes in the two rows;
+- ``mahalanobis``: the squared Mahalanobis distance of the log-eigenvalues under the
+  clean covariance of the eigenvalue model of the query's fold (fitted without the query,
+  as its posteriors are; the mean of the classes' covariances);
+- ``damage``: ``-log p(log lambda_query | item)`` under that fold's damage-aware model
+  centred on the item's ``log lambda`` (its clean kernel and the same kernel moved by every
+  damage displacement, ``h`` times wider: :class:`rmvm.stats.DamageMixtureFit` with the
+  item as the class mean), less the same at the query itself, so that a damaged query is
+  near the clean items it is a damaged copy of.
 
     python benchmarks/categories.py --spread -o /tmp/spread/labels.csv
     python experiments/mesh_query.py --dataset /tmp/spread/labels.csv --method rmvm
@@ -19,6 +27,8 @@ median, no label used), for each ``--weights`` value, on the clean and on each
         --weights 0,0.1,0.5,1 --jobs 2
     python experiments/mesh_query.py --dataset ../shared/data/faust_5k/labels.csv \\
         --method rmvm-eigenvalues --transform partiality:4,holes:4,noise:5,topology:3
+    python experiments/mesh_query.py --dataset /tmp/spread/labels.csv --tie-break damage \\
+        --weights 0,0.1,0.5,1,2 --jobs 2 --cache DIR
 """
 
 from __future__ import annotations
@@ -26,13 +36,19 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import scipy.linalg
 from scipy.special import logsumexp
 from scipy.stats import rankdata
 
 from rmvm.cache import SpectrumCache
+from rmvm.classifier import RMVMClassifier
+from rmvm.damage import damage_profiles
+from rmvm.evaluation.methods import RMVMMethod
+from rmvm.evaluation.protocol import kfold_splits
 from rmvm.evaluation.retrieval import posterior_distance, retrieval_measures
 from rmvm.evaluation.run import CLEAN, run_evaluation
 from rmvm.parallel import make_backend
+from rmvm.spectrum import SpectrumSettings
 
 
 def euclidean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -60,6 +76,71 @@ def score_distance(kind: str, q: np.ndarray, c: np.ndarray) -> np.ndarray:
     return 1.0 - rq @ rc.T
 
 
+def fold_models(run, cache: SpectrumCache, params: dict) -> tuple[np.ndarray, list]:
+    """Each mesh's fold (repeat 0) and each fold's eigenvalue models, refitted as the
+    evaluation fitted them (same splits, the same damage profiles)."""
+    clf = RMVMClassifier(**params)
+    profiles = damage_profiles(run.paths, SpectrumSettings(), clf.damage_settings(),
+                               cache=cache)
+    damage = {str(s.source): d for s, d in zip(run.spectra, profiles, strict=True)
+              if d is not None}
+    labels = np.asarray(run.labels)
+    fold_of = np.full(len(labels), -1)
+    models = []
+    splits = kfold_splits(list(labels), run.folds, np.random.default_rng(run.seed))
+    for f, (train, test) in enumerate(splits):
+        fold_of[test] = f
+        method = RMVMMethod(**{**params, "terms": "eigenvalues"}, damage=damage)
+        method.fit([run.spectra[i] for i in train], labels[train])
+        models.append([m.eigen for m in method.classifier_.models_])
+    return fold_of, models
+
+
+def mixture_log_density(x: np.ndarray, clean2: np.ndarray, wd: np.ndarray, h: float,
+                        w: float) -> np.ndarray:
+    """The damage mixture's log-density at whitened differences ``x`` (query less item,
+    shape (..., p)) whose squared norms are ``clean2``, up to the constants every item
+    shares (the query's Jacobian, ``2 pi``); ``wd``: the whitened displacements."""
+    if w == 0 or not len(wd):
+        return -0.5 * clean2
+    p = x.shape[-1]
+    d2 = ((x * x).sum(-1)[..., None] + (wd * wd).sum(1) - 2 * x @ wd.T) / h**2
+    damaged = np.log(w) - p * np.log(h) - np.log(len(wd)) + logsumexp(-0.5 * d2, axis=-1)
+    if w == 1:
+        return damaged
+    return np.logaddexp(np.log1p(-w) - 0.5 * clean2, damaged)
+
+
+def model_distance(kind: str, queries: list, items: list, fold_of: np.ndarray,
+                   models: list) -> np.ndarray:
+    """The ``mahalanobis`` or ``damage`` tie-break (module docstring), query i under the
+    models of its fold ``fold_of[i]``."""
+    p = min(s.n_eigs for s in (*queries, *items))
+    lq = np.log(np.stack([s.eigenvalues[:p] for s in queries]))
+    li = np.log(np.stack([s.eigenvalues[:p] for s in items]))
+    out = np.empty((len(queries), len(items)))
+    for f, fits in enumerate(models):
+        rows = np.flatnonzero(fold_of == f)
+        if not rows.size:
+            continue
+        cov = np.mean([fit.cov[:p, :p] for fit in fits], axis=0)
+        chol = np.linalg.cholesky(cov)
+        wq = scipy.linalg.solve_triangular(chol, lq[rows].T, lower=True).T
+        wi = scipy.linalg.solve_triangular(chol, li.T, lower=True).T
+        diff = wq[:, None, :] - wi[None, :, :]  # (q, n_items, p)
+        clean = np.einsum("ijk,ijk->ij", diff, diff)
+        if kind == "mahalanobis":
+            out[rows] = clean
+            continue
+        fit = fits[0]
+        wd = scipy.linalg.solve_triangular(chol, fit.displacements[:, :p].T, lower=True).T
+        here = mixture_log_density(diff, clean, wd, fit.bandwidth, fit.weight)
+        self_ = mixture_log_density(np.zeros((rows.size, 1, p)), np.zeros((rows.size, 1)),
+                                    wd, fit.bandwidth, fit.weight)
+        out[rows] = self_ - here
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", required=True)
@@ -67,16 +148,34 @@ def main() -> None:
     ap.add_argument("--transform", default="")
     ap.add_argument("--weights", default="0,0.5,1,2")
     ap.add_argument("--tie-break", default="logeig",
-                    choices=("logeig", "profile", "clipped", "rank"))
+                    help="one or more (comma-separated) of logeig, profile, clipped, rank, "
+                         "mahalanobis, damage; one table each, from the same evaluation")
     ap.add_argument("--cache", default=None)
     ap.add_argument("--jobs", type=int, default=1)
     args = ap.parse_args()
     weights = [float(w) for w in args.weights.split(",")]
+    kinds = args.tie_break.split(",")
+    known = ("logeig", "profile", "clipped", "rank", "mahalanobis", "damage")
+    if not set(kinds) <= set(known):
+        ap.error(f"--tie-break: unknown {sorted(set(kinds) - set(known))}; known: {known}")
+    if {"mahalanobis", "damage"} & set(kinds) and not args.cache:
+        ap.error("--tie-break mahalanobis or damage needs --cache (the damage profiles)")
     run = run_evaluation(args.dataset, methods=(args.method,),
                          transforms=[t for t in args.transform.split(",") if t],
                          cache=SpectrumCache(args.cache) if args.cache else SpectrumCache(),
                          backend=make_backend(args.jobs))
-    clean = run.results[CLEAN][args.method]
+    fold_of, models = None, None
+    if {"mahalanobis", "damage"} & set(kinds):
+        fold_of, models = fold_models(run, SpectrumCache(args.cache), {})
+    for kind in kinds:
+        print(f"\ntie-break {kind}\n")
+        table(kind, run, args.method, weights, fold_of, models)
+
+
+def table(kind: str, run, method: str, weights: list[float], fold_of: np.ndarray | None,
+          models: list | None) -> None:
+    """Print NN / FT / mAP of the posterior distance plus each weight of one tie-break."""
+    clean = run.results[CLEAN][method]
     print("| test set | " + " | ".join(f"w = {w:g}: NN / FT / mAP" for w in weights)
           + " |\n|---|" + "---|" * len(weights))
     # run.batches: the clean batch, then one per transformed set, in the results' order.
@@ -85,10 +184,15 @@ def main() -> None:
         keep = np.array([i for i, t in enumerate(tested) if t is not None])
         queries = [tested[i] for i in keep]
         items = [run.spectra[i] for i in keep]
-        q, c = by_method[args.method].oof_scores[0][keep], clean.oof_scores[0][keep]
+        q, c = by_method[method].oof_scores[0][keep], clean.oof_scores[0][keep]
         post = posterior_distance(q, c)
-        spec = (log_eigenvalue_distance(queries, items) if args.tie_break == "logeig"
-                else score_distance(args.tie_break, q, c))
+        if kind == "logeig":
+            spec = log_eigenvalue_distance(queries, items)
+        elif kind in ("mahalanobis", "damage"):
+            assert fold_of is not None and models is not None
+            spec = model_distance(kind, queries, items, fold_of[keep], models)
+        else:
+            spec = score_distance(kind, q, c)
         scale = np.median(spec[~np.eye(len(keep), dtype=bool)])
         labels = np.asarray(run.labels)[keep]
         cells = []
