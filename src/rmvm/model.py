@@ -143,7 +143,9 @@ def fit_class_model(
         used as corresponding points directly (``P_i = I``); else each mesh is matched to
         the current centroid as in inference.
     max_iter, tol : int, float
-        Alternation cap, and the change of the centroid (Frobenius norm) that stops it.
+        Alternation cap, and the change of the centroid (Frobenius norm) that stops it;
+        without vertex correspondence also the relative gain of the centroid's objective
+        (:func:`rmvm.matching.fit_centroid_by_matching`).
     min_sigma : float
         Floor of the log-normal spreads (see :func:`rmvm.stats.fit_lognormal`).
     terms : {"both", "eigenvalues", "eigenvectors"}

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from helpers import bumpy_ellipsoid, permuted
+from scipy.linalg import expm
 
 from rmvm.matching import (
     MATCHERS,
@@ -337,6 +338,35 @@ def test_centroid_fit_stops_when_the_assignments_cycle_and_keeps_the_best_round(
     assert fit.converged and fit.n_iter == 2
     np.testing.assert_allclose(fit.centroid.stiefel(), view.stiefel() @ q, atol=1e-10)
     np.testing.assert_array_equal(fit.distances, np.zeros(3))  # matched to the kept round
+
+
+class _DriftingMatcher:
+    """Stub whose assignments never change (every row to itself) while its rotation keeps
+    turning, by half as much each round: the centroid moves, the objective does not."""
+
+    def __init__(self, n_views: int, skew: np.ndarray) -> None:
+        self.calls, self.n_views, self.skew = 0, n_views, skew
+
+    def match(self, view, centroid, init=None):
+        r = self.calls // self.n_views
+        self.calls += 1
+        rows = np.arange(view.values.shape[0], dtype=np.int64)
+        return MatchResult(expm(0.1 * 0.5**r * self.skew), rows, rows, 0.0, 1, True)
+
+
+def test_centroid_fit_stops_when_a_round_gains_less_than_tol(pair):
+    emb, _, _, _ = pair
+    view = SampledMatcher(n_samples=80).view(emb)
+    a = np.random.default_rng(1).normal(size=(10, 10))
+    stub = _DriftingMatcher(3, a - a.T)
+    fit = fit_centroid_by_matching(stub, [view] * 3, 0, max_iter=20, tol=1e-8)
+    # round 2 moves the centroid by far more than tol, but the objective (the nuclear norm
+    # of 3 copies of one Stiefel matrix: 3 p) gains nothing: the fit stops there
+    assert fit.converged and fit.n_iter == 2
+    moved = np.linalg.norm(view.stiefel() @ (expm(0.05 * (a - a.T)) - expm(0.1 * (a - a.T))))
+    assert moved > 1e-2
+    np.testing.assert_allclose(fit.centroid.stiefel(), view.stiefel() @ expm(0.05 * (a - a.T)),
+                               atol=1e-10)
 
 
 def test_first_match_is_kept_and_equal_to_the_bit(pair):

@@ -144,7 +144,8 @@ class Matcher(ABC):
         ref : int
             The reference mesh, whose view rows the centroid starts from and lives on.
         max_iter, tol : int, float
-            Alternation cap, and the change of the centroid (Frobenius norm) that stops it.
+            Alternation cap, and the change of the centroid (Frobenius norm) or the
+            relative gain of its objective that stops it (:func:`fit_centroid_by_matching`).
 
         Returns
         -------
@@ -365,10 +366,14 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
     fits by :func:`first_match`) and sets ``Phi_0 = polar(A)``, ``A = sum_i P_i^T X_i R_i``, on the
     reference view's rows. The round's objective is ``Tr(Phi_0^T A)``, the nuclear norm of
     ``A`` (how well the matched meshes agree with the centroid). The alternation stops,
-    *converged*, when ``Phi_0`` moves less than ``tol`` (Frobenius), or when a round lowers
-    the objective below the best one so far: the assignments, which are discrete, then
-    cycle (as on a class of different objects, where no centroid fits every mesh), and the
-    centroid of the best round is kept. It stops unconverged after ``max_iter`` rounds.
+    *converged*, when ``Phi_0`` moves less than ``tol`` (Frobenius), when a round raises
+    the objective by less than ``tol`` of it (the assignments have settled and what is
+    left is the slow drift of the rotations, which gains 1e-7 to 1e-14 a round on the
+    classes of experiments/RESULTS.md, "Centroid rounds after the assignments settle"), or
+    when a round lowers the objective below the best one so far: the assignments, which
+    are discrete, then cycle (as on a class of different objects, where no centroid fits
+    every mesh), and the centroid of the best round is kept. It stops unconverged after
+    ``max_iter`` rounds.
     The distances are each view's final ``d^2`` to the centroid, matched from its last
     rotation.
 
@@ -380,6 +385,8 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
     views : sequence of Embedding, length n_meshes
     ref : int
     max_iter, tol : int, float
+        Round cap; the centroid's change (Frobenius) and the objective's relative gain
+        below which a round ends the alternation.
 
     Returns
     -------
@@ -411,10 +418,11 @@ def fit_centroid_by_matching(matcher: Matcher, views: Sequence[Embedding], ref: 
                         "best round", n_iter, objective, best[0])
             break
         change = float(np.linalg.norm(new - phi0))
+        gain = np.inf if best is None else (objective - best[0]) / max(objective, 1e-300)
         phi0 = new
         centroid = Embedding(phi0 / sqrt_w, base.mass, base.order, base.vertices)
         best = (objective, centroid, list(rotations))
-        if change < tol:
+        if change < tol or gain < tol:
             converged = True
             break
     final = [matcher.match(view, centroid, init=rot) for view, rot in zip(views, rotations,
