@@ -36,7 +36,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import scipy.linalg
 from scipy.special import logsumexp
 from scipy.stats import rankdata
 
@@ -49,6 +48,12 @@ from rmvm.evaluation.retrieval import posterior_distance, retrieval_measures
 from rmvm.evaluation.run import CLEAN, run_evaluation
 from rmvm.parallel import make_backend
 from rmvm.spectrum import SpectrumSettings
+from rmvm.stats import (
+    DamageMixtureFit,
+    PooledLogNormalFit,
+    clean_mahalanobis2,
+    damage_mixture,
+)
 
 
 def euclidean(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -96,49 +101,41 @@ def fold_models(run, cache: SpectrumCache, params: dict) -> tuple[np.ndarray, li
     return fold_of, models
 
 
-def mixture_log_density(x: np.ndarray, clean2: np.ndarray, wd: np.ndarray, h: float,
-                        w: float) -> np.ndarray:
-    """The damage mixture's log-density at whitened differences ``x`` (query less item,
-    shape (..., p)) whose squared norms are ``clean2``, up to the constants every item
-    shares (the query's Jacobian, ``2 pi``); ``wd``: the whitened displacements."""
-    if w == 0 or not len(wd):
-        return -0.5 * clean2
-    p = x.shape[-1]
-    d2 = ((x * x).sum(-1)[..., None] + (wd * wd).sum(1) - 2 * x @ wd.T) / h**2
-    damaged = np.log(w) - p * np.log(h) - np.log(len(wd)) + logsumexp(-0.5 * d2, axis=-1)
-    if w == 1:
-        return damaged
-    return np.logaddexp(np.log1p(-w) - 0.5 * clean2, damaged)
-
-
 def model_distance(kind: str, queries: list, items: list, fold_of: np.ndarray,
                    models: list) -> np.ndarray:
     """The ``mahalanobis`` or ``damage`` tie-break (module docstring), query i under the
-    models of its fold ``fold_of[i]``."""
+    models of its fold ``fold_of[i]``: the library's own models (:mod:`rmvm.stats`) with
+    the item's ``log lambda`` as the mean and the mean of the fold's class covariances."""
     p = min(s.n_eigs for s in (*queries, *items))
-    lq = np.log(np.stack([s.eigenvalues[:p] for s in queries]))
-    li = np.log(np.stack([s.eigenvalues[:p] for s in items]))
+    lam_q = np.stack([s.eigenvalues[:p] for s in queries])
+    lam_i = np.stack([s.eigenvalues[:p] for s in items])
     out = np.empty((len(queries), len(items)))
     for f, fits in enumerate(models):
         rows = np.flatnonzero(fold_of == f)
         if not rows.size:
             continue
         cov = np.mean([fit.cov[:p, :p] for fit in fits], axis=0)
-        chol = np.linalg.cholesky(cov)
-        wq = scipy.linalg.solve_triangular(chol, lq[rows].T, lower=True).T
-        wi = scipy.linalg.solve_triangular(chol, li.T, lower=True).T
-        diff = wq[:, None, :] - wi[None, :, :]  # (q, n_items, p)
-        clean = np.einsum("ijk,ijk->ij", diff, diff)
         if kind == "mahalanobis":
-            out[rows] = clean
+            for j, lam in enumerate(lam_i):
+                centred = PooledLogNormalFit(np.log(lam), cov, 0.0)
+                out[rows, j] = clean_mahalanobis2(centred, lam_q[rows])
             continue
-        fit = fits[0]
-        wd = scipy.linalg.solve_triangular(chol, fit.displacements[:, :p].T, lower=True).T
-        here = mixture_log_density(diff, clean, wd, fit.bandwidth, fit.weight)
-        self_ = mixture_log_density(np.zeros((rows.size, 1, p)), np.zeros((rows.size, 1)),
-                                    wd, fit.bandwidth, fit.weight)
-        out[rows] = self_ - here
+        # less the density at the query itself, so that the nearest item is at about 0
+        at_self = np.array([float(centred_on(lam_q[i], cov, fits[0]).logpdf(lam_q[i]))
+                            for i in rows])
+        for j, lam in enumerate(lam_i):
+            out[rows, j] = at_self - centred_on(lam, cov, fits[0]).logpdf(lam_q[rows])
     return out
+
+
+def centred_on(eigenvalues: np.ndarray, cov: np.ndarray, fit: DamageMixtureFit
+               ) -> DamageMixtureFit:
+    """``fit``'s damage mixture (displacements, bandwidth, weight) with ``log eigenvalues``
+    as its mean and ``cov`` as its clean covariance."""
+    p = len(eigenvalues)
+    clean = PooledLogNormalFit(np.log(eigenvalues), cov, 0.0)
+    return damage_mixture([clean], fit.displacements[:, :p], bandwidth=fit.bandwidth,
+                          weight=fit.weight)[0]
 
 
 def main() -> None:
