@@ -73,6 +73,33 @@ def source_meshes(data: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def pick_classes(sources: list[tuple[str, Path]], n_classes: int, seed: int
+                 ) -> tuple[np.ndarray, list[tuple[str, Path]]]:
+    """The ``n_classes`` source meshes of the collection (seeded), in source order: their
+    indices into ``sources`` and their ``(class name, path)``."""
+    pick = np.sort(np.random.default_rng(seed).choice(len(sources), n_classes, replace=False))
+    return pick, [sources[i] for i in pick]
+
+
+def copies_folder(cache: Path, seed: int, name: str) -> Path:
+    """Where one class's copies of this recipe, seed and rmvm version are cached."""
+    return cache / f"copies-r{RECIPE}-s{seed}-rmvm{rmvm.__version__}" / name.replace(":", "_")
+
+
+def read_copies(cache: Path, seed: int, classes: list[tuple[str, Path]], per_class: int
+                ) -> list[list[Spectrum]]:
+    """The cached spectra of each class's ``per_class`` copies (made by :func:`copies_task`)."""
+    return [[Spectrum.from_npz(copies_folder(cache, seed, name) / f"{i:03d}.npz")
+             for i in range(per_class)] for name, _ in classes]
+
+
+def training_damage(profiles: list[np.ndarray | None], n_train: int
+                    ) -> list[np.ndarray | None]:
+    """The ``damage`` of a fit on ``n_train`` copies a class: each source mesh's profile
+    once, with its class's first training copy."""
+    return [profile if i == 0 else None for profile in profiles for i in range(n_train)]
+
+
 def make_copy(base: rmvm.Mesh, rng: np.random.Generator) -> rmvm.Mesh:
     """One copy of ``base`` by the recipe of the module docstring."""
     mesh = working_mesh(base, int(rng.integers(1150, 1400)))
@@ -129,26 +156,21 @@ def main() -> None:
     sources = source_meshes(args.data)
     if not 2 <= args.classes <= len(sources):
         ap.error(f"--classes must be in [2, {len(sources)}]")
-    pick = np.sort(np.random.default_rng(args.seed).choice(len(sources), args.classes,
-                                                           replace=False))
-    classes = [sources[i] for i in pick]
+    pick, classes = pick_classes(sources, args.classes, args.seed)
     per_class = args.train + args.copies
-    folder = args.cache / f"copies-r{RECIPE}-s{args.seed}-rmvm{rmvm.__version__}"
     backend = SerialBackend() if args.jobs == 1 else ProcessBackend(args.jobs)
 
     # 1. spectra of the copies (cached)
     t0 = time.perf_counter()
     times = backend.map(copies_task, [(int(k), name, str(path), per_class, args.seed,
-                                       str(folder / name.replace(":", "_")))
+                                       str(copies_folder(args.cache, args.seed, name)))
                                       for k, (name, path) in zip(pick, classes, strict=True)],
                         desc="copies", unit="class")
     t_copies = time.perf_counter() - t0
     solve_seconds = np.array(times)  # (classes, per_class): make + solve, when computed
     say(f"copies: {t_copies:.0f} s in this run, {solve_seconds.sum():.0f} s recorded")
     t0 = time.perf_counter()
-    spectra: list[list[Spectrum]] = [
-        [Spectrum.from_npz(folder / name.replace(":", "_") / f"{i:03d}.npz")
-         for i in range(per_class)] for name, _ in classes]
+    spectra = read_copies(args.cache, args.seed, classes, per_class)
     t_load = time.perf_counter() - t0
     n_vertices = np.array([s.n_vertices for row in spectra for s in row])
 
@@ -162,8 +184,7 @@ def main() -> None:
     say(f"damage profiles: {t_damage:.0f} s")
     train = [s for row in spectra for s in row[:args.train]]
     train_y = [name for name, _ in classes for _ in range(args.train)]
-    damage = [profiles[c] if i == 0 else None
-              for c in range(len(classes)) for i in range(args.train)]
+    damage = training_damage(profiles, args.train)
     t0 = time.perf_counter()
     clf.fit(train, train_y, damage=damage)
     t_fit = time.perf_counter() - t0

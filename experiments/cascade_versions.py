@@ -28,7 +28,6 @@ import numpy as np
 
 import rmvm
 from rmvm import RMVMClassifier
-from rmvm.spectrum import Spectrum
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent / "benchmarks"))
@@ -44,12 +43,8 @@ def main() -> None:
                     help="fixed weight of the eigenvector term (the chosen one on that "
                          "collection at 5cfc8a6)")
     args = ap.parse_args()
-    sources = cascade.source_meshes(args.data)
-    pick = np.sort(np.random.default_rng(0).choice(len(sources), 100, replace=False))
-    classes = [sources[i] for i in pick]
-    folder = args.cache / f"copies-r{cascade.RECIPE}-s0-rmvm{rmvm.__version__}"
-    spectra = [[Spectrum.from_npz(folder / name.replace(":", "_") / f"{i:03d}.npz")
-                for i in range(103)] for name, _ in classes]
+    _, classes = cascade.pick_classes(cascade.source_meshes(args.data), 100, 0)
+    spectra = cascade.read_copies(args.cache, 0, classes, 103)
     saved = args.cache / "profiles.npz"
     if not saved.is_file():
         from rmvm.cache import SpectrumCache
@@ -65,7 +60,7 @@ def main() -> None:
     clf = RMVMClassifier(n_jobs=1, vector_weight=args.weight)
     train = [s for row in spectra for s in row[:3]]
     labels = [name for name, _ in classes for _ in range(3)]
-    damage = [profiles[c] if i == 0 else None for c in range(len(classes)) for i in range(3)]
+    damage = cascade.training_damage(profiles, 3)
     t = time.perf_counter()
     clf.fit(train, labels, damage=damage)
     fit_s = time.perf_counter() - t
